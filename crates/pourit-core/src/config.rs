@@ -1,0 +1,413 @@
+//! `robot.toml`: the schema of pourit's configuration, with defaults from the paper and the
+//! reference implementation, and validation that names the offending key.
+//!
+//! Parsing works on text; reading the file is the binaries' job.
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Intrinsics;
+use crate::control::ControlParams;
+use crate::error::{Error, Result};
+use crate::feedback::{FeedbackParams, TargetParams};
+use crate::frames::{isometry_from_matrix, Calibration, RowMajor4, DEFAULT_ORTHONORMAL_TOLERANCE};
+use crate::lift::LiftParams;
+use crate::mask::MaskParams;
+use crate::stream::StreamParams;
+
+/// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// `[hand_eye]`: the camera's pose in the robot base (`Tcam2base`), a 4x4 row-major matrix.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandEyeConfig {
+    pub base_from_camera: RowMajor4,
+}
+
+/// `[source]`: the pouring container.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceParams {
+    /// The neck (spout) in the source container's frame (metres): where the stream starts.
+    /// Used to pick the stream's mask component and to orient the polyline.
+    pub neck_point_m: [f64; 3],
+}
+
+impl Default for SourceParams {
+    fn default() -> Self {
+        // The reference example bottle: neck along its +y axis, about 10 cm from its origin.
+        Self { neck_point_m: [0.0, 0.10, 0.0] }
+    }
+}
+
+/// `[sync]`: pairing images with poses by capture time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SyncParams {
+    /// Largest |image time - pose time| for a pose to be used with a frame (ms).
+    pub max_pose_skew_ms: u64,
+}
+
+impl Default for SyncParams {
+    fn default() -> Self {
+        // Pose estimation runs at 20 Hz in the paper: half a period.
+        Self { max_pose_skew_ms: 50 }
+    }
+}
+
+/// `[model]`: the exported ONNX CAM model and its runtime.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Path to the ONNX model (relative paths resolve against the config file's folder).
+    pub path: String,
+    /// Path to the ONNX Runtime shared library; empty = the `ORT_DYLIB_PATH` environment variable.
+    pub onnxruntime_lib: String,
+    /// Intra-op threads for inference.
+    pub intra_threads: usize,
+    /// "cpu" or "cuda" (falls back to CPU with a warning).
+    pub execution_provider: String,
+    /// Horizontal-flip test-time augmentation (max of the CAM and the flipped-back flipped CAM).
+    pub flip_tta: bool,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            path: "models/pourit-b0.onnx".into(),
+            onnxruntime_lib: String::new(),
+            intra_threads: 2,
+            execution_provider: "cpu".into(),
+            flip_tta: false,
+        }
+    }
+}
+
+/// `[zenoh]`: transport settings for the daemon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohConfig {
+    /// A Zenoh JSON5 configuration file; empty = built-in defaults plus the fields below.
+    pub config_file: String,
+    /// "peer" or "client" (or "router").
+    pub mode: String,
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    /// Multicast scouting (off for loopback tests).
+    pub multicast_scouting: bool,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: Vec::new(), multicast_scouting: true }
+    }
+}
+
+/// `[topics]`: key expressions are `<prefix>/<robot_id>/...`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TopicsConfig {
+    pub prefix: String,
+    pub robot_id: String,
+    /// Also publish feedback as JSON on `.../feedback/json`.
+    pub json_mirror: bool,
+}
+
+impl Default for TopicsConfig {
+    fn default() -> Self {
+        Self { prefix: "pourit/v1".into(), robot_id: "robot1".into(), json_mirror: true }
+    }
+}
+
+/// The processing parameters every stage reads (everything in robot.toml but calibration and adapters).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StageParams {
+    pub source: SourceParams,
+    pub target: TargetParams,
+    pub mask: MaskParams,
+    pub stream: StreamParams,
+    pub lift: LiftParams,
+    pub feedback: FeedbackParams,
+    pub control: ControlParams,
+    pub sync: SyncParams,
+}
+
+/// The whole `robot.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub camera: CameraConfig,
+    pub hand_eye: HandEyeConfig,
+    #[serde(default)]
+    pub source: SourceParams,
+    #[serde(default)]
+    pub target: TargetParams,
+    #[serde(default)]
+    pub mask: MaskParams,
+    #[serde(default)]
+    pub stream: StreamParams,
+    #[serde(default)]
+    pub lift: LiftParams,
+    #[serde(default)]
+    pub feedback: FeedbackParams,
+    #[serde(default)]
+    pub control: ControlParams,
+    #[serde(default)]
+    pub sync: SyncParams,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub zenoh: ZenohConfig,
+    #[serde(default)]
+    pub topics: TopicsConfig,
+}
+
+fn bad(key: &str, reason: impl Into<String>) -> Error {
+    Error::Config { key: key.to_string(), reason: reason.into() }
+}
+
+fn finite(key: &str, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be a finite number, got {v}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be > 0, got {v}")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be >= 0, got {v}")))
+    }
+}
+
+fn in_open_unit(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? > 0.0 && v < 1.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be in (0, 1), got {v}")))
+    }
+}
+
+impl StageParams {
+    /// Checks every processing parameter's range.
+    pub fn validate(&self) -> Result<()> {
+        for (i, v) in self.source.neck_point_m.iter().enumerate() {
+            finite(&format!("source.neck_point_m[{i}]"), *v)?;
+        }
+        for (i, v) in self.target.mouth_center_m.iter().enumerate() {
+            finite(&format!("target.mouth_center_m[{i}]"), *v)?;
+        }
+        positive("target.mouth_radius_m", self.target.mouth_radius_m)?;
+        in_open_unit("mask.sigma", self.mask.sigma as f64)?;
+        let mp = self.mask.min_probability as f64;
+        if !(finite("mask.min_probability", mp)? >= 0.0 && mp <= 1.0) {
+            return Err(bad("mask.min_probability", format!("must be in [0, 1], got {mp}")));
+        }
+        if self.mask.min_component_area_px == 0 {
+            return Err(bad("mask.min_component_area_px", "must be >= 1"));
+        }
+        positive("mask.neck_max_distance_px", self.mask.neck_max_distance_px)?;
+        non_negative("stream.rdp_epsilon_px", self.stream.rdp_epsilon_px)?;
+        if self.stream.min_path_pixels < 2 {
+            return Err(bad("stream.min_path_pixels", format!("must be >= 2, got {}", self.stream.min_path_pixels)));
+        }
+        in_open_unit("lift.min_axis_gravity_sine", self.lift.min_axis_gravity_sine)?;
+        in_open_unit("lift.min_ray_plane_cosine", self.lift.min_ray_plane_cosine)?;
+        positive("lift.max_range_m", self.lift.max_range_m)?;
+        non_negative("feedback.max_extrapolation_m", self.feedback.max_extrapolation_m)?;
+        non_negative("feedback.min_parabola_aspect", self.feedback.min_parabola_aspect)?;
+        if self.feedback.linear_tail_vertices < 2 {
+            return Err(bad("feedback.linear_tail_vertices", format!("must be >= 2, got {}", self.feedback.linear_tail_vertices)));
+        }
+        let c = &self.control;
+        non_negative("control.kp", c.kp)?;
+        non_negative("control.ki", c.ki)?;
+        if c.kp == 0.0 && c.ki == 0.0 {
+            return Err(bad("control.kp", "kp and ki are both 0: the controller would never move"));
+        }
+        non_negative("control.deadband_m", c.deadband_m)?;
+        positive("control.max_speed_m_s", c.max_speed_m_s)?;
+        positive("control.max_accel_m_s2", c.max_accel_m_s2)?;
+        non_negative("control.integral_limit_m_s", c.integral_limit_m_s)?;
+        if c.feedback_timeout_ms == 0 {
+            return Err(bad("control.feedback_timeout_ms", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+impl RobotConfig {
+    /// Parses and validates robot.toml text.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let cfg: RobotConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The processing parameters.
+    pub fn stage_params(&self) -> StageParams {
+        StageParams {
+            source: self.source,
+            target: self.target,
+            mask: self.mask,
+            stream: self.stream,
+            lift: self.lift,
+            feedback: self.feedback,
+            control: self.control,
+            sync: self.sync,
+        }
+    }
+
+    pub fn intrinsics(&self) -> Result<Intrinsics> {
+        let c = &self.camera;
+        Intrinsics::new(c.fx, c.fy, c.cx, c.cy, c.width, c.height).map_err(|e| bad("camera", e.to_string()))
+    }
+
+    pub fn base_from_camera(&self) -> Result<Isometry3<f64>> {
+        isometry_from_matrix(&self.hand_eye.base_from_camera.to_matrix(), "hand_eye.base_from_camera", DEFAULT_ORTHONORMAL_TOLERANCE)
+            .map_err(|e| bad("hand_eye.base_from_camera", e.to_string()))
+    }
+
+    pub fn calibration(&self) -> Result<Calibration> {
+        Ok(Calibration { intrinsics: self.intrinsics()?, base_from_camera: self.base_from_camera()? })
+    }
+
+    /// Full validation: calibration, stage parameters and adapter settings.
+    pub fn validate(&self) -> Result<()> {
+        self.calibration()?;
+        self.stage_params().validate()?;
+        if self.model.intra_threads == 0 {
+            return Err(bad("model.intra_threads", "must be >= 1"));
+        }
+        if !matches!(self.model.execution_provider.as_str(), "cpu" | "cuda") {
+            return Err(bad("model.execution_provider", format!("must be \"cpu\" or \"cuda\", got {:?}", self.model.execution_provider)));
+        }
+        if !matches!(self.zenoh.mode.as_str(), "peer" | "client" | "router") {
+            return Err(bad("zenoh.mode", format!("must be \"peer\", \"client\" or \"router\", got {:?}", self.zenoh.mode)));
+        }
+        for (key, v) in [("topics.prefix", &self.topics.prefix), ("topics.robot_id", &self.topics.robot_id)] {
+            if v.is_empty() || v.contains(['*', '$', '?', '#']) || v.starts_with('/') || v.ends_with('/') {
+                return Err(bad(key, format!("must be a non-empty key expression chunk without wildcards or edge slashes, got {v:?}")));
+            }
+        }
+        if self.topics.robot_id.contains('/') {
+            return Err(bad("topics.robot_id", "must be a single key chunk (no '/')"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const MINIMAL: &str = r#"
+[camera]
+fx = 606.0253295898438
+fy = 605.8736572265625
+cx = 237.60296630859375
+cy = 249.40521240234375
+width = 480
+height = 480
+
+[hand_eye]
+base_from_camera = [
+  [1.104005639247118697e-02, 3.235810323898867802e-01, -9.461360539755085952e-01, 9.100163756093732070e-01],
+  [9.998828702535235147e-01, 6.458025570411751737e-03, 1.387586679481833674e-02, -2.792491413806108547e-04],
+  [1.060013813243437797e-02, -9.461784236512832402e-01, -3.234718344591172023e-01, 9.810014811647256305e-01],
+  [0.0, 0.0, 0.0, 1.0],
+]
+"#;
+
+    #[test]
+    fn minimal_config_gets_paper_defaults() {
+        let c = RobotConfig::from_toml_str(MINIMAL).unwrap();
+        assert_eq!(c.mask.sigma, 0.7);
+        assert_eq!(c.lift.plane_normal_axis, crate::lift::Axis::Z);
+        assert_eq!(c.control.feedback_timeout_ms, 200);
+        assert_eq!(c.topics.prefix, "pourit/v1");
+        c.calibration().unwrap();
+    }
+
+    fn err_for(extra: &str) -> String {
+        RobotConfig::from_toml_str(&format!("{MINIMAL}\n{extra}")).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn each_bad_field_is_named() {
+        let cases = [
+            ("[mask]\nsigma = 1.5", "mask.sigma"),
+            ("[mask]\nsigma = 0.0", "mask.sigma"),
+            ("[mask]\nmin_probability = -0.1", "mask.min_probability"),
+            ("[mask]\nmin_component_area_px = 0", "mask.min_component_area_px"),
+            ("[mask]\nneck_max_distance_px = -1.0", "mask.neck_max_distance_px"),
+            ("[stream]\nrdp_epsilon_px = -1.0", "stream.rdp_epsilon_px"),
+            ("[stream]\nmin_path_pixels = 1", "stream.min_path_pixels"),
+            ("[lift]\nmin_axis_gravity_sine = 1.0", "lift.min_axis_gravity_sine"),
+            ("[lift]\nmin_ray_plane_cosine = 0.0", "lift.min_ray_plane_cosine"),
+            ("[lift]\nmax_range_m = 0.0", "lift.max_range_m"),
+            ("[target]\nmouth_radius_m = 0.0", "target.mouth_radius_m"),
+            ("[target]\nmouth_center_m = [0.0, nan, 0.0]", "target.mouth_center_m[1]"),
+            ("[source]\nneck_point_m = [inf, 0.0, 0.0]", "source.neck_point_m[0]"),
+            ("[feedback]\nmax_extrapolation_m = -0.1", "feedback.max_extrapolation_m"),
+            ("[feedback]\nlinear_tail_vertices = 1", "feedback.linear_tail_vertices"),
+            ("[control]\nmax_speed_m_s = 0.0", "control.max_speed_m_s"),
+            ("[control]\nmax_accel_m_s2 = -1.0", "control.max_accel_m_s2"),
+            ("[control]\nkp = -1.0", "control.kp"),
+            ("[control]\nkp = 0.0\nki = 0.0", "control.kp"),
+            ("[control]\ndeadband_m = nan", "control.deadband_m"),
+            ("[control]\nfeedback_timeout_ms = 0", "control.feedback_timeout_ms"),
+            ("[model]\nintra_threads = 0", "model.intra_threads"),
+            ("[model]\nexecution_provider = \"tpu\"", "model.execution_provider"),
+            ("[zenoh]\nmode = \"server\"", "zenoh.mode"),
+            ("[topics]\nrobot_id = \"a/b\"", "topics.robot_id"),
+            ("[topics]\nprefix = \"pourit/*\"", "topics.prefix"),
+        ];
+        for (extra, key) in cases {
+            let e = err_for(extra);
+            assert!(e.contains(key), "{extra:?}: error {e:?} does not name {key}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_and_types_are_parse_errors_naming_the_key() {
+        let e = err_for("[mask]\nsigmaa = 0.7");
+        assert!(e.contains("sigmaa"), "{e}");
+        let e = err_for("[mask]\nsigma = \"high\"");
+        assert!(e.contains("sigma"), "{e}");
+        let e = err_for("[lift]\nplane_normal_axis = \"w\"");
+        assert!(e.contains("plane_normal_axis") || e.contains("unknown variant"), "{e}");
+    }
+
+    #[test]
+    fn bad_calibration_is_named() {
+        let e = RobotConfig::from_toml_str(&MINIMAL.replace("fx = 606.0253295898438", "fx = 0.0")).unwrap_err().to_string();
+        assert!(e.contains("camera") && e.contains("focal"), "{e}");
+        let e = RobotConfig::from_toml_str(&MINIMAL.replace("[0.0, 0.0, 0.0, 1.0]", "[0.0, 0.0, 0.0, 2.0]")).unwrap_err().to_string();
+        assert!(e.contains("hand_eye.base_from_camera"), "{e}");
+        let e = RobotConfig::from_toml_str(&MINIMAL.replace("1.104005639247118697e-02, 3.235", "1.5, 3.235")).unwrap_err().to_string();
+        assert!(e.contains("orthonormal"), "{e}");
+        let e = RobotConfig::from_toml_str("[camera]\nfx = 1.0").unwrap_err().to_string();
+        assert!(e.contains("missing field"), "{e}");
+    }
+}

@@ -1,0 +1,337 @@
+//! Pour-correction control: feedback -> a horizontal velocity command for the source container.
+//!
+//! Moving the source container horizontally moves the stream (and its landing point) by the same
+//! amount, so the plant is close to an integrator from the commanded velocity to the landing
+//! point. A PI law on the landing error `e = mouth - landing` (base x/y) gives the velocity:
+//!
+//! * deadband: |e| below `deadband_m` counts as zero error (no chatter once inside the mouth);
+//!   the integrator is frozen there, so a target moving at constant speed keeps being followed;
+//! * `u = kp e + ki ∫e`, with conditional integration (anti-windup): the integrator does not
+//!   grow while the output is saturated in the error's direction, and is clamped to
+//!   `integral_limit_m_s` of velocity contribution;
+//! * |u| <= `max_speed_m_s` (vector norm) and |u - u_prev| <= `max_accel_m_s2` dt;
+//! * fail-safe HOLD: invalid feedback, feedback older than `feedback_timeout_ms`, or no feedback
+//!   at all gives a HOLD command (zero velocity) and resets the integrator.
+//!
+//! Time is an input: every call passes `now_ns`.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::feedback::{Feedback, InvalidReason};
+
+/// Controller parameters (robot.toml `[control]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlParams {
+    /// Proportional gain (1/s): 1.0 closes a 5 cm error at 5 cm/s before limits.
+    pub kp: f64,
+    /// Integral gain (1/s^2), removes steady offsets such as a drifting target.
+    pub ki: f64,
+    /// Errors smaller than this are treated as zero (metres).
+    pub deadband_m: f64,
+    /// Speed limit of the correction (m/s).
+    pub max_speed_m_s: f64,
+    /// Acceleration limit of the correction (m/s^2).
+    pub max_accel_m_s2: f64,
+    /// Clamp of the integral term's velocity contribution (m/s).
+    pub integral_limit_m_s: f64,
+    /// Feedback older than this (capture time vs now) gives HOLD (ms). Also the watchdog period.
+    pub feedback_timeout_ms: u64,
+}
+
+impl Default for ControlParams {
+    fn default() -> Self {
+        Self {
+            kp: 1.5,
+            ki: 0.3,
+            deadband_m: 0.003,
+            max_speed_m_s: 0.05,
+            max_accel_m_s2: 0.25,
+            integral_limit_m_s: 0.02,
+            feedback_timeout_ms: 200,
+        }
+    }
+}
+
+/// Why the controller holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HoldReason {
+    /// No feedback received yet.
+    NoFeedback,
+    /// The latest feedback is older than the timeout.
+    StaleFeedback,
+    /// The latest feedback is invalid for this reason.
+    InvalidFeedback(InvalidReason),
+    /// Time went backwards (a clock or replay error).
+    NonMonotonicTime,
+}
+
+/// Controller mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandMode {
+    /// Follow `velocity_base_xy`.
+    Track,
+    /// Stop correcting: zero velocity, keep the current pour set-point.
+    Hold,
+}
+
+/// The command for the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Time the command was computed for (ns).
+    pub stamp_ns: u64,
+    /// Capture time of the feedback it is based on, if any.
+    pub feedback_stamp_ns: Option<u64>,
+    pub mode: CommandMode,
+    pub hold_reason: Option<HoldReason>,
+    /// Horizontal velocity of the source container in the base frame (m/s).
+    pub velocity_base_xy: [f64; 2],
+    /// The error it acts on (mouth minus landing, m), when tracking.
+    pub error_base_xy: Option<[f64; 2]>,
+}
+
+/// PI pour controller with anti-windup, deadband, speed and acceleration limits.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    params: ControlParams,
+    integral: Vector2<f64>,
+    last_output: Vector2<f64>,
+    last_time_ns: Option<u64>,
+    last_feedback_ns: Option<u64>,
+}
+
+impl Controller {
+    pub fn new(params: ControlParams) -> Self {
+        Self { params, integral: Vector2::zeros(), last_output: Vector2::zeros(), last_time_ns: None, last_feedback_ns: None }
+    }
+
+    pub fn params(&self) -> &ControlParams {
+        &self.params
+    }
+
+    fn hold(&mut self, now_ns: u64, reason: HoldReason, feedback_ns: Option<u64>) -> Command {
+        self.integral = Vector2::zeros();
+        self.last_output = Vector2::zeros();
+        Command { stamp_ns: now_ns, feedback_stamp_ns: feedback_ns, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None }
+    }
+
+    /// One control step at time `now_ns` with the latest feedback (`None`: nothing new).
+    pub fn update(&mut self, now_ns: u64, feedback: Option<&Feedback>) -> Command {
+        let dt = match self.last_time_ns {
+            Some(t) if now_ns < t => {
+                return self.hold(now_ns, HoldReason::NonMonotonicTime, feedback.map(|f| f.stamp_ns));
+            }
+            Some(t) => (now_ns - t) as f64 * 1e-9,
+            None => 0.0,
+        };
+        self.last_time_ns = Some(now_ns);
+        let Some(fb) = feedback else {
+            return match self.last_feedback_ns {
+                Some(t) if now_ns.saturating_sub(t) <= self.params.feedback_timeout_ms * 1_000_000 => {
+                    // Nothing new but not stale yet: keep the last output.
+                    let v = self.last_output;
+                    Command { stamp_ns: now_ns, feedback_stamp_ns: Some(t), mode: CommandMode::Track, hold_reason: None, velocity_base_xy: [v.x, v.y], error_base_xy: None }
+                }
+                Some(t) => self.hold(now_ns, HoldReason::StaleFeedback, Some(t)),
+                None => self.hold(now_ns, HoldReason::NoFeedback, None),
+            };
+        };
+        if now_ns.saturating_sub(fb.stamp_ns) > self.params.feedback_timeout_ms * 1_000_000 {
+            return self.hold(now_ns, HoldReason::StaleFeedback, Some(fb.stamp_ns));
+        }
+        let error = match (fb.valid, fb.offset_base_xy) {
+            (true, Some(off)) => Vector2::new(off[0], off[1]),
+            (_, _) => {
+                let reason = fb.invalid_reason.unwrap_or(InvalidReason::NoTargetPose);
+                self.last_feedback_ns = None;
+                return self.hold(now_ns, HoldReason::InvalidFeedback(reason), Some(fb.stamp_ns));
+            }
+        };
+        self.last_feedback_ns = Some(fb.stamp_ns);
+        let p = &self.params;
+        let e = if error.norm() <= p.deadband_m { Vector2::zeros() } else { error };
+        // Unsaturated PI output with the candidate integral.
+        let candidate = self.integral + e * (p.ki * dt);
+        let raw = e * p.kp + candidate;
+        let saturated = raw.norm() > p.max_speed_m_s;
+        // Conditional integration: integrate unless saturated and the error pushes further out.
+        if !(saturated && e.dot(&raw) > 0.0) {
+            self.integral = candidate;
+        }
+        if self.integral.norm() > p.integral_limit_m_s {
+            self.integral *= p.integral_limit_m_s / self.integral.norm();
+        }
+        let mut u = e * p.kp + self.integral;
+        if u.norm() > p.max_speed_m_s {
+            u *= p.max_speed_m_s / u.norm();
+        }
+        let max_step = p.max_accel_m_s2 * dt;
+        let step = u - self.last_output;
+        if step.norm() > max_step {
+            u = self.last_output + step * (max_step / step.norm());
+        }
+        self.last_output = u;
+        Command {
+            stamp_ns: now_ns,
+            feedback_stamp_ns: Some(fb.stamp_ns),
+            mode: CommandMode::Track,
+            hold_reason: None,
+            velocity_base_xy: [u.x, u.y],
+            error_base_xy: Some([error.x, error.y]),
+        }
+    }
+
+    /// Watchdog check at `now_ns` without new feedback: HOLD when the last valid feedback is older
+    /// than the timeout (or there never was one), `None` while the controller is still fresh.
+    pub fn watchdog(&mut self, now_ns: u64) -> Option<Command> {
+        let fresh = matches!(self.last_feedback_ns, Some(t) if now_ns.saturating_sub(t) <= self.params.feedback_timeout_ms * 1_000_000);
+        if fresh {
+            None
+        } else {
+            let reason = if self.last_feedback_ns.is_some() { HoldReason::StaleFeedback } else { HoldReason::NoFeedback };
+            let t = self.last_feedback_ns;
+            self.last_time_ns = Some(self.last_time_ns.map_or(now_ns, |l| l.max(now_ns)));
+            Some(self.hold(now_ns, reason, t))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fb(stamp_ns: u64, offset: [f64; 2]) -> Feedback {
+        let mut f = Feedback::invalid(stamp_ns, InvalidReason::NoLiquid, 1.0, 100);
+        f.valid = true;
+        f.invalid_reason = None;
+        f.offset_base_xy = Some(offset);
+        f.distance_m = Some((offset[0].powi(2) + offset[1].powi(2)).sqrt());
+        f
+    }
+
+    /// Closed loop against a plant in which the landing point moves with the commanded velocity
+    /// (plus a 1-frame transport delay, as the camera sees the stream one frame later).
+    #[test]
+    fn closed_loop_converges_within_limits() {
+        let p = ControlParams::default();
+        let mut c = Controller::new(p);
+        let mouth = Vector2::new(0.60, 0.10);
+        let mut landing = Vector2::new(0.52, 0.16); // 10 cm away
+        let dt_ns = 33_333_333u64; // 30 Hz
+        let mut prev_u = Vector2::zeros();
+        let mut pending = Vector2::zeros();
+        let mut max_speed: f64 = 0.0;
+        let mut max_accel: f64 = 0.0;
+        let mut errors = Vec::new();
+        for k in 0..300u64 {
+            let now = k * dt_ns;
+            let off = mouth - landing;
+            let cmd = c.update(now, Some(&fb(now, [off.x, off.y])));
+            assert_eq!(cmd.mode, CommandMode::Track);
+            let u = Vector2::from(cmd.velocity_base_xy);
+            max_speed = max_speed.max(u.norm());
+            if k > 0 {
+                max_accel = max_accel.max((u - prev_u).norm() / (dt_ns as f64 * 1e-9));
+            }
+            prev_u = u;
+            landing += pending * (dt_ns as f64 * 1e-9);
+            pending = u;
+            errors.push((mouth - landing).norm());
+        }
+        assert!(max_speed <= p.max_speed_m_s + 1e-12, "speed {max_speed}");
+        assert!(max_accel <= p.max_accel_m_s2 + 1e-9, "accel {max_accel}");
+        // Converged to within the deadband (plus a little) within 5 s and stays there.
+        let settled = errors.iter().position(|&e| e < p.deadband_m + 0.002).unwrap();
+        assert!(settled < 150, "settled at frame {settled}");
+        assert!(errors[settled..].iter().all(|&e| e < p.deadband_m + 0.002), "left the band");
+        let final_err = errors[errors.len() - 1];
+        assert!(final_err < p.deadband_m + 0.002);
+        // It really moved: 10 cm at <= 5 cm/s takes at least 2 s.
+        assert!(settled >= 60, "settled impossibly fast at frame {settled}");
+    }
+
+    #[test]
+    fn overshoot_is_bounded() {
+        // Track the signed error along the approach direction: it must not go beyond -deadband - 2 mm.
+        let p = ControlParams::default();
+        let mut c = Controller::new(p);
+        let mouth = Vector2::new(0.0, 0.0);
+        let start = Vector2::new(-0.08, 0.0);
+        let mut landing = start;
+        for k in 0..300u64 {
+            let now = k * 33_333_333;
+            let off = mouth - landing;
+            let cmd = c.update(now, Some(&fb(now, [off.x, off.y])));
+            landing += Vector2::from(cmd.velocity_base_xy) * 0.033_333_333;
+            assert!(landing.x <= p.deadband_m + 0.002, "overshoot to {} at frame {k}", landing.x);
+        }
+    }
+
+    #[test]
+    fn invalid_or_stale_feedback_holds_and_resets() {
+        let mut c = Controller::new(ControlParams::default());
+        let t0 = 1_000_000_000u64;
+        let cmd = c.update(t0, Some(&fb(t0, [0.05, 0.0])));
+        assert_eq!(cmd.mode, CommandMode::Track);
+        // Stale: captured 300 ms before now.
+        let now = t0 + 400_000_000;
+        let cmd = c.update(now, Some(&fb(now - 300_000_000, [0.05, 0.0])));
+        assert_eq!(cmd.mode, CommandMode::Hold);
+        assert_eq!(cmd.hold_reason, Some(HoldReason::StaleFeedback));
+        assert_eq!(cmd.velocity_base_xy, [0.0, 0.0]);
+        // Invalid.
+        let now = now + 33_000_000;
+        let cmd = c.update(now, Some(&Feedback::invalid(now, InvalidReason::NoLiquid, 0.1, 0)));
+        assert_eq!(cmd.hold_reason, Some(HoldReason::InvalidFeedback(InvalidReason::NoLiquid)));
+        // Time going backwards.
+        let cmd = c.update(now - 1, Some(&fb(now - 1, [0.05, 0.0])));
+        assert_eq!(cmd.hold_reason, Some(HoldReason::NonMonotonicTime));
+    }
+
+    #[test]
+    fn watchdog_holds_after_timeout_only() {
+        let mut c = Controller::new(ControlParams::default());
+        assert_eq!(c.watchdog(0).unwrap().hold_reason, Some(HoldReason::NoFeedback));
+        let t0 = 10_000_000_000u64;
+        c.update(t0, Some(&fb(t0, [0.02, 0.0])));
+        assert!(c.watchdog(t0 + 150_000_000).is_none());
+        assert!(c.watchdog(t0 + 200_000_000).is_none());
+        let h = c.watchdog(t0 + 200_000_001).unwrap();
+        assert_eq!(h.hold_reason, Some(HoldReason::StaleFeedback));
+        // Update with no new feedback after the timeout also holds.
+        assert_eq!(c.update(t0 + 300_000_000, None).mode, CommandMode::Hold);
+    }
+
+    #[test]
+    fn deadband_gives_zero_velocity() {
+        let mut c = Controller::new(ControlParams::default());
+        for k in 0..10u64 {
+            let now = k * 33_000_000;
+            let cmd = c.update(now, Some(&fb(now, [0.002, -0.001])));
+            assert_eq!(cmd.velocity_base_xy, [0.0, 0.0]);
+        }
+    }
+
+    #[test]
+    fn integral_removes_offset_of_moving_target() {
+        // Target moving at 1 cm/s: P-only lags by v/kp; PI catches up.
+        let p = ControlParams::default();
+        let mut c = Controller::new(p);
+        let mut landing = Vector2::new(0.0, 0.0);
+        let dt = 1.0 / 30.0;
+        let mut last_err = 1.0;
+        for k in 0..900u64 {
+            let t = k as f64 * dt;
+            let mouth = Vector2::new(0.01 * t, 0.0);
+            let off = mouth - landing;
+            let now = (t * 1e9) as u64;
+            let cmd = c.update(now, Some(&fb(now, [off.x, off.y])));
+            landing += Vector2::from(cmd.velocity_base_xy) * dt;
+            last_err = off.norm();
+        }
+        assert!(last_err < p.deadband_m + 0.002, "lag {last_err} (P-only would lag 6.7 mm)");
+    }
+}

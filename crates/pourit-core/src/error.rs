@@ -1,0 +1,35 @@
+//! Typed errors of the pure pipeline. Every variant names what was wrong so that the
+//! binaries can report it without guessing.
+
+use thiserror::Error;
+
+/// Errors of pourit-core.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum Error {
+    /// Camera intrinsics are unusable (zero/negative focal length, non-finite values, empty image).
+    #[error("invalid intrinsics: {0}")]
+    Intrinsics(String),
+
+    /// A rigid transform is not a proper rotation + translation.
+    #[error("invalid transform {name}: {reason}")]
+    Transform { name: String, reason: String },
+
+    /// A CAM, mask or image buffer does not match its stated geometry.
+    #[error("invalid {what}: {reason}")]
+    Shape { what: &'static str, reason: String },
+
+    /// The lifting plane cannot be built (for example the container axis is parallel to gravity).
+    #[error("degenerate geometry: {0}")]
+    Degenerate(String),
+
+    /// A configuration value is out of range; `key` is the dotted path in robot.toml.
+    #[error("config key `{key}`: {reason}")]
+    Config { key: String, reason: String },
+
+    /// The configuration text could not be parsed.
+    #[error("config: {0}")]
+    ConfigParse(String),
+}
+
+/// Result alias of pourit-core.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

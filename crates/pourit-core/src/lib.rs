@@ -1,0 +1,21 @@
+//! pourit-core: the pure PourIt! pipeline, from a model's Class Activation Map to a pour-correction
+//! command. One module per stage, named for what flows:
+//!
+//! `camera`/`frames` (geometry) -> `cam` (model output on image pixels) -> `mask` -> `skeleton`
+//! -> `stream` (2D polyline) -> `lift` (3D) -> `feedback` -> `control`; `config` is robot.toml and
+//! `pipeline` ties the stages together. Nothing here touches files, the network, a clock or threads.
+
+pub mod cam;
+pub mod camera;
+pub mod config;
+pub mod control;
+pub mod error;
+pub mod feedback;
+pub mod frames;
+pub mod lift;
+pub mod mask;
+pub mod pipeline;
+pub mod skeleton;
+pub mod stream;
+
+pub use error::{Error, Result};

@@ -1,0 +1,288 @@
+//! CAM -> binary liquid mask: threshold sigma, classifier gating, connected components with a
+//! minimum area, and the rule that keeps the component(s) starting at the source container's neck.
+
+use image::{GrayImage, Luma};
+use imageproc::region_labelling::{connected_components, Connectivity};
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::cam::ImageCam;
+use crate::error::{Error, Result};
+
+/// A binary image, row-major, `true` = liquid.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Mask {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<bool>,
+}
+
+impl Mask {
+    pub fn empty(width: u32, height: u32) -> Self {
+        Self { width, height, data: vec![false; width as usize * height as usize] }
+    }
+
+    /// Builds a mask from bytes (non-zero = liquid), as read from a mask PNG.
+    pub fn from_bytes(width: u32, height: u32, bytes: &[u8]) -> Result<Self> {
+        if bytes.len() != width as usize * height as usize || width == 0 || height == 0 {
+            return Err(Error::Shape {
+                what: "mask",
+                reason: format!("{width}x{height} needs {} bytes, got {}", width as usize * height as usize, bytes.len()),
+            });
+        }
+        Ok(Self { width, height, data: bytes.iter().map(|&b| b != 0).collect() })
+    }
+
+    #[inline]
+    pub fn get(&self, u: u32, v: u32) -> bool {
+        self.data[v as usize * self.width as usize + u as usize]
+    }
+
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|&&b| b).count()
+    }
+
+    /// Pixel coordinates (u = column, v = row) of the set pixels, in row-major order.
+    pub fn pixels(&self) -> Vec<[u32; 2]> {
+        let w = self.width as usize;
+        self.data.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| [(i % w) as u32, (i / w) as u32]).collect()
+    }
+
+    /// 0/255 bytes for writing a PNG.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.data.iter().map(|&b| if b { 255 } else { 0 }).collect()
+    }
+}
+
+/// Which components survive the component filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ComponentRule {
+    /// Components whose nearest pixel lies within `neck_max_distance_px` of the projected neck
+    /// (the stream starts at the neck; reflections and splashes elsewhere are dropped).
+    NearNeck,
+    /// The largest component only.
+    Largest,
+    /// All components above the minimum area.
+    All,
+}
+
+/// Parameters of the mask stage (robot.toml `[mask]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MaskParams {
+    /// CAM threshold sigma: liquid where normalised CAM >= sigma. Paper/reference: 0.7.
+    pub sigma: f32,
+    /// Classifier gate: below this probability the frame has no liquid and the mask is empty.
+    /// Reference: the class decision, logit > 0, i.e. 0.5.
+    pub min_probability: f32,
+    /// Components smaller than this many pixels are dropped (CAM speckle).
+    pub min_component_area_px: u32,
+    pub component_rule: ComponentRule,
+    /// For `near_neck`: largest distance (px) from the projected neck to a component's nearest pixel.
+    pub neck_max_distance_px: f64,
+}
+
+impl Default for MaskParams {
+    fn default() -> Self {
+        Self {
+            sigma: 0.7,
+            min_probability: 0.5,
+            min_component_area_px: 20,
+            component_rule: ComponentRule::NearNeck,
+            neck_max_distance_px: 60.0,
+        }
+    }
+}
+
+/// Why a mask came out empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EmptyReason {
+    /// The classifier says there is no liquid.
+    ClassifierNegative,
+    /// No pixel reached sigma (or all components were below the minimum area).
+    BelowThreshold,
+    /// Components exist but none starts near the source container's neck.
+    NoComponentNearNeck,
+}
+
+/// Result of the mask stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MaskResult {
+    pub mask: Mask,
+    /// Pixels at or above sigma before the component filter.
+    pub raw_pixels: usize,
+    /// Number of components above the minimum area, and how many were kept.
+    pub components_found: usize,
+    pub components_kept: usize,
+    pub empty_reason: Option<EmptyReason>,
+}
+
+/// Thresholds a normalised image CAM: `cam >= sigma`.
+pub fn threshold(cam: &ImageCam, sigma: f32) -> Mask {
+    Mask { width: cam.width, height: cam.height, data: cam.values.iter().map(|&v| v >= sigma).collect() }
+}
+
+/// The full mask stage from a normalised image CAM and the classifier probability.
+/// `neck_uv` is the projected source-container neck, when the pose puts it in front of the camera.
+pub fn mask_from_cam(cam: &ImageCam, probability: f32, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
+    if probability < p.min_probability {
+        return MaskResult {
+            mask: Mask::empty(cam.width, cam.height),
+            raw_pixels: 0,
+            components_found: 0,
+            components_kept: 0,
+            empty_reason: Some(EmptyReason::ClassifierNegative),
+        };
+    }
+    filter_components(&threshold(cam, p.sigma), neck_uv, p)
+}
+
+/// Connected components (8-connectivity) of a binary mask, the minimum area, and the component rule.
+pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
+    let raw_pixels = raw.count();
+    let (w, h) = (raw.width, raw.height);
+    let empty = |reason, found| MaskResult {
+        mask: Mask::empty(w, h),
+        raw_pixels,
+        components_found: found,
+        components_kept: 0,
+        empty_reason: Some(reason),
+    };
+    if raw_pixels == 0 {
+        return empty(EmptyReason::BelowThreshold, 0);
+    }
+    let img = GrayImage::from_fn(w, h, |u, v| Luma([if raw.get(u, v) { 255 } else { 0 }]));
+    let labels = connected_components(&img, Connectivity::Eight, Luma([0u8]));
+    // Per-label area and nearest distance to the neck.
+    let n_labels = labels.pixels().map(|l| l.0[0]).max().unwrap_or(0) as usize;
+    let mut area = vec![0u32; n_labels + 1];
+    let mut nearest = vec![f64::INFINITY; n_labels + 1];
+    for (u, v, l) in labels.enumerate_pixels() {
+        let l = l.0[0] as usize;
+        if l == 0 {
+            continue;
+        }
+        area[l] += 1;
+        if let Some(neck) = neck_uv {
+            let d = ((u as f64 - neck.x).powi(2) + (v as f64 - neck.y).powi(2)).sqrt();
+            if d < nearest[l] {
+                nearest[l] = d;
+            }
+        }
+    }
+    let big: Vec<usize> = (1..=n_labels).filter(|&l| area[l] >= p.min_component_area_px).collect();
+    if big.is_empty() {
+        return empty(EmptyReason::BelowThreshold, 0);
+    }
+    let keep: Vec<usize> = match (p.component_rule, neck_uv) {
+        (ComponentRule::All, _) => big.clone(),
+        // Without a projected neck the near-neck rule cannot apply: fall back to the largest.
+        (ComponentRule::Largest, _) | (ComponentRule::NearNeck, None) => {
+            // Largest area; ties go to the lower label (first in raster order) for determinism.
+            let best = big.iter().copied().max_by(|&a, &b| area[a].cmp(&area[b]).then(b.cmp(&a)));
+            best.into_iter().collect()
+        }
+        (ComponentRule::NearNeck, Some(_)) => big.iter().copied().filter(|&l| nearest[l] <= p.neck_max_distance_px).collect(),
+    };
+    if keep.is_empty() {
+        return empty(EmptyReason::NoComponentNearNeck, big.len());
+    }
+    let mut keep_label = vec![false; n_labels + 1];
+    for &l in &keep {
+        keep_label[l] = true;
+    }
+    let data = labels.pixels().map(|l| keep_label[l.0[0] as usize]).collect();
+    MaskResult {
+        mask: Mask { width: w, height: h, data },
+        raw_pixels,
+        components_found: big.len(),
+        components_kept: keep.len(),
+        empty_reason: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mask_from_rects(w: u32, h: u32, rects: &[(u32, u32, u32, u32)]) -> Mask {
+        let mut m = Mask::empty(w, h);
+        for &(u0, v0, u1, v1) in rects {
+            for v in v0..v1 {
+                for u in u0..u1 {
+                    m.data[(v * w + u) as usize] = true;
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn threshold_is_inclusive_at_sigma() {
+        let cam = ImageCam { width: 3, height: 1, values: vec![0.69, 0.7, 0.71] };
+        assert_eq!(threshold(&cam, 0.7).data, vec![false, true, true]);
+    }
+
+    #[test]
+    fn classifier_gate_empties_mask() {
+        let cam = ImageCam { width: 2, height: 1, values: vec![1.0, 1.0] };
+        let r = mask_from_cam(&cam, 0.2, None, &MaskParams { min_component_area_px: 1, ..Default::default() });
+        assert_eq!(r.mask.count(), 0);
+        assert_eq!(r.empty_reason, Some(EmptyReason::ClassifierNegative));
+        let r = mask_from_cam(&cam, 0.9, None, &MaskParams { min_component_area_px: 1, ..Default::default() });
+        assert_eq!(r.mask.count(), 2);
+    }
+
+    #[test]
+    fn min_area_drops_speckle() {
+        let m = mask_from_rects(50, 50, &[(0, 0, 2, 2), (10, 10, 20, 20)]);
+        let p = MaskParams { min_component_area_px: 5, component_rule: ComponentRule::All, ..Default::default() };
+        let r = filter_components(&m, None, &p);
+        assert_eq!(r.mask.count(), 100);
+        assert_eq!((r.components_found, r.components_kept), (1, 1));
+    }
+
+    #[test]
+    fn near_neck_keeps_only_the_stream_component() {
+        // Stream starting near the neck at (12, 5); a reflection far away.
+        let m = mask_from_rects(100, 100, &[(10, 8, 14, 60), (70, 70, 90, 95)]);
+        let p = MaskParams { min_component_area_px: 5, neck_max_distance_px: 10.0, ..Default::default() };
+        let r = filter_components(&m, Some(Point2::new(12.0, 5.0)), &p);
+        assert_eq!(r.mask.count(), 4 * 52);
+        assert!(r.mask.get(12, 30) && !r.mask.get(80, 80));
+        // Too strict: nothing near the neck.
+        let p = MaskParams { neck_max_distance_px: 1.0, ..p };
+        let r = filter_components(&m, Some(Point2::new(12.0, 5.0)), &p);
+        assert_eq!(r.empty_reason, Some(EmptyReason::NoComponentNearNeck));
+        assert_eq!(r.components_found, 2);
+    }
+
+    #[test]
+    fn diagonal_pixels_are_one_component() {
+        let mut m = Mask::empty(10, 10);
+        for i in 0..10 {
+            m.data[i * 10 + i] = true;
+        }
+        let p = MaskParams { min_component_area_px: 10, component_rule: ComponentRule::All, ..Default::default() };
+        assert_eq!(filter_components(&m, None, &p).components_found, 1);
+    }
+
+    #[test]
+    fn largest_rule_and_no_neck_fallback() {
+        let m = mask_from_rects(60, 60, &[(0, 0, 5, 5), (20, 20, 40, 40)]);
+        let p = MaskParams { min_component_area_px: 1, component_rule: ComponentRule::NearNeck, ..Default::default() };
+        let r = filter_components(&m, None, &p);
+        assert_eq!(r.mask.count(), 400);
+        let p = MaskParams { component_rule: ComponentRule::Largest, ..p };
+        assert_eq!(filter_components(&m, Some(Point2::new(0.0, 0.0)), &p).mask.count(), 400);
+    }
+
+    #[test]
+    fn from_bytes_checks_length() {
+        assert!(Mask::from_bytes(2, 2, &[0, 1, 2]).is_err());
+        let m = Mask::from_bytes(2, 2, &[0, 1, 255, 0]).unwrap();
+        assert_eq!(m.pixels(), vec![[1, 0], [0, 1]]);
+    }
+}

@@ -1,0 +1,309 @@
+//! The pure pipeline: one frame's model output (or a ready mask), poses and calibration in;
+//! mask, skeleton, polyline, 3D points, feedback and command out. No I/O, no clock, no threads:
+//! time comes in as the frame's capture stamp, and stage timings through an injected [`Stopwatch`].
+
+use nalgebra::{Point2, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::cam::{cam_to_image, CamOutput, ImageCam};
+use crate::config::StageParams;
+use crate::control::{Command, Controller};
+use crate::error::Result;
+use crate::feedback::{self, Feedback, InvalidReason};
+use crate::frames::{Calibration, ContainerPoses};
+use crate::lift::{lift_all, LiftedSet, StreamPlane};
+use crate::mask::{filter_components, mask_from_cam, EmptyReason, Mask, MaskResult};
+use crate::skeleton::Thinner;
+use crate::stream::{polyline, Polyline2};
+
+/// A monotonic reading in nanoseconds, injected by the shell for stage timings.
+pub trait Stopwatch {
+    fn now_ns(&self) -> u64;
+}
+
+/// A stopwatch that always reads 0: deterministic outputs (tests, golden files).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoStopwatch;
+
+impl Stopwatch for NoStopwatch {
+    fn now_ns(&self) -> u64 {
+        0
+    }
+}
+
+/// What the perception side delivers for a frame.
+#[derive(Debug, Clone)]
+pub enum Perception {
+    /// The model's CAM and logit.
+    Cam(CamOutput),
+    /// A ready binary mask (for example the reference model's); `filter` applies the component
+    /// stage (minimum area, neck rule) to it, otherwise every set pixel counts.
+    Mask { mask: Mask, filter: bool },
+}
+
+/// How the shell judged the poses it paired with this frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseStatus {
+    /// Paired within the allowed skew and healthy.
+    #[default]
+    Fresh,
+    /// The nearest pose is farther than the allowed skew.
+    Stale,
+    /// The pose health gate rejected the pose track.
+    Unhealthy,
+}
+
+/// One frame's input.
+#[derive(Debug, Clone)]
+pub struct FrameInput {
+    /// Capture time of the image (ns); the pipeline's clock.
+    pub stamp_ns: u64,
+    pub perception: Perception,
+    pub poses: Option<ContainerPoses>,
+    pub pose_status: PoseStatus,
+}
+
+/// Per-stage durations (ns) read from the injected stopwatch.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StageTimings {
+    pub cam_ns: u64,
+    pub mask_ns: u64,
+    pub skeleton_ns: u64,
+    pub stream_ns: u64,
+    pub lift_ns: u64,
+    pub feedback_ns: u64,
+    pub control_ns: u64,
+}
+
+impl StageTimings {
+    pub fn total_ns(&self) -> u64 {
+        self.cam_ns + self.mask_ns + self.skeleton_ns + self.stream_ns + self.lift_ns + self.feedback_ns + self.control_ns
+    }
+}
+
+/// Everything the daemon, the CLI and overlays need about one frame.
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    pub stamp_ns: u64,
+    pub liquid_probability: f32,
+    /// The normalised CAM on image pixels (only for CAM input).
+    pub image_cam: Option<ImageCam>,
+    pub mask: MaskResult,
+    pub skeleton: Mask,
+    pub polyline: Option<Polyline2>,
+    /// The projected source-container neck (image coordinates).
+    pub neck_uv: Option<[f64; 2]>,
+    pub plane: Option<StreamPlane>,
+    /// Every mask pixel lifted.
+    pub mask_points: LiftedSet,
+    /// Every simplified polyline vertex lifted (the 3D polyline).
+    pub polyline_points: LiftedSet,
+    pub feedback: Feedback,
+    pub command: Command,
+    pub timings: StageTimings,
+}
+
+/// The pipeline: calibration, parameters and the state that persists between frames.
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    calibration: Calibration,
+    params: StageParams,
+    thinner: Thinner,
+    controller: Controller,
+}
+
+impl Pipeline {
+    /// Validates the parameters and builds the pipeline.
+    pub fn new(calibration: Calibration, params: StageParams) -> Result<Self> {
+        params.validate()?;
+        calibration.intrinsics.validate()?;
+        Ok(Self { calibration, params, thinner: Thinner::default(), controller: Controller::new(params.control) })
+    }
+
+    pub fn calibration(&self) -> &Calibration {
+        &self.calibration
+    }
+
+    pub fn params(&self) -> &StageParams {
+        &self.params
+    }
+
+    /// The watchdog's view at `now_ns`: a HOLD command when feedback is overdue.
+    pub fn watchdog(&mut self, now_ns: u64) -> Option<Command> {
+        self.controller.watchdog(now_ns)
+    }
+
+    /// The projected neck of the source container.
+    fn neck_uv(&self, poses: Option<&ContainerPoses>) -> Option<Point2<f64>> {
+        let p = poses?;
+        let neck_cam = p.camera_from_source * Point3::from(self.params.source.neck_point_m);
+        self.calibration.intrinsics.project(&neck_cam)
+    }
+
+    /// Processes one frame.
+    pub fn process(&mut self, input: FrameInput, clock: &dyn Stopwatch) -> Result<FrameOutput> {
+        let k = self.calibration.intrinsics;
+        let (w, h) = (k.width, k.height);
+        let mut timings = StageTimings::default();
+        let mut t = clock.now_ns();
+        let mut lap = |slot: &mut u64| {
+            let now = clock.now_ns();
+            *slot = now.saturating_sub(t);
+            t = now;
+        };
+        let neck = self.neck_uv(input.poses.as_ref());
+
+        // CAM -> mask.
+        let (probability, image_cam, mask) = match input.perception {
+            Perception::Cam(out) => {
+                let img = cam_to_image(&out, w, h)?;
+                lap(&mut timings.cam_ns);
+                let prob = out.probability();
+                let m = mask_from_cam(&img, prob, neck, &self.params.mask);
+                (prob, Some(img), m)
+            }
+            Perception::Mask { mask, filter } => {
+                if mask.width != w || mask.height != h {
+                    return Err(crate::error::Error::Shape {
+                        what: "mask",
+                        reason: format!("mask is {}x{} but the camera is {w}x{h}", mask.width, mask.height),
+                    });
+                }
+                let m = if filter {
+                    filter_components(&mask, neck, &self.params.mask)
+                } else {
+                    let n = mask.count();
+                    MaskResult {
+                        raw_pixels: n,
+                        components_found: usize::from(n > 0),
+                        components_kept: usize::from(n > 0),
+                        empty_reason: (n == 0).then_some(EmptyReason::BelowThreshold),
+                        mask,
+                    }
+                };
+                (1.0, None, m)
+            }
+        };
+        lap(&mut timings.mask_ns);
+
+        let skeleton = self.thinner.thin(&mask.mask);
+        lap(&mut timings.skeleton_ns);
+        let line = polyline(&skeleton, neck, &self.params.stream);
+        lap(&mut timings.stream_ns);
+
+        let mask_pixels = mask.mask.count();
+        let invalid = |reason| Feedback::invalid(input.stamp_ns, reason, probability, mask_pixels);
+        let mut plane = None;
+        let mut mask_points = LiftedSet::default();
+        let mut polyline_points = LiftedSet::default();
+        let mut path_points: Vec<Vector3<f64>> = Vec::new();
+        let mut feedback = match (&input.poses, input.pose_status) {
+            (None, _) => invalid(InvalidReason::NoSourcePose),
+            (Some(_), PoseStatus::Stale) => invalid(InvalidReason::StalePose),
+            (Some(_), PoseStatus::Unhealthy) => invalid(InvalidReason::UnhealthyPose),
+            (Some(poses), PoseStatus::Fresh) => match StreamPlane::new(&self.calibration, &poses.camera_from_source, &self.params.lift) {
+                Err(_) => invalid(InvalidReason::DegenerateGeometry),
+                Ok(pl) => {
+                    plane = Some(pl);
+                    let lp = &self.params.lift;
+                    mask_points = lift_all(&self.calibration, &pl, mask.mask.pixels().into_iter().map(|[u, v]| [u as f64, v as f64]), lp);
+                    if let Some(line) = &line {
+                        polyline_points = lift_all(&self.calibration, &pl, line.vertices_px.iter().copied(), lp);
+                        let path = lift_all(&self.calibration, &pl, line.path_px.iter().map(|&[u, v]| [u as f64, v as f64]), lp);
+                        path_points = path.points.iter().map(|p| Vector3::from(p.base)).collect();
+                    }
+                    Feedback::invalid(input.stamp_ns, InvalidReason::NoLiquid, probability, mask_pixels)
+                }
+            },
+        };
+        lap(&mut timings.lift_ns);
+
+        if let Some(pl) = plane {
+            feedback = self.feedback(input.stamp_ns, probability, &mask, &mask_points, &polyline_points, &path_points, &pl, input.poses.as_ref());
+        }
+        lap(&mut timings.feedback_ns);
+        let command = self.controller.update(input.stamp_ns, Some(&feedback));
+        lap(&mut timings.control_ns);
+
+        Ok(FrameOutput {
+            stamp_ns: input.stamp_ns,
+            liquid_probability: probability,
+            image_cam,
+            mask,
+            skeleton,
+            polyline: line,
+            neck_uv: neck.map(|p| [p.x, p.y]),
+            plane,
+            mask_points,
+            polyline_points,
+            feedback,
+            command,
+            timings,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn feedback(
+        &self,
+        stamp_ns: u64,
+        probability: f32,
+        mask: &MaskResult,
+        mask_points: &LiftedSet,
+        polyline_points: &LiftedSet,
+        path_points: &[Vector3<f64>],
+        plane: &StreamPlane,
+        poses: Option<&ContainerPoses>,
+    ) -> Feedback {
+        let mask_pixels = mask.mask.count();
+        let invalid = |reason| Feedback::invalid(stamp_ns, reason, probability, mask_pixels);
+        match mask.empty_reason {
+            Some(EmptyReason::ClassifierNegative) => return invalid(InvalidReason::NoLiquid),
+            Some(_) => return invalid(InvalidReason::EmptyMask),
+            None => {}
+        }
+        let Some(lowest) = feedback::lowest_point(&mask_points.points) else {
+            return invalid(InvalidReason::DegenerateGeometry);
+        };
+        let mut fb = invalid(InvalidReason::NoStream);
+        fb.lowest_point_base = Some(lowest.base);
+        let vertices: Vec<Vector3<f64>> = polyline_points.points.iter().map(|p| Vector3::from(p.base)).collect();
+        fb.stream_length_m = feedback::polyline_length(&vertices);
+        if path_points.len() < 2 {
+            return fb;
+        }
+        let Some(camera_from_target) = poses.and_then(|p| p.camera_from_target) else {
+            fb.invalid_reason = Some(InvalidReason::NoTargetPose);
+            return fb;
+        };
+        let base_from_camera = self.calibration.base_from_camera;
+        let mouth = feedback::mouth_center_base(&base_from_camera, &camera_from_target, &self.params.target);
+        fb.mouth_center_base = Some([mouth.x, mouth.y, mouth.z]);
+        let normal_base = base_from_camera.rotation * plane.normal_camera.into_inner();
+        // Fit on a subsampled path (every pixel is redundant for a smooth curve).
+        let stride = (path_points.len() / 48).max(1);
+        let mut fit: Vec<Vector3<f64>> = path_points.iter().step_by(stride).copied().collect();
+        if let Some(last) = path_points.last() {
+            if fit.last() != Some(last) {
+                fit.push(*last);
+            }
+        }
+        match feedback::landing_point(&fit, &normal_base, mouth.z, &self.params.feedback) {
+            Err(reason) => {
+                fb.invalid_reason = Some(reason);
+                fb
+            }
+            Ok((landing, model)) => {
+                let (off, d, inside) = feedback::offset_to_mouth(&landing, &mouth, &self.params.target);
+                fb.landing_point_base = Some([landing.x, landing.y, landing.z]);
+                fb.landing_model = Some(model);
+                fb.offset_base_xy = Some([off.x, off.y]);
+                fb.distance_m = Some(d);
+                fb.inside_mouth = Some(inside);
+                fb.valid = true;
+                fb.invalid_reason = None;
+                fb
+            }
+        }
+    }
+}
