@@ -58,6 +58,40 @@ pub fn matrix_from_isometry(iso: &Isometry3<f64>) -> Matrix4<f64> {
     iso.to_homogeneous()
 }
 
+/// Parses a whitespace-separated matrix of `rows` x `cols` numbers (the example files' format:
+/// `numpy.savetxt` output, one row per line). `name` is used in errors.
+pub fn parse_matrix_text(text: &str, rows: usize, cols: usize, name: &str) -> Result<Vec<f64>> {
+    let err = |reason: String| Error::Transform { name: name.to_string(), reason };
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).collect();
+    if lines.len() != rows {
+        return Err(err(format!("expected {rows} rows of {cols} numbers, found {} non-empty lines", lines.len())));
+    }
+    let mut out = Vec::with_capacity(rows * cols);
+    for (r, line) in lines.iter().enumerate() {
+        let vals: Vec<&str> = line.split(|c: char| c.is_whitespace() || c == ',').filter(|s| !s.is_empty()).collect();
+        if vals.len() != cols {
+            return Err(err(format!("row {} has {} numbers, expected {cols}", r + 1, vals.len())));
+        }
+        for (c, v) in vals.iter().enumerate() {
+            let x: f64 = v.parse().map_err(|_| err(format!("row {}, column {}: {v:?} is not a number", r + 1, c + 1)))?;
+            out.push(x);
+        }
+    }
+    Ok(out)
+}
+
+/// Parses a 4x4 homogeneous transform in the example files' format and validates it.
+pub fn isometry_from_text(text: &str, name: &str) -> Result<Isometry3<f64>> {
+    let v = parse_matrix_text(text, 4, 4, name)?;
+    isometry_from_matrix(&Matrix4::from_row_slice(&v), name, DEFAULT_ORTHONORMAL_TOLERANCE)
+}
+
+/// Parses a 3x3 camera matrix in the example files' format.
+pub fn camera_matrix_from_text(text: &str, name: &str) -> Result<Matrix3<f64>> {
+    let v = parse_matrix_text(text, 3, 3, name)?;
+    Ok(Matrix3::from_row_slice(&v))
+}
+
 /// Fixed calibration of one camera on one robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Calibration {
@@ -175,6 +209,19 @@ mod tests {
         let mut m = Matrix4::identity();
         m[(3, 0)] = 0.5;
         assert!(isometry_from_matrix(&m, "x", 1e-4).unwrap_err().to_string().contains("last row"));
+    }
+
+    #[test]
+    fn parses_example_text_and_names_errors() {
+        let text = "1 0 0 0.5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        let iso = isometry_from_text(text, "T.txt").unwrap();
+        assert_eq!(iso.translation.vector.x, 0.5);
+        let e = isometry_from_text("1 0 0\n", "T.txt").unwrap_err().to_string();
+        assert!(e.contains("T.txt") && e.contains("rows"), "{e}");
+        let e = isometry_from_text("1 0 0 x\n0 1 0 0\n0 0 1 0\n0 0 0 1", "T.txt").unwrap_err().to_string();
+        assert!(e.contains("\"x\" is not a number"), "{e}");
+        let e = camera_matrix_from_text("1 0 0\n0 1 0 0\n0 0 1", "K.txt").unwrap_err().to_string();
+        assert!(e.contains("row 2 has 4 numbers"), "{e}");
     }
 
     #[test]
