@@ -1,0 +1,227 @@
+"""``pourit-train``: train the PourIt! CAM classifier (CPU or CUDA).
+
+Iteration based, deterministic for a given seed: the batch of iteration ``it`` and its
+augmentation come from numpy RNG keyed by (seed, it) and torch's RNG is reseeded with (seed, it)
+each iteration, so a resumed run sees exactly the data a continuous run would.
+Loss: L_cls for the first ``--contrast-start`` iterations, then L_cls + L_pos + L_neg
+(``--no-pos`` / ``--no-neg`` / ``--cls-only`` for the ablation).
+Writes OUT/train_log.jsonl (one JSON object per logged iteration), OUT/ckpt_last.pt (resumable),
+OUT/ckpt_iterN.pt for each ``--save-at`` N, and OUT/config.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+
+import numpy as np
+import torch
+
+from .data import PourItSplit, make_input
+from .losses import cls_loss, contrast_losses, normalized_cam, poly_lr
+from .model import build_model, load_pretrained
+
+
+def resolve_domain(root: str, domain: str) -> str:
+    d = os.path.join(root, domain)
+    return d if os.path.isdir(d) else root
+
+
+class SampleSource:
+    """Random-access samples of one split with an optional decoded-image cache."""
+
+    def __init__(self, split: PourItSplit, cache: bool = True):
+        self.split = split
+        self.cache = {} if cache else None
+
+    def __len__(self):
+        return len(self.split)
+
+    def get(self, i):
+        if self.cache is not None and i in self.cache:
+            return self.cache[i]
+        s = self.split.load(i)
+        if self.cache is not None:
+            self.cache[i] = s
+        return s
+
+
+def batch_for_iter(src: SampleSource, it: int, seed: int, batch: int, mode: str, size: int, half_extent: float, lam: float):
+    n = len(src)
+    epoch_len = max(1, n // batch)
+    epoch, pos = divmod(it, epoch_len)
+    perm = np.random.default_rng([seed, 17, epoch]).permutation(n)
+    idx = perm[pos * batch:(pos + 1) * batch]
+    rng = np.random.default_rng([seed, 29, it])
+    xs, ys = [], []
+    for i in idx:
+        s = src.get(int(i))
+        x, _, _, _ = make_input(s, mode, size, rng=rng, augment=True, half_extent=half_extent, lam=lam)
+        xs.append(x)
+        ys.append(s["label"])
+    return torch.from_numpy(np.stack(xs)), torch.tensor(ys, dtype=torch.float32)
+
+
+def param_groups(net, lr: float, wd: float, cls_mult: float, train_norms: bool):
+    back, norms = [], []
+    for name, p in net.encoder.named_parameters():
+        is_norm = ".norm" in name or name.startswith("norm") or "norm1." in name or "norm2." in name
+        (norms if is_norm else back).append(p)
+    groups = [{"params": back, "lr": lr, "weight_decay": wd, "lr_mult": 1.0, "name": "backbone"}]
+    if train_norms:
+        groups.append({"params": norms, "lr": lr, "weight_decay": 0.0, "lr_mult": 1.0, "name": "norms"})
+    else:
+        for p in norms:
+            p.requires_grad_(False)
+    groups.append({"params": list(net.classifier.parameters()), "lr": lr * cls_mult, "weight_decay": wd,
+                   "lr_mult": cls_mult, "name": "classifier"})
+    return groups
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="pourit-train", description="Train the PourIt! CAM classifier.")
+    ap.add_argument("--data", required=True, help="dataset root (with seen/ and unseen/) or a domain directory")
+    ap.add_argument("--domain", default="seen")
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--backbone", default="mit_b0", choices=["mit_b0", "mit_b1"])
+    ap.add_argument("--pretrained", default=None, help="local SegFormer/MiT checkpoint (never downloaded)")
+    ap.add_argument("--input-size", type=int, default=256)
+    ap.add_argument("--mode", default="roi", choices=["roi", "letterbox"])
+    ap.add_argument("--roi-half-extent", type=float, default=0.1, help="metres, object-frame cube for the ROI")
+    ap.add_argument("--roi-lambda", type=float, default=1.4)
+    ap.add_argument("--iters", type=int, default=2000)
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=6e-5)
+    ap.add_argument("--cls-lr-mult", type=float, default=10.0)
+    ap.add_argument("--weight-decay", type=float, default=0.01)
+    ap.add_argument("--warmup-iters", type=int, default=150, help="linear LR warm-up")
+    ap.add_argument("--warmup-ratio", type=float, default=1e-6)
+    ap.add_argument("--contrast-start", type=int, default=600, help="iterations of L_cls only before L_pos/L_neg")
+    ap.add_argument("--eps", type=float, default=0.7)
+    ap.add_argument("--no-pos", action="store_true")
+    ap.add_argument("--no-neg", action="store_true")
+    ap.add_argument("--cls-only", action="store_true")
+    ap.add_argument("--train-norms", action="store_true", help="train LayerNorms (the reference freezes them)")
+    ap.add_argument("--drop-path", type=float, default=0.1)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--resume", default=None, help="checkpoint to resume from (optimizer, iteration, weights)")
+    ap.add_argument("--save-at", default="", help="comma separated iterations to keep a checkpoint at")
+    ap.add_argument("--ckpt-every", type=int, default=200)
+    ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--time-limit", type=float, default=0.0, help="stop (and checkpoint) after this many minutes")
+    ap.add_argument("--no-cache", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def save_ckpt(path, net, opt, it, args):
+    tmp = path + ".tmp"
+    torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "iter": it, "args": vars(args),
+                "format": "pourit-train-ckpt-1"}, tmp)
+    os.replace(tmp, path)
+
+
+def train(args) -> dict:
+    torch.set_num_threads(max(1, args.threads))
+    dev = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    os.makedirs(args.out, exist_ok=True)
+    torch.manual_seed(args.seed)
+    split = PourItSplit(resolve_domain(args.data, args.domain), args.split)
+    if any(it["label"] is None for it in split.items):
+        raise ValueError("training needs cls_labels_onehot.npy")
+    src = SampleSource(split, cache=not args.no_cache)
+    net = build_model(args.backbone, args.drop_path)
+    if args.pretrained:
+        rep = load_pretrained(net, args.pretrained)
+        print(f"pretrained: loaded {rep['loaded']} tensors from {args.pretrained}")
+    net.to(dev)
+    groups = param_groups(net, args.lr, args.weight_decay, args.cls_lr_mult, args.train_norms)
+    opt = torch.optim.AdamW(groups, lr=args.lr, betas=(0.9, 0.999), weight_decay=args.weight_decay)
+    start = 0
+    if args.resume:
+        ck = torch.load(args.resume, map_location=dev, weights_only=False)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        start = int(ck["iter"])
+        print(f"resumed from {args.resume} at iteration {start}")
+    with open(os.path.join(args.out, "config.json"), "w") as f:
+        json.dump({**vars(args), "device": dev, "train_frames": len(split), "start_iter": start}, f, indent=1)
+    save_at = {int(s) for s in args.save_at.split(",") if s.strip()}
+    log = open(os.path.join(args.out, "train_log.jsonl"), "a")
+    bar = None
+    if not args.no_progress:
+        try:
+            from tqdm import tqdm
+            bar = tqdm(total=args.iters, initial=start, desc="train", dynamic_ncols=True)
+        except Exception:  # pragma: no cover
+            bar = None
+    t0 = time.time()
+    net.train()
+    hist = []
+    it = start
+    for it in range(start, args.iters):
+        torch.manual_seed(args.seed * 1000003 + it)
+        for g in opt.param_groups:
+            g["lr"] = poly_lr(it, args.lr, args.iters, args.warmup_iters, args.warmup_ratio) * g.get("lr_mult", 1.0)
+        x, y = batch_for_iter(src, it, args.seed, args.batch_size, args.mode, args.input_size,
+                              args.roi_half_extent, args.roi_lambda)
+        x, y = x.to(dev), y.to(dev)
+        logit, f4 = net(x)
+        l_cls = cls_loss(logit, y)
+        l_pos = l_neg = torch.zeros((), device=dev)
+        nfg = 0
+        use_con = (not args.cls_only) and it >= args.contrast_start and not (args.no_pos and args.no_neg)
+        if use_con:
+            cam = normalized_cam(net.cam(f4).detach())
+            lp, ln, nfg, _ = contrast_losses(f4, cam, y, args.eps)
+            if not args.no_pos:
+                l_pos = lp
+            if not args.no_neg:
+                l_neg = ln
+        loss = l_cls + l_pos + l_neg
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        rec = {"iter": it + 1, "lr": opt.param_groups[0]["lr"], "loss": loss.item(), "cls": l_cls.item(),
+               "pos": l_pos.item(), "neg": l_neg.item(), "n_fg": nfg,
+               "acc": float(((logit.reshape(-1) > 0).float() == y).float().mean()), "time_s": time.time() - t0}
+        hist.append(rec)
+        if (it + 1) % args.log_every == 0 or it + 1 == args.iters:
+            w = hist[-args.log_every:]
+            agg = {k: float(np.mean([r[k] for r in w])) for k in ("loss", "cls", "pos", "neg", "acc")}
+            log.write(json.dumps({**rec, **{f"avg_{k}": v for k, v in agg.items()}}) + "\n")
+            log.flush()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(cls=f"{float(l_cls):.3f}", pos=f"{float(l_pos):.3f}", neg=f"{float(l_neg):.3f}",
+                            lr=f"{opt.param_groups[0]['lr']:.2e}")
+        if (it + 1) in save_at:
+            save_ckpt(os.path.join(args.out, f"ckpt_iter{it + 1}.pt"), net, opt, it + 1, args)
+        stop = args.time_limit > 0 and (time.time() - t0) > args.time_limit * 60
+        if (it + 1) % args.ckpt_every == 0 or it + 1 == args.iters or stop:
+            save_ckpt(os.path.join(args.out, "ckpt_last.pt"), net, opt, it + 1, args)
+        if stop:
+            print(f"time limit reached at iteration {it + 1}")
+            break
+    if bar is not None:
+        bar.close()
+    log.close()
+    return {"iters_done": (hist[-1]["iter"] if hist else start), "history": hist}
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    if args.cls_only:
+        args.no_pos = args.no_neg = True
+    train(args)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
