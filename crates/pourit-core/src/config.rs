@@ -218,8 +218,8 @@ impl StageParams {
             finite(&format!("target.mouth_center_m[{i}]"), *v)?;
         }
         positive("target.mouth_radius_m", self.target.mouth_radius_m)?;
-        in_open_unit("mask.sigma", self.mask.sigma as f64)?;
-        let mp = self.mask.min_probability as f64;
+        in_open_unit("mask.sigma", self.mask.sigma)?;
+        let mp = self.mask.min_probability;
         if !(finite("mask.min_probability", mp)? >= 0.0 && mp <= 1.0) {
             return Err(bad("mask.min_probability", format!("must be in [0, 1], got {mp}")));
         }
@@ -409,5 +409,25 @@ base_from_camera = [
         assert!(e.contains("orthonormal"), "{e}");
         let e = RobotConfig::from_toml_str("[camera]\nfx = 1.0").unwrap_err().to_string();
         assert!(e.contains("missing field"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod example_file_tests {
+    use super::*;
+
+    /// The committed, documented config/robot.toml parses, and every value it shows equals the
+    /// code's default (so the documentation of defaults cannot drift from the code).
+    #[test]
+    fn committed_example_documents_the_defaults() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml");
+        let text = std::fs::read_to_string(path).unwrap();
+        let c = RobotConfig::from_toml_str(&text).unwrap();
+        assert_eq!(c.stage_params(), StageParams::default());
+        let ModelConfig { path: model_path, .. } = &c.model;
+        assert_eq!(model_path, "../models/pourit-b0.onnx");
+        assert_eq!(ModelConfig { path: ModelConfig::default().path, ..c.model.clone() }, ModelConfig::default());
+        assert_eq!(c.zenoh, ZenohConfig::default());
+        assert_eq!(c.topics, TopicsConfig::default());
     }
 }

@@ -152,6 +152,14 @@ pub fn landing_point(
     if polyline.len() < 2 {
         return Err(InvalidReason::NoStream);
     }
+    // Liquid falls: whatever the 2D orientation said, the stream runs from its higher end.
+    let reversed: Vec<Vector3<f64>>;
+    let polyline = if polyline[0].z < polyline[polyline.len() - 1].z {
+        reversed = polyline.iter().rev().copied().collect();
+        &reversed[..]
+    } else {
+        polyline
+    };
     // Observed: first downward crossing of z_rim along the polyline.
     for w in polyline.windows(2) {
         let (a, b) = (w[0], w[1]);
@@ -288,6 +296,16 @@ mod tests {
         let (q, _) = landing_point(&line, &(-Vector3::x()), 0.85, &FeedbackParams::default()).unwrap();
         let s = (0.2 + (0.04f64 + 12.0).sqrt()) / 40.0;
         assert!((q.y - (0.1 - s)).abs() < 1e-9, "{q:?}");
+    }
+
+    #[test]
+    fn upside_down_order_is_reoriented() {
+        let mut line = ballistic(12, 0.06, 1.0, -20.0);
+        line.reverse();
+        let (q, model) = landing_point(&line, &Vector3::x(), 0.85, &FeedbackParams::default()).unwrap();
+        assert_eq!(model, LandingModel::Parabola);
+        let s = (0.2 + (0.04f64 + 12.0).sqrt()) / 40.0;
+        assert!((q.y - (0.1 + s)).abs() < 1e-9, "{q:?}");
     }
 
     #[test]

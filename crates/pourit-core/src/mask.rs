@@ -72,10 +72,11 @@ pub enum ComponentRule {
 #[serde(deny_unknown_fields, default)]
 pub struct MaskParams {
     /// CAM threshold sigma: liquid where normalised CAM >= sigma. Paper/reference: 0.7.
-    pub sigma: f32,
+    /// Compared in f32 with the f32 CAM, as NumPy/PyTorch compare a float32 array with a Python float.
+    pub sigma: f64,
     /// Classifier gate: below this probability the frame has no liquid and the mask is empty.
     /// Reference: the class decision, logit > 0, i.e. 0.5.
-    pub min_probability: f32,
+    pub min_probability: f64,
     /// Components smaller than this many pixels are dropped (CAM speckle).
     pub min_component_area_px: u32,
     pub component_rule: ComponentRule,
@@ -127,7 +128,7 @@ pub fn threshold(cam: &ImageCam, sigma: f32) -> Mask {
 /// The full mask stage from a normalised image CAM and the classifier probability.
 /// `neck_uv` is the projected source-container neck, when the pose puts it in front of the camera.
 pub fn mask_from_cam(cam: &ImageCam, probability: f32, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
-    if probability < p.min_probability {
+    if (probability as f64) < p.min_probability {
         return MaskResult {
             mask: Mask::empty(cam.width, cam.height),
             raw_pixels: 0,
@@ -136,7 +137,7 @@ pub fn mask_from_cam(cam: &ImageCam, probability: f32, neck_uv: Option<Point2<f6
             empty_reason: Some(EmptyReason::ClassifierNegative),
         };
     }
-    filter_components(&threshold(cam, p.sigma), neck_uv, p)
+    filter_components(&threshold(cam, p.sigma as f32), neck_uv, p)
 }
 
 /// Connected components (8-connectivity) of a binary mask, the minimum area, and the component rule.

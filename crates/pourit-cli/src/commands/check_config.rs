@@ -1,0 +1,39 @@
+//! `pourit-cli check-config robot.toml`: validate a configuration and print it with every default
+//! filled in, so what the daemon will run with is visible before deployment.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+use crate::files::read_config;
+
+#[derive(Debug, Args)]
+pub struct CheckConfigArgs {
+    /// The robot.toml to check.
+    pub config: PathBuf,
+}
+
+pub fn run(args: &CheckConfigArgs) -> Result<()> {
+    let cfg = read_config(&args.config)?;
+    let effective = toml_like(&serde_json::to_value(&cfg)?);
+    println!("# {}: valid. Effective configuration (defaults filled in):", args.config.display());
+    print!("{effective}");
+    Ok(())
+}
+
+/// Renders the effective configuration as TOML-style sections (JSON values on the right).
+fn toml_like(v: &serde_json::Value) -> String {
+    let mut out = String::new();
+    if let serde_json::Value::Object(sections) = v {
+        for (name, body) in sections {
+            out.push_str(&format!("\n[{name}]\n"));
+            if let serde_json::Value::Object(fields) = body {
+                for (k, val) in fields {
+                    out.push_str(&format!("{k} = {val}\n"));
+                }
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,174 @@
+//! End-to-end pipeline on an analytic scene: a ballistic stream in the lifting plane is projected
+//! and rasterised into a mask; the pipeline must recover its landing point at the target's rim
+//! height, both when the stream is seen crossing the rim and when it must be extrapolated.
+
+use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
+use pourit_core::camera::Intrinsics;
+use pourit_core::config::StageParams;
+use pourit_core::feedback::LandingModel;
+use pourit_core::frames::{isometry_from_matrix, Calibration, ContainerPoses};
+use pourit_core::lift::StreamPlane;
+use pourit_core::mask::Mask;
+use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
+
+fn calibration() -> Calibration {
+    // The real example frames' intrinsics and hand-eye.
+    let k = Intrinsics::new(606.0253295898438, 605.8736572265625, 237.60296630859375, 249.40521240234375, 480, 480).unwrap();
+    let m = Matrix4::new(
+        1.104005639247118697e-02, 3.235810323898867802e-01, -9.461360539755085952e-01, 9.100163756093732070e-01,
+        9.998828702535235147e-01, 6.458025570411751737e-03, 1.387586679481833674e-02, -2.792491413806108547e-04,
+        1.060013813243437797e-02, -9.461784236512832402e-01, -3.234718344591172023e-01, 9.810014811647256305e-01,
+        0.0, 0.0, 0.0, 1.0,
+    );
+    Calibration { intrinsics: k, base_from_camera: isometry_from_matrix(&m, "Tcam2base", 1e-4).unwrap() }
+}
+
+fn source_pose() -> Isometry3<f64> {
+    // The real scene1 bottle pose.
+    let m = Matrix4::new(
+        -8.856131695653732261e-02, 9.951853738440290531e-01, 4.198767468964435812e-02, -2.771540954499235321e-02,
+        9.625909797398082279e-01, 7.467145885003004246e-02, 2.604664641691213367e-01, -1.118601766948493503e-01,
+        2.560771345951832201e-01, 6.348421000633130973e-02, -9.645694667660759114e-01, 4.803752013661859999e-01,
+        0.0, 0.0, 0.0, 1.0,
+    );
+    isometry_from_matrix(&m, "Tobj2cam", 1e-4).unwrap()
+}
+
+/// A ballistic stream: in the base frame, from `start`, horizontal direction `h`, z = z0 + b s - a s^2.
+struct Stream {
+    start: Vector3<f64>,
+    h: Vector3<f64>,
+    b: f64,
+    a: f64,
+}
+
+impl Stream {
+    fn at(&self, s: f64) -> Vector3<f64> {
+        self.start + self.h * s + Vector3::z() * (self.b * s - self.a * s * s)
+    }
+    fn s_at_height(&self, z: f64) -> f64 {
+        // a s^2 - b s + (z - z0) = 0, descending root.
+        let c = z - self.start.z;
+        (self.b + (self.b * self.b - 4.0 * self.a * c).sqrt()) / (2.0 * self.a)
+    }
+}
+
+fn scene() -> (Calibration, Isometry3<f64>, Stream) {
+    let cal = calibration();
+    let pose = source_pose();
+    let plane = StreamPlane::new(&cal, &pose, &StageParams::default().lift).unwrap();
+    let n_base = cal.base_from_camera.rotation * plane.normal_camera.into_inner();
+    let mut h = n_base.cross(&Vector3::z()).normalize();
+    // Start at the bottle's neck (10 cm along its +y), moved onto the plane; flow away from the bottle.
+    let neck_cam = pose * Point3::new(0.0, 0.10, 0.0);
+    let neck_on_plane = neck_cam.coords - plane.normal_camera.into_inner() * (plane.normal_camera.dot(&neck_cam.coords) - plane.offset);
+    let start = (cal.base_from_camera * Point3::from(neck_on_plane)).coords;
+    let origin_base = (cal.base_from_camera * Point3::from(pose.translation.vector)).coords;
+    if h.dot(&(start - origin_base)) < 0.0 {
+        h = -h;
+    }
+    (cal, pose, Stream { start, h, b: 0.3, a: 12.0 })
+}
+
+/// Rasterises the stream from s = 0 to `s_end` as disks of `radius_px` into a mask.
+fn rasterise(cal: &Calibration, stream: &Stream, s_end: f64, radius_px: f64) -> Mask {
+    let k = cal.intrinsics;
+    let camera_from_base = cal.base_from_camera.inverse();
+    let mut m = Mask::empty(k.width, k.height);
+    let steps = 4000;
+    for i in 0..=steps {
+        let s = s_end * i as f64 / steps as f64;
+        let pc = camera_from_base * Point3::from(stream.at(s));
+        let uv = k.project(&pc).unwrap();
+        let r = radius_px.ceil() as i64;
+        for dv in -r..=r {
+            for du in -r..=r {
+                let (u, v) = (uv.x.round() as i64 + du, uv.y.round() as i64 + dv);
+                if u < 0 || v < 0 || u >= k.width as i64 || v >= k.height as i64 {
+                    continue;
+                }
+                if ((u as f64 - uv.x).powi(2) + (v as f64 - uv.y).powi(2)).sqrt() <= radius_px {
+                    m.data[v as usize * k.width as usize + u as usize] = true;
+                }
+            }
+        }
+    }
+    m
+}
+
+/// A target whose mouth centre (0, 0, 0.05 in its frame) sits at `mouth_base`, upright.
+fn target_pose(cal: &Calibration, mouth_base: Vector3<f64>) -> Isometry3<f64> {
+    let base_from_target = Isometry3::from_parts(Translation3::from(mouth_base - Vector3::new(0.0, 0.0, 0.05)), UnitQuaternion::identity());
+    cal.base_from_camera.inverse() * base_from_target
+}
+
+fn run(mask: Mask, cal: Calibration, pose: Isometry3<f64>, target: Isometry3<f64>) -> pourit_core::pipeline::FrameOutput {
+    let mut params = StageParams::default();
+    params.source.neck_point_m = [0.0, 0.10, 0.0];
+    params.mask.neck_max_distance_px = 200.0;
+    let mut pipe = Pipeline::new(cal, params).unwrap();
+    pipe.process(
+        FrameInput {
+            stamp_ns: 5_000_000_000,
+            perception: Perception::Mask { mask, filter: true },
+            poses: Some(ContainerPoses { camera_from_source: pose, camera_from_target: Some(target) }),
+            pose_status: PoseStatus::Fresh,
+        },
+        &NoStopwatch,
+    )
+    .unwrap()
+}
+
+#[test]
+fn observed_crossing_recovers_landing_point() {
+    let (cal, pose, stream) = scene();
+    let z_rim = stream.start.z - 0.08;
+    let s_rim = stream.s_at_height(z_rim);
+    let truth = stream.at(s_rim);
+    // Mouth 2 cm beside the true landing point.
+    let mouth = truth + Vector3::new(0.02, 0.0, 0.0);
+    let mask = rasterise(&cal, &stream, s_rim * 1.25, 2.5);
+    let out = run(mask, cal, pose, target_pose(&cal, mouth));
+    let fb = &out.feedback;
+    assert!(fb.valid, "{:?}", fb.invalid_reason);
+    assert_eq!(fb.landing_model, Some(LandingModel::Observed));
+    let got = Vector3::from(fb.landing_point_base.unwrap());
+    let err = (got - truth).norm();
+    assert!(err < 0.003, "landing error {err:.4} m (got {got:?}, truth {truth:?})");
+    let d = fb.distance_m.unwrap();
+    assert!((d - 0.02).abs() < 0.003, "distance {d}");
+    assert!(fb.inside_mouth.unwrap()); // 2 cm < 3.5 cm radius
+    assert_eq!(out.command.mode, pourit_core::control::CommandMode::Track);
+}
+
+#[test]
+fn parabola_extrapolates_landing_point_below_the_view() {
+    let (cal, pose, stream) = scene();
+    // Stream seen down to 6 cm above the rim: extrapolate.
+    let z_rim = stream.start.z - 0.12;
+    let s_seen = stream.s_at_height(z_rim + 0.06);
+    let truth = stream.at(stream.s_at_height(z_rim));
+    let mouth = truth + Vector3::new(0.0, 0.06, 0.0);
+    let mask = rasterise(&cal, &stream, s_seen, 2.5);
+    let out = run(mask, cal, pose, target_pose(&cal, mouth));
+    let fb = &out.feedback;
+    assert!(fb.valid, "{:?}", fb.invalid_reason);
+    assert_eq!(fb.landing_model, Some(LandingModel::Parabola));
+    let got = Vector3::from(fb.landing_point_base.unwrap());
+    let err = (got - truth).norm();
+    assert!(err < 0.01, "extrapolated landing error {err:.4} m (got {got:?}, truth {truth:?})");
+    assert!(!fb.inside_mouth.unwrap());
+    let off = fb.offset_base_xy.unwrap();
+    assert!((off[1] - 0.06).abs() < 0.01 && off[0].abs() < 0.01, "offset {off:?}");
+}
+
+#[test]
+fn lowest_point_is_the_stream_end() {
+    let (cal, pose, stream) = scene();
+    let s_end = stream.s_at_height(stream.start.z - 0.1);
+    let truth = stream.at(s_end);
+    let out = run(rasterise(&cal, &stream, s_end, 2.0), cal, pose, target_pose(&cal, truth));
+    let low = Vector3::from(out.feedback.lowest_point_base.unwrap());
+    // The rasterised disk reaches ~2 px (~2 mm at 0.55 m) past the end.
+    assert!((low - truth).norm() < 0.004, "lowest point {low:?} vs {truth:?}");
+}
