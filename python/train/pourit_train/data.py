@@ -96,7 +96,7 @@ def _euler(rng, sigma_deg):
     return Rz @ Ry @ Rx
 
 
-def sample_box(sample: dict, mode: str, size: int, rng=None, augment: bool = False, half_extent=0.1, lam=1.4,
+def sample_box(sample: dict, mode: str, size: int, rng=None, augment: bool = False, roi: dict | None = None,
                rescale=(1.0, 1.1), pose_noise=(5.0, 0.01, 0.03)):
     """The crop box for one sample. Augmentation (training): the pose is perturbed (rotation
     N(0, pose_noise[0] deg) per Euler angle, translation x,y N(0, pose_noise[1]), z N(0, pose_noise[2]))
@@ -104,13 +104,13 @@ def sample_box(sample: dict, mode: str, size: int, rng=None, augment: bool = Fal
     the rescaled view: the box shrinks by the scale factor and moves within the original box."""
     H, W = sample["rgb"].shape[:2]
     box = None
-    if mode == "roi" and "Tobj2cam" in sample:
+    if mode == "roi" and "Tobj2cam" in sample and "Tcam2base" in sample:
         T = np.array(sample["Tobj2cam"], dtype=np.float64)
         if augment and rng is not None and pose_noise is not None:
             T = T.copy()
             T[:3, :3] = T[:3, :3] @ _euler(rng, pose_noise[0])
             T[:3, 3] += rng.normal(0, 1, 3) * np.array([pose_noise[1], pose_noise[1], pose_noise[2]])
-        box = roi_box(sample["K"], T, size, size, half_extent, lam)
+        box = roi_box(sample["K"], T, sample["Tcam2base"], size, size, **(roi or {}))
     if box is None:
         box = letterbox_box(W, H)
     if augment and rng is not None:
@@ -123,9 +123,9 @@ def sample_box(sample: dict, mode: str, size: int, rng=None, augment: bool = Fal
     return box
 
 
-def make_input(sample: dict, mode: str, size: int, rng=None, augment=False, half_extent=0.1, lam=1.4):
+def make_input(sample: dict, mode: str, size: int, rng=None, augment=False, roi: dict | None = None):
     """-> (x (3,S,S) float32, mask_in (S,S) uint8 or None, box, flipped)."""
-    box = sample_box(sample, mode, size, rng, augment, half_extent, lam)
+    box = sample_box(sample, mode, size, rng, augment, roi)
     x = crop_resize(sample["rgb"], box, size, size)
     m = None
     if "mask" in sample:

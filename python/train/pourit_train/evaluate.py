@@ -23,7 +23,7 @@ from PIL import Image
 
 from .camproc import Confusion, cls_metrics, iou, normalize_cam, threshold_baseline_score
 from .data import PourItSplit
-from .preprocess import MEAN, STD, crop_resize, letterbox_box, normalize_image, paste_back, roi_box
+from .preprocess import MEAN, STD, crop_resize, letterbox_box, normalize_image, paste_back, roi_box, roi_from_args
 
 SIGMAS = (0.5, 0.7, 0.9)
 
@@ -39,8 +39,10 @@ class OnnxPredictor:
         self.meta = dict(self.sess.get_modelmeta().custom_metadata_map)
         self.size = int(self.meta.get("pourit.input_size", "256").split("x")[0])
         self.mode = self.meta.get("pourit.preprocessing", "letterbox")
-        self.lam = float(self.meta.get("pourit.roi_lambda", "1.4"))
-        self.half_extent = float(self.meta.get("pourit.roi_half_extent_m", "0.1"))
+        self.roi = {"half_extent": float(self.meta.get("pourit.roi_half_extent_m", "0.08")),
+                    "lam": float(self.meta.get("pourit.roi_lambda", "1.4")),
+                    "forward": float(self.meta.get("pourit.roi_forward_m", "0.06")),
+                    "drop": float(self.meta.get("pourit.roi_drop_m", "0.06"))}
         mean = json.loads(self.meta.get("pourit.mean", "null")) or MEAN.tolist()
         std = json.loads(self.meta.get("pourit.std", "null")) or STD.tolist()
         if not (np.allclose(mean, MEAN) and np.allclose(std, STD)):
@@ -65,8 +67,7 @@ class TorchPredictor:
         self.net.eval()
         self.size = int(a["input_size"])
         self.mode = a["mode"]
-        self.lam = float(a["roi_lambda"])
-        self.half_extent = float(a["roi_half_extent"])
+        self.roi = roi_from_args(a)
         self.meta = {"checkpoint": path, "iter": ck.get("iter"), "args": a}
         self._torch = torch
 
@@ -85,8 +86,8 @@ def load_predictor(path: str, threads: int = 1):
 def box_for(pred, sample):
     H, W = sample["rgb"].shape[:2]
     box = None
-    if pred.mode == "roi" and "Tobj2cam" in sample:
-        box = roi_box(sample["K"], sample["Tobj2cam"], pred.size, pred.size, pred.half_extent, pred.lam)
+    if pred.mode == "roi" and "Tobj2cam" in sample and "Tcam2base" in sample:
+        box = roi_box(sample["K"], sample["Tobj2cam"], sample["Tcam2base"], pred.size, pred.size, **pred.roi)
     return box if box is not None else letterbox_box(W, H)
 
 
@@ -203,6 +204,7 @@ def evaluate_real(pred, real_dir: str, sigma=0.7):
         if os.path.exists(stem + "_Tobj2cam.txt"):
             s["K"] = np.loadtxt(stem + "_camK.txt")
             s["Tobj2cam"] = np.loadtxt(stem + "_Tobj2cam.txt")
+            s["Tcam2base"] = np.loadtxt(stem + "_Tcam2base.txt")
         ref = np.asarray(Image.open(stem + "_mask.png").convert("L")) > 127
         cam, logit, bx = infer(pred, [s])[0]
         out[os.path.basename(stem)] = {"iou_vs_reference": iou(cam > sigma, ref), "logit": logit,
@@ -227,7 +229,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     pred = load_predictor(a.model, a.threads)
     report = {"model": os.path.abspath(a.model), "input_size": pred.size, "preprocessing": pred.mode,
-              "roi_lambda": pred.lam, "roi_half_extent_m": pred.half_extent, "flip_tta": a.flip,
+              "roi": pred.roi, "flip_tta": a.flip,
               "sigmas": list(SIGMAS), "splits": {}}
     rows = []
     if a.data:

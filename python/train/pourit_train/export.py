@@ -19,8 +19,9 @@ FORMAT_VERSION = "1"
 
 
 def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = None, extra: dict | None = None) -> dict:
-    from .preprocess import MEAN, STD
+    from .preprocess import MEAN, STD, roi_from_args
 
+    roi = roi_from_args(args_ckpt)
     size = int(args_ckpt["input_size"])
     md = {
         "pourit.format_version": FORMAT_VERSION,
@@ -32,8 +33,11 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.output_stride": "16",
         "pourit.outputs": "cam: raw CAM (B,1,S/16,S/16) before upsample/ReLU/min-max; logit: (B,1), >0 = liquid",
         "pourit.preprocessing": args_ckpt["mode"],
-        "pourit.roi_lambda": repr(float(args_ckpt.get("roi_lambda", 1.4))),
-        "pourit.roi_half_extent_m": repr(float(args_ckpt.get("roi_half_extent", 0.1))),
+        "pourit.roi_lambda": repr(roi["lam"]),
+        "pourit.roi_half_extent_m": repr(roi["half_extent"]),
+        "pourit.roi_forward_m": repr(roi["forward"]),
+        "pourit.roi_drop_m": repr(roi["drop"]),
+        "pourit.roi_spec": "python/train/pourit_train/preprocess.py roi_box (DeepIM crop around t + forward*a - drop*g)",
         "pourit.resample": "bilinear, zero outside, pixel-centre aligned (roi_align aligned=True); no antialias",
         "pourit.cam_postprocess": "bilinear upsample to SxS (align_corners=False), ReLU, (c-min)/(max+1e-5), x (logit>0)",
         "pourit.default_sigma": "0.7",
@@ -206,7 +210,7 @@ def parity_inputs(ckpt_args: dict, real_dir: str | None, synth_root: str | None,
     from PIL import Image
 
     from .data import PourItSplit
-    from .preprocess import preprocess
+    from .preprocess import preprocess, roi_from_args
 
     S = int(ckpt_args["input_size"])
     xs = []
@@ -216,18 +220,21 @@ def parity_inputs(ckpt_args: dict, real_dir: str | None, synth_root: str | None,
             rgb = np.asarray(Image.open(p).convert("RGB"))
             K = np.loadtxt(stem + "_camK.txt") if os.path.exists(stem + "_camK.txt") else None
             T = np.loadtxt(stem + "_Tobj2cam.txt") if os.path.exists(stem + "_Tobj2cam.txt") else None
-            mode = ckpt_args["mode"] if T is not None else "letterbox"
-            xs.append(preprocess(rgb, mode, S, K, T, ckpt_args["roi_half_extent"], ckpt_args["roi_lambda"])[0])
+            Tc = np.loadtxt(stem + "_Tcam2base.txt") if os.path.exists(stem + "_Tcam2base.txt") else None
+            mode = ckpt_args["mode"] if (T is not None and Tc is not None) else "letterbox"
+            xs.append(preprocess(rgb, mode, S, K, T, Tc, roi_from_args(ckpt_args))[0])
     if synth_root:
         for dom in ("seen", "unseen"):
             d = os.path.join(synth_root, dom)
-            if not os.path.exists(os.path.join(d, "test.txt")):
+            names = [sp for sp in ("test", "val") if os.path.exists(os.path.join(d, f"{sp}.txt"))
+                     and open(os.path.join(d, f"{sp}.txt")).read().strip()]
+            if not names:
                 continue
-            sp = PourItSplit(d, "test")
+            sp = PourItSplit(d, names[0])
             for i in range(min(n_synth, len(sp))):
                 s = sp.load(i)
-                xs.append(preprocess(s["rgb"], ckpt_args["mode"], S, s.get("K"), s.get("Tobj2cam"),
-                                     ckpt_args["roi_half_extent"], ckpt_args["roi_lambda"])[0])
+                xs.append(preprocess(s["rgb"], ckpt_args["mode"], S, s.get("K"), s.get("Tobj2cam"), s.get("Tcam2base"),
+                                     roi_from_args(ckpt_args))[0])
     if not xs:
         xs.append(np.random.default_rng(0).normal(0, 1, (3, S, S)).astype(np.float32))
     return np.stack(xs).astype(np.float32)

@@ -18,14 +18,19 @@ crop_resize(img, box, out_w, out_h)  (letterbox and ROI both use it):
 letterbox_box(W, H): the square box of side L = max(W, H) centred on the image:
     (x0, y0, w, h) = ((W - L) / 2, (H - L) / 2, L, L)  -> aspect kept, zero padding, centred.
 
-roi_box(K, Tobj2cam, out_w, out_h, half_extent=0.1, lam=1.4): DeepIM's crop (METHOD.md section 4)
-    c = (u_c, v_c) = projection (index coords) of the object origin t = Tobj2cam[:3, 3];
-    p_k = projections of the 8 corners (+-e, +-e, +-e), e = half_extent (metres), of an
-          object-frame cube, transformed by Tobj2cam;
+roi_box(K, Tobj2cam, Tcam2base, out_w, out_h, half_extent=0.08, lam=1.4, forward=0.06, drop=0.06):
+    DeepIM's crop (METHOD.md section 4) around a point where the stream is expected:
+    t = Tobj2cam[:3, 3] (container origin, camera frame), y = Tobj2cam[:3, 1] (neck axis),
+    g = Tcam2base[:3, :3]^T [0, 0, 1] (robot-base up in the camera frame),
+    y_h = y - (y . g) g, a = y_h / |y_h| if |y_h| > 1e-6 else 0 (horizontal pour direction),
+    c = t + forward * a - drop * g   (metres, camera frame);
+    p_k = projections of the 8 points c + half_extent * (+-1, +-1, +-1) (camera axes);
+    (u_c, v_c) = projection of c (index coordinates, u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy);
     x_dist = max_k |u_k - u_c|, y_dist = max_k |v_k - v_c|, r = out_w / out_h;
     w = 2 * lam * max(x_dist, y_dist * r),  h = 2 * lam * max(x_dist / r, y_dist);
     box = (u_c + 0.5 - w / 2, v_c + 0.5 - h / 2, w, h)  (edge coordinates, w / h == r exactly).
-    Undefined (returns None -> use the letterbox) when t or a corner has camera z <= 1e-3 m.
+    Undefined (returns None -> use the letterbox) when c or a point has camera Z <= 1e-3 m.
+    In float64.
 
 Mapping back (box -> image): an input pixel (j, i) of the network covers the source index
 coordinate above; a source pixel (u, v) maps to network input index coordinates
@@ -40,30 +45,51 @@ MEAN = np.array([123.675, 116.28, 103.53], dtype=np.float32)
 STD = np.array([58.395, 57.12, 57.375], dtype=np.float32)
 
 
+ROI_DEFAULTS = {"half_extent": 0.08, "lam": 1.4, "forward": 0.06, "drop": 0.06}
+
+
+def roi_from_args(a: dict) -> dict:
+    """ROI parameters from training args / checkpoint args."""
+    return {"half_extent": float(a.get("roi_half_extent", ROI_DEFAULTS["half_extent"])),
+            "lam": float(a.get("roi_lambda", ROI_DEFAULTS["lam"])),
+            "forward": float(a.get("roi_forward", ROI_DEFAULTS["forward"])),
+            "drop": float(a.get("roi_drop", ROI_DEFAULTS["drop"]))}
+
+
 def letterbox_box(W: int, H: int):
     L = float(max(W, H))
     return ((W - L) / 2.0, (H - L) / 2.0, L, L)
 
 
-def roi_box(K, Tobj2cam, out_w: int, out_h: int, half_extent: float = 0.1, lam: float = 1.4):
+def roi_box(K, Tobj2cam, Tcam2base, out_w: int, out_h: int, half_extent: float = 0.08, lam: float = 1.4,
+            forward: float = 0.06, drop: float = 0.06):
+    """See the module docstring (the spec the runtime reproduces)."""
     K = np.asarray(K, dtype=np.float64)
     T = np.asarray(Tobj2cam, dtype=np.float64)
-    e = float(half_extent)
-    corners = np.array([[sx * e, sy * e, sz * e] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    pc = corners @ T[:3, :3].T + T[:3, 3]
+    g = np.asarray(Tcam2base, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     t = T[:3, 3]
-    if t[2] <= 1e-3 or np.any(pc[:, 2] <= 1e-3):
+    y = T[:3, 1]
+    yh = y - np.dot(y, g) * g
+    nh = float(np.linalg.norm(yh))
+    a = yh / nh if nh > 1e-6 else np.zeros(3)
+    c = t + forward * a - drop * g
+    e = float(half_extent)
+    pts = np.array([c + e * np.array([sx, sy, sz]) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    if c[2] <= 1e-3 or np.any(pts[:, 2] <= 1e-3):
         return None
-    uc = K[0, 0] * t[0] / t[2] + K[0, 1] * t[1] / t[2] + K[0, 2]
-    vc = K[1, 1] * t[1] / t[2] + K[1, 2]
-    u = K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 1] * pc[:, 1] / pc[:, 2] + K[0, 2]
-    v = K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]
+
+    def proj(p):
+        return (K[0, 0] * p[..., 0] / p[..., 2] + K[0, 1] * p[..., 1] / p[..., 2] + K[0, 2],
+                K[1, 1] * p[..., 1] / p[..., 2] + K[1, 2])
+
+    uc, vc = proj(c)
+    u, v = proj(pts)
     x_dist = float(np.max(np.abs(u - uc)))
     y_dist = float(np.max(np.abs(v - vc)))
     r = out_w / out_h
     w = 2.0 * lam * max(x_dist, y_dist * r)
     h = 2.0 * lam * max(x_dist / r, y_dist)
-    return (uc + 0.5 - w / 2.0, vc + 0.5 - h / 2.0, w, h)
+    return (float(uc) + 0.5 - w / 2.0, float(vc) + 0.5 - h / 2.0, w, h)
 
 
 def crop_resize(img: np.ndarray, box, out_w: int, out_h: int) -> np.ndarray:
@@ -107,15 +133,16 @@ def normalize_image(rgb_f32: np.ndarray) -> np.ndarray:
     return ((np.asarray(rgb_f32, np.float32) - MEAN) / STD).transpose(2, 0, 1).copy()
 
 
-def preprocess(rgb: np.ndarray, mode: str, size, K=None, Tobj2cam=None, half_extent: float = 0.1, lam: float = 1.4):
-    """Full runtime preprocessing. Returns (x (3,h,w) float32, box). ``size`` = (w, h) or int."""
+def preprocess(rgb: np.ndarray, mode: str, size, K=None, Tobj2cam=None, Tcam2base=None, roi: dict | None = None):
+    """Full runtime preprocessing. Returns (x (3,h,w) float32, box). ``size`` = (w, h) or int.
+    ``roi``: keyword arguments of :func:`roi_box` (half_extent, lam, forward, drop)."""
     ow, oh = (size, size) if isinstance(size, int) else size
     H, W = rgb.shape[:2]
     box = None
     if mode == "roi":
-        if K is None or Tobj2cam is None:
-            raise ValueError("roi mode needs K and Tobj2cam")
-        box = roi_box(K, Tobj2cam, ow, oh, half_extent, lam)
+        if K is None or Tobj2cam is None or Tcam2base is None:
+            raise ValueError("roi mode needs K, Tobj2cam and Tcam2base")
+        box = roi_box(K, Tobj2cam, Tcam2base, ow, oh, **(roi or {}))
     if box is None:
         if ow != oh:
             L = max(W / ow, H / oh)

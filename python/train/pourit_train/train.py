@@ -23,6 +23,7 @@ import torch
 from .data import PourItSplit, make_input
 from .losses import cls_loss, contrast_losses, normalized_cam, poly_lr
 from .model import build_model, load_pretrained
+from .preprocess import roi_from_args
 
 
 def resolve_domain(root: str, domain: str) -> str:
@@ -49,7 +50,7 @@ class SampleSource:
         return s
 
 
-def batch_for_iter(src: SampleSource, it: int, seed: int, batch: int, mode: str, size: int, half_extent: float, lam: float):
+def batch_for_iter(src: SampleSource, it: int, seed: int, batch: int, mode: str, size: int, roi: dict):
     n = len(src)
     epoch_len = max(1, n // batch)
     epoch, pos = divmod(it, epoch_len)
@@ -59,7 +60,7 @@ def batch_for_iter(src: SampleSource, it: int, seed: int, batch: int, mode: str,
     xs, ys = [], []
     for i in idx:
         s = src.get(int(i))
-        x, _, _, _ = make_input(s, mode, size, rng=rng, augment=True, half_extent=half_extent, lam=lam)
+        x, _, _, _ = make_input(s, mode, size, rng=rng, augment=True, roi=roi)
         xs.append(x)
         ys.append(s["label"])
     return torch.from_numpy(np.stack(xs)), torch.tensor(ys, dtype=torch.float32)
@@ -91,8 +92,10 @@ def build_parser():
     ap.add_argument("--pretrained", default=None, help="local SegFormer/MiT checkpoint (never downloaded)")
     ap.add_argument("--input-size", type=int, default=256)
     ap.add_argument("--mode", default="roi", choices=["roi", "letterbox"])
-    ap.add_argument("--roi-half-extent", type=float, default=0.1, help="metres, object-frame cube for the ROI")
+    ap.add_argument("--roi-half-extent", type=float, default=0.08, help="ROI cube half size (m), see preprocess.roi_box")
     ap.add_argument("--roi-lambda", type=float, default=1.4)
+    ap.add_argument("--roi-forward", type=float, default=0.06, help="ROI centre shift along the horizontal neck axis (m)")
+    ap.add_argument("--roi-drop", type=float, default=0.06, help="ROI centre shift down along gravity (m)")
     ap.add_argument("--iters", type=int, default=2000)
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--lr", type=float, default=6e-5)
@@ -170,7 +173,7 @@ def train(args) -> dict:
         for g in opt.param_groups:
             g["lr"] = poly_lr(it, args.lr, args.iters, args.warmup_iters, args.warmup_ratio) * g.get("lr_mult", 1.0)
         x, y = batch_for_iter(src, it, args.seed, args.batch_size, args.mode, args.input_size,
-                              args.roi_half_extent, args.roi_lambda)
+                              roi_from_args(vars(args)))
         x, y = x.to(dev), y.to(dev)
         logit, f4 = net(x)
         l_cls = cls_loss(logit, y)

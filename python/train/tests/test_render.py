@@ -1,0 +1,102 @@
+import hashlib
+import json
+import os
+import pickle
+
+import numpy as np
+from PIL import Image
+
+from pourit_train.geometry import lift_pixels, lifting_plane, project, read_matrix_txt
+from pourit_train.render import render_dataset, render_frame, render_sequence, sample_frame
+
+
+def _tree_hash(root):
+    h = {}
+    for dp, _, fs in os.walk(root):
+        for f in fs:
+            p = os.path.join(dp, f)
+            h[os.path.relpath(p, root)] = hashlib.sha256(open(p, "rb").read()).hexdigest()
+    return h
+
+
+def test_dataset_layout_and_determinism(tmp_path, tiny_synth):
+    again = tmp_path / "again"
+    render_dataset(str(again), seed=5, counts={"seen": {"train": 6, "val": 4}, "unseen": {"val": 3}}, progress=False)
+    a, b = _tree_hash(tiny_synth), _tree_hash(str(again))
+    assert a == b and len(a) > 50
+    seen = os.path.join(tiny_synth, "seen")
+    names = open(os.path.join(seen, "val.txt")).read().split()
+    assert len(names) == 4 and all(n.endswith("_rgb") for n in names)
+    for n in names:
+        assert os.path.exists(os.path.join(seen, "JPEGImages", "val", n + ".png"))
+        m = np.asarray(Image.open(os.path.join(seen, "Annotations", "val", n + ".png")))
+        assert set(np.unique(m)) <= {0, 255}
+        for k in ("camK", "Tobj2cam", "Tcam2base"):
+            M = read_matrix_txt(os.path.join(seen, "Meta", "val", f"{n}_{k}.txt"))
+            assert M.shape == ((3, 3) if k == "camK" else (4, 4))
+    labels = pickle.load(open(os.path.join(seen, "cls_labels_onehot.npy"), "rb"))
+    assert set(labels) >= set(names)
+    for n in names:
+        rec = json.load(open(os.path.join(seen, "Meta", "val", n + "_scene.json")))
+        m = np.asarray(Image.open(os.path.join(seen, "Annotations", "val", n + ".png")))
+        assert labels[n].dtype == np.float32 and labels[n][0] == float(m.any()) == rec["label"]
+    # a different seed gives different images
+    other = tmp_path / "other"
+    render_dataset(str(other), seed=6, counts={"seen": {"val": 1}}, progress=False)
+    assert _tree_hash(str(other))["seen/JPEGImages/val/000000_rgb.png"] != a["seen/JPEGImages/train/000000_rgb.png"]
+
+
+def test_example_matrix_format(tiny_synth):
+    p = os.path.join(tiny_synth, "seen", "Meta", "val")
+    f = sorted(x for x in os.listdir(p) if x.endswith("_Tobj2cam.txt"))[0]
+    lines = open(os.path.join(p, f)).read().strip().split("\n")
+    assert len(lines) == 4 and all(len(ln.split(" ")) == 4 for ln in lines)
+    assert "e+00" in lines[3] or "e-" in lines[0]
+
+
+def test_stream_geometry_exact():
+    checked = 0
+    for i in range(6):
+        p, style, fx, kind = sample_frame(2, "seen" if i % 2 else "unseen", i, kind="pour")
+        rgb, mask, geo = render_frame(p, style, fx)
+        P = geo["stream_cam"]
+        # every ground-truth point lies in the runtime's lifting plane
+        t, n = lifting_plane(geo["Tobj2cam"], p.Tcam2base)
+        assert np.abs((P - t) @ n).max() < 1e-9
+        # base-frame points are the same points
+        Pb = (P @ p.Tcam2base[:3, :3].T) + p.Tcam2base[:3, 3]
+        assert np.allclose(Pb, geo["stream_base"], atol=1e-9)
+        # its projection lies on its own mask pixels
+        uv = project(p.K, P)
+        j = np.round(uv).astype(int)
+        ok = (j[:, 0] >= 0) & (j[:, 0] < p.width) & (j[:, 1] >= 0) & (j[:, 1] < p.height)
+        assert ok.sum() > 10
+        assert (mask[j[ok, 1], j[ok, 0]] > 0).all()
+        # lifting those pixels recovers the 3D points
+        Q = lift_pixels(uv[ok], p.K, geo["Tobj2cam"], p.Tcam2base)
+        assert np.abs(Q - P[ok]).max() < 1e-9
+        # the stream falls (base z decreases) and ends at the landing point
+        assert geo["stream_base"][-1, 2] < geo["stream_base"][0, 2]
+        assert np.allclose(geo["landing_base"], geo["stream_base"][-1])
+        checked += 1
+    assert checked == 6
+
+
+def test_negatives_have_no_stream():
+    for i, kind in enumerate(["no_pour", "upright", "out_of_view"]):
+        p, style, fx, k = sample_frame(3, "seen", i, kind=kind)
+        rgb, mask, geo = render_frame(p, style, fx)
+        assert not mask.any()
+        assert rgb.shape == (480, 480, 3) and rgb.dtype == np.uint8
+
+
+def test_sequence_mode(tmp_path):
+    seq = render_sequence(str(tmp_path), seed=1, duration=0.2, rate=20.0, target_motion="linear", progress=False)
+    assert seq["frames"] == 4 and np.allclose(seq["timestamps"], [0, 0.05, 0.1, 0.15])
+    recs = [json.load(open(tmp_path / "frames" / f"{i:06d}_scene.json")) for i in range(4)]
+    assert [r["timestamp"] for r in recs] == seq["timestamps"]
+    assert all(os.path.exists(tmp_path / "frames" / f"{i:06d}_Tobj2cam.txt") for i in range(4))
+    # the target moves linearly
+    xs = np.array([r["target"]["mouth_centre_base"] for r in recs])
+    d = np.diff(xs, axis=0)
+    assert np.allclose(d, d[0], atol=1e-12) and np.linalg.norm(d[0]) > 0
