@@ -192,6 +192,41 @@ pub struct ImageCam {
     pub values: Vec<f32>,
 }
 
+/// Lane-wise running min and max of ReLU'd values (8 lanes, so the loop vectorises).
+#[derive(Clone, Copy)]
+struct MinMax {
+    lo: [f32; 8],
+    hi: [f32; 8],
+}
+
+impl MinMax {
+    fn new() -> Self {
+        Self { lo: [f32::INFINITY; 8], hi: [f32::NEG_INFINITY; 8] }
+    }
+
+    /// Applies ReLU to `row` in place and folds it into the running min/max.
+    fn relu_fold(&mut self, row: &mut [f32]) {
+        let mut chunks = row.chunks_exact_mut(8);
+        for c in &mut chunks {
+            for k in 0..8 {
+                let v = if c[k] > 0.0 { c[k] } else { 0.0 };
+                c[k] = v;
+                self.lo[k] = if v < self.lo[k] { v } else { self.lo[k] };
+                self.hi[k] = if v > self.hi[k] { v } else { self.hi[k] };
+            }
+        }
+        for v in chunks.into_remainder() {
+            *v = v.max(0.0);
+            self.lo[0] = self.lo[0].min(*v);
+            self.hi[0] = self.hi[0].max(*v);
+        }
+    }
+
+    fn finish(&self) -> (f32, f32) {
+        (self.lo.iter().copied().fold(f32::INFINITY, f32::min), self.hi.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+    }
+}
+
 /// Maps a model CAM onto the image's pixel grid: bilinear resampling of the CAM over its region
 /// (PyTorch `align_corners=False` semantics relative to the region), ReLU and min-max
 /// normalisation over the pixels the region covers; 0 elsewhere.
@@ -211,18 +246,43 @@ pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<Image
     if u1 <= u0 || v1 <= v0 {
         return Ok(ImageCam { width, height, values: out });
     }
-    let (nu, nv) = ((u1 - u0) as usize, (v1 - v0) as usize);
+    let nu = (u1 - u0) as usize;
     let sx = cam.width as f64 / r.width;
     let sy = cam.height as f64 / r.height;
     // Pixel centre u lies at region coordinate (u - left); half-pixel convention on the CAM grid.
     let xs = AxisTaps::from_positions((u0..u1).map(|u| (u as f64 - r.left) * sx - 0.5), cam.width);
     let ys = AxisTaps::from_positions((v0..v1).map(|v| (v as f64 - r.top) * sy - 0.5), cam.height);
-    let mut patch = vec![0.0f32; nu * nv];
-    sample_separable(cam, &xs, &ys, &mut patch, nu);
-    normalise_minmax(&mut patch);
-    for (j, row) in patch.chunks(nu).enumerate() {
-        let start = (v0 as usize + j) * width as usize + u0 as usize;
-        out[start..start + nu].copy_from_slice(row);
+    // Horizontal pass over every CAM row (the CAM is small).
+    let mut rows = vec![0.0f32; cam.height * nu];
+    for (y, dst) in rows.chunks_exact_mut(nu).enumerate() {
+        let src = &cam.values[y * cam.width..(y + 1) * cam.width];
+        for (i, d) in dst.iter_mut().enumerate() {
+            let a = src[xs.i0[i] as usize];
+            let b = src[xs.i1[i] as usize];
+            *d = a + (b - a) * xs.w1[i];
+        }
+    }
+    // Vertical pass straight into the image, with ReLU and the min/max folded in.
+    let mut mm = MinMax::new();
+    let w = width as usize;
+    for (j, v) in (v0..v1).enumerate() {
+        let (y0, y1, wy) = (ys.i0[j] as usize, ys.i1[j] as usize, ys.w1[j]);
+        let r0 = &rows[y0 * nu..(y0 + 1) * nu];
+        let r1 = &rows[y1 * nu..(y1 + 1) * nu];
+        let start = v as usize * w + u0 as usize;
+        let dst = &mut out[start..start + nu];
+        for ((d, a), b) in dst.iter_mut().zip(r0).zip(r1) {
+            *d = a + (b - a) * wy;
+        }
+        mm.relu_fold(dst);
+    }
+    let (lo, hi) = mm.finish();
+    let denom = (hi - lo) + MINMAX_EPSILON;
+    for v in v0..v1 {
+        let start = v as usize * w + u0 as usize;
+        for d in &mut out[start..start + nu] {
+            *d = (*d - lo) / denom;
+        }
     }
     Ok(ImageCam { width, height, values: out })
 }

@@ -39,19 +39,49 @@ impl Mask {
     }
 
     pub fn count(&self) -> usize {
-        self.data.iter().filter(|&&b| b).count()
+        self.data.iter().map(|&b| b as usize).sum()
     }
 
     /// Pixel coordinates (u = column, v = row) of the set pixels, in row-major order.
     pub fn pixels(&self) -> Vec<[u32; 2]> {
+        let mut out = Vec::new();
+        for (v, row) in self.data.chunks_exact(self.width as usize).enumerate() {
+            if row_any(row) {
+                out.extend(row.iter().enumerate().filter(|(_, &b)| b).map(|(u, _)| [u as u32, v as u32]));
+            }
+        }
+        out
+    }
+
+    /// Inclusive bounding box `(u_min, v_min, u_max, v_max)` of the set pixels; `None` when empty.
+    pub fn bounding_box(&self) -> Option<(u32, u32, u32, u32)> {
         let w = self.width as usize;
-        self.data.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| [(i % w) as u32, (i / w) as u32]).collect()
+        let mut bb: Option<(u32, u32, u32, u32)> = None;
+        for (v, row) in self.data.chunks_exact(w).enumerate() {
+            if !row_any(row) {
+                continue;
+            }
+            let (Some(first), Some(last)) = (row.iter().position(|&b| b), row.iter().rposition(|&b| b)) else { continue };
+            let (v, first, last) = (v as u32, first as u32, last as u32);
+            bb = Some(match bb {
+                None => (first, v, last, v),
+                Some((a, b, c, _)) => (a.min(first), b, c.max(last), v),
+            });
+        }
+        bb
     }
 
     /// 0/255 bytes for writing a PNG.
     pub fn to_bytes(&self) -> Vec<u8> {
         self.data.iter().map(|&b| if b { 255 } else { 0 }).collect()
     }
+}
+
+/// Whether any pixel of a row is set; a branch-free OR so that it vectorises (masks are sparse,
+/// so most rows are scanned to the end).
+#[inline]
+fn row_any(row: &[bool]) -> bool {
+    row.iter().fold(false, |a, &b| a | b)
 }
 
 /// Which components survive the component filter.
@@ -154,20 +184,26 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
     if raw_pixels == 0 {
         return empty(EmptyReason::BelowThreshold, 0);
     }
-    let img = GrayImage::from_fn(w, h, |u, v| Luma([if raw.get(u, v) { 255 } else { 0 }]));
+    // Label only the bounding box of the set pixels: the stream covers a small part of the frame.
+    let Some((u_lo, v_lo, u_hi, v_hi)) = raw.bounding_box() else {
+        return empty(EmptyReason::BelowThreshold, 0);
+    };
+    let (bw, bh) = (u_hi - u_lo + 1, v_hi - v_lo + 1);
+    let img = GrayImage::from_fn(bw, bh, |x, y| Luma([if raw.get(u_lo + x, v_lo + y) { 255 } else { 0 }]));
     let labels = connected_components(&img, Connectivity::Eight, Luma([0u8]));
     // Per-label area and nearest distance to the neck.
     let n_labels = labels.pixels().map(|l| l.0[0]).max().unwrap_or(0) as usize;
     let mut area = vec![0u32; n_labels + 1];
     let mut nearest = vec![f64::INFINITY; n_labels + 1];
-    for (u, v, l) in labels.enumerate_pixels() {
+    for (x, y, l) in labels.enumerate_pixels() {
         let l = l.0[0] as usize;
         if l == 0 {
             continue;
         }
         area[l] += 1;
         if let Some(neck) = neck_uv {
-            let d = ((u as f64 - neck.x).powi(2) + (v as f64 - neck.y).powi(2)).sqrt();
+            let (u, v) = ((u_lo + x) as f64, (v_lo + y) as f64);
+            let d = ((u - neck.x).powi(2) + (v - neck.y).powi(2)).sqrt();
             if d < nearest[l] {
                 nearest[l] = d;
             }
@@ -194,7 +230,12 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
     for &l in &keep {
         keep_label[l] = true;
     }
-    let data = labels.pixels().map(|l| keep_label[l.0[0] as usize]).collect();
+    let mut data = vec![false; w as usize * h as usize];
+    for (x, y, l) in labels.enumerate_pixels() {
+        if keep_label[l.0[0] as usize] {
+            data[(v_lo + y) as usize * w as usize + (u_lo + x) as usize] = true;
+        }
+    }
     MaskResult {
         mask: Mask { width: w, height: h, data },
         raw_pixels,

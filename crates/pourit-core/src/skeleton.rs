@@ -82,15 +82,19 @@ impl Default for Thinner {
 impl Thinner {
     /// Thins `mask` to a one-pixel-wide skeleton.
     pub fn thin(&mut self, mask: &Mask) -> Mask {
-        let (w, h) = (mask.width as usize, mask.height as usize);
-        let pw = w + 2;
+        let mut out = Mask::empty(mask.width, mask.height);
+        let Some((u_lo, v_lo, u_hi, v_hi)) = mask.bounding_box() else { return out };
+        // Work on the bounding box plus a one-pixel background border.
+        let (w, bw, bh) = (mask.width as usize, (u_hi - u_lo + 1) as usize, (v_hi - v_lo + 1) as usize);
+        let pw = bw + 2;
         self.padded.clear();
-        self.padded.resize(pw * (h + 2), 0);
+        self.padded.resize(pw * (bh + 2), 0);
         self.active.clear();
-        for v in 0..h {
-            for u in 0..w {
-                if mask.data[v * w + u] {
-                    let i = (v + 1) * pw + u + 1;
+        for y in 0..bh {
+            let row = &mask.data[(v_lo as usize + y) * w + u_lo as usize..][..bw];
+            for (x, &b) in row.iter().enumerate() {
+                if b {
+                    let i = (y + 1) * pw + x + 1;
                     self.padded[i] = 1;
                     self.active.push(i);
                 }
@@ -127,10 +131,9 @@ impl Thinner {
                 break;
             }
         }
-        let mut out = Mask::empty(mask.width, mask.height);
         for &i in &self.active {
-            let (v, u) = (i / pw - 1, i % pw - 1);
-            out.data[v * w + u] = true;
+            let (y, x) = (i / pw - 1, i % pw - 1);
+            out.data[(v_lo as usize + y) * w + u_lo as usize + x] = true;
         }
         out
     }

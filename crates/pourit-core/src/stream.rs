@@ -56,28 +56,33 @@ struct SkeletonGraph {
 impl SkeletonGraph {
     fn new(skeleton: &Mask) -> Self {
         let pixels = skeleton.pixels();
-        let w = skeleton.width as usize;
-        let mut index = vec![usize::MAX; skeleton.data.len()];
-        for (i, [u, v]) in pixels.iter().enumerate() {
-            index[*v as usize * w + *u as usize] = i;
+        // Index over the skeleton's bounding box (small) rather than the whole frame.
+        let (u_lo, v_lo) = pixels.iter().fold((u32::MAX, u32::MAX), |(a, b), p| (a.min(p[0]), b.min(p[1])));
+        let (u_hi, v_hi) = pixels.iter().fold((0, 0), |(a, b), p| (a.max(p[0]), b.max(p[1])));
+        let bw = if pixels.is_empty() { 0 } else { (u_hi - u_lo + 1) as i64 };
+        let bh = if pixels.is_empty() { 0 } else { (v_hi - v_lo + 1) as i64 };
+        let mut index = vec![usize::MAX; (bw * bh) as usize];
+        let local = |u: u32, v: u32| ((v - v_lo) as i64 * bw + (u - u_lo) as i64) as usize;
+        for (i, &[u, v]) in pixels.iter().enumerate() {
+            index[local(u, v)] = i;
         }
-        let (wi, hi) = (skeleton.width as i64, skeleton.height as i64);
         let adjacency = pixels
             .iter()
             .map(|&[u, v]| {
                 let mut nb = Vec::with_capacity(8);
-                for dv in -1i64..=1 {
-                    for du in -1i64..=1 {
-                        if du == 0 && dv == 0 {
+                let (x, y) = ((u - u_lo) as i64, (v - v_lo) as i64);
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        if dx == 0 && dy == 0 {
                             continue;
                         }
-                        let (nu, nv) = (u as i64 + du, v as i64 + dv);
-                        if nu < 0 || nv < 0 || nu >= wi || nv >= hi {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if nx < 0 || ny < 0 || nx >= bw || ny >= bh {
                             continue;
                         }
-                        let j = index[nv as usize * w + nu as usize];
+                        let j = index[(ny * bw + nx) as usize];
                         if j != usize::MAX {
-                            nb.push((j, if du == 0 || dv == 0 { ORTHO } else { DIAG }));
+                            nb.push((j, if dx == 0 || dy == 0 { ORTHO } else { DIAG }));
                         }
                     }
                 }
