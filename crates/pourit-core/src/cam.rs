@@ -192,39 +192,13 @@ pub struct ImageCam {
     pub values: Vec<f32>,
 }
 
-/// Lane-wise running min and max of ReLU'd values (8 lanes, so the loop vectorises).
-#[derive(Clone, Copy)]
-struct MinMax {
-    lo: [f32; 8],
-    hi: [f32; 8],
-}
-
-impl MinMax {
-    fn new() -> Self {
-        Self { lo: [f32::INFINITY; 8], hi: [f32::NEG_INFINITY; 8] }
-    }
-
-    /// Applies ReLU to `row` in place and folds it into the running min/max.
-    fn relu_fold(&mut self, row: &mut [f32]) {
-        let mut chunks = row.chunks_exact_mut(8);
-        for c in &mut chunks {
-            for k in 0..8 {
-                let v = if c[k] > 0.0 { c[k] } else { 0.0 };
-                c[k] = v;
-                self.lo[k] = if v < self.lo[k] { v } else { self.lo[k] };
-                self.hi[k] = if v > self.hi[k] { v } else { self.hi[k] };
-            }
-        }
-        for v in chunks.into_remainder() {
-            *v = v.max(0.0);
-            self.lo[0] = self.lo[0].min(*v);
-            self.hi[0] = self.hi[0].max(*v);
-        }
-    }
-
-    fn finish(&self) -> (f32, f32) {
-        (self.lo.iter().copied().fold(f32::INFINITY, f32::min), self.hi.iter().copied().fold(f32::NEG_INFINITY, f32::max))
-    }
+/// Min and max of non-negative floats: for x >= 0 the IEEE-754 bit patterns order like the values,
+/// so an integer reduction (which vectorises, unlike a float one) gives the exact result.
+fn nonneg_min_max(values: &[f32]) -> (u32, u32) {
+    values.iter().fold((u32::MAX, 0u32), |(lo, hi), v| {
+        let b = v.to_bits();
+        (lo.min(b), hi.max(b))
+    })
 }
 
 /// Maps a model CAM onto the image's pixel grid: bilinear resampling of the CAM over its region
@@ -262,8 +236,8 @@ pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<Image
             *d = a + (b - a) * xs.w1[i];
         }
     }
-    // Vertical pass straight into the image, with ReLU and the min/max folded in.
-    let mut mm = MinMax::new();
+    // Vertical pass straight into the image, with the ReLU.
+    let (mut lo_bits, mut hi_bits) = (u32::MAX, 0u32);
     let w = width as usize;
     for (j, v) in (v0..v1).enumerate() {
         let (y0, y1, wy) = (ys.i0[j] as usize, ys.i1[j] as usize, ys.w1[j]);
@@ -272,11 +246,14 @@ pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<Image
         let start = v as usize * w + u0 as usize;
         let dst = &mut out[start..start + nu];
         for ((d, a), b) in dst.iter_mut().zip(r0).zip(r1) {
-            *d = a + (b - a) * wy;
+            let x = a + (b - a) * wy;
+            *d = if x > 0.0 { x } else { 0.0 };
         }
-        mm.relu_fold(dst);
+        let (l, h) = nonneg_min_max(dst);
+        lo_bits = lo_bits.min(l);
+        hi_bits = hi_bits.max(h);
     }
-    let (lo, hi) = mm.finish();
+    let (lo, hi) = (f32::from_bits(lo_bits), f32::from_bits(hi_bits));
     let denom = (hi - lo) + MINMAX_EPSILON;
     for v in v0..v1 {
         let start = v as usize * w + u0 as usize;

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Sets up and runs every test: Rust (cargo test), Python (pytest), and the check that the committed
+# skeleton fixtures are scikit-image's output. The real example frames are found through
+# POURIT_EXAMPLES (default ../shared/data/pourit-examples); with POURIT_REQUIRE_EXAMPLES=1 their
+# absence is an error instead of a skip (CI sets it).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
+export POURIT_EXAMPLES="${POURIT_EXAMPLES:-$(cd .. && pwd)/shared/data/pourit-examples}"
+
+if [ "${POURIT_REQUIRE_EXAMPLES:-0}" = 1 ] && [ ! -f "$POURIT_EXAMPLES/reference_lift.json" ]; then
+  echo "test.sh: real example frames missing at $POURIT_EXAMPLES (POURIT_REQUIRE_EXAMPLES=1)" >&2
+  exit 1
+fi
+
+bash scripts/setup.sh --no-build
+VPY=.venv/bin/python
+
+echo "== skeleton fixtures are scikit-image's output"
+"$VPY" -m pourit_train.skeleton_fixtures --check --real "$POURIT_EXAMPLES"
+
+echo "== cargo test"
+cargo test --workspace --quiet
+
+echo "== pytest"
+"$VPY" -m pytest python/train/tests -q
