@@ -8,7 +8,7 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use pourit_core::cam::{CamOutput, CamRegion};
+use pourit_core::cam::{CamGeometry, CamOutput};
 use pourit_core::config::StageParams;
 use pourit_core::frames::ContainerPoses;
 use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
@@ -35,7 +35,7 @@ fn bench(c: &mut Criterion) {
                     .process(
                         FrameInput {
                             stamp_ns: stamp,
-                            perception: Perception::Cam(CamOutput { cam: cam.clone(), logit: 4.0, region: CamRegion::full(480, 480) }),
+                            perception: Perception::Cam(CamOutput { cam: cam.clone(), logit: 4.0, geometry: CamGeometry::full(480, 480) }),
                             poses: Some(ContainerPoses { camera_from_source: ex.camera_from_source, camera_from_target: Some(camera_from_target) }),
                             pose_status: PoseStatus::Fresh,
                         },

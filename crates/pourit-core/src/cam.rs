@@ -1,46 +1,32 @@
 //! The model's output: a low-resolution Class Activation Map plus the classifier's logit, and the
 //! mapping of the CAM back onto image pixels.
 //!
-//! Reference semantics (METHOD.md section 1): bilinear upsampling with PyTorch's
-//! `align_corners=False` convention, ReLU, then per-image min-max normalisation
-//! `(cam - min) / (max + 1e-5)` after subtracting the min.
+//! Reference semantics (METHOD.md section 1): bilinear upsampling to the network input size with
+//! PyTorch's `align_corners=False` convention, ReLU, then per-image min-max normalisation
+//! `(cam - min) / (max + 1e-5)` after subtracting the min. When the network saw a crop of the
+//! image (letterbox or region of interest), the normalised CAM is then resampled back onto the
+//! image pixels through the inverse crop, zero outside it (`pourit_train.camproc`, step 6).
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::preprocess::{crop_resize_map, CropBox};
 
 /// Added to the max in min-max normalisation, as the reference implementation does.
 pub const MINMAX_EPSILON: f32 = 1e-5;
 
-/// The rectangle of the image (in continuous image coordinates, pixel u spanning [u-0.5, u+0.5))
-/// that the CAM grid covers. For a full-frame model this is the whole image; for a letterbox or a
-/// region-of-interest crop it is the crop's footprint in the image (it may extend past the image
-/// borders for letterbox padding).
+/// Where the network input came from: its size and the crop of the image it was resampled from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct CamRegion {
-    /// Left edge in image coordinates (pixel centres are integers, so the image's left edge is -0.5).
-    pub left: f64,
-    /// Top edge in image coordinates.
-    pub top: f64,
-    pub width: f64,
-    pub height: f64,
+pub struct CamGeometry {
+    pub input_width: usize,
+    pub input_height: usize,
+    pub crop: CropBox,
 }
 
-impl CamRegion {
-    /// The whole image of `width` x `height` pixels.
+impl CamGeometry {
+    /// A network that saw the whole `width` x `height` image at its own size.
     pub fn full(width: u32, height: u32) -> Self {
-        Self { left: -0.5, top: -0.5, width: width as f64, height: height as f64 }
-    }
-
-    fn validate(&self) -> Result<()> {
-        let ok = [self.left, self.top, self.width, self.height].iter().all(|v| v.is_finite())
-            && self.width > 0.0
-            && self.height > 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::Shape { what: "CAM region", reason: format!("{self:?} must be finite with positive size") })
-        }
+        Self { input_width: width as usize, input_height: height as usize, crop: CropBox::full(width, height) }
     }
 }
 
@@ -78,8 +64,8 @@ pub struct CamOutput {
     pub cam: Cam,
     /// Classifier logit for "liquid present" (probability = sigmoid(logit)).
     pub logit: f32,
-    /// Where the CAM lies in the image.
-    pub region: CamRegion,
+    /// Where the network input lies in the image.
+    pub geometry: CamGeometry,
 }
 
 impl CamOutput {
@@ -105,23 +91,26 @@ pub fn sigmoid(x: f32) -> f32 {
 struct AxisTaps {
     i0: Vec<u32>,
     i1: Vec<u32>,
+    w0: Vec<f32>,
     w1: Vec<f32>,
 }
 
 impl AxisTaps {
     /// `positions` are source-grid coordinates (already in the half-pixel convention).
     fn from_positions(positions: impl Iterator<Item = f64>, n_src: usize) -> Self {
-        let (mut i0, mut i1, mut w1) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut i0, mut i1, mut w0, mut w1) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for src in positions {
             let src = src.max(0.0);
             let lo = (src.floor() as usize).min(n_src - 1);
             let hi = (lo + 1).min(n_src - 1);
+            // PyTorch's weights: lambda1 = src - i0 (in f32 here, as NumPy's twin), lambda0 = 1 - lambda1.
             let w = (src - lo as f64) as f32;
             i0.push(lo as u32);
             i1.push(hi as u32);
-            w1.push(if hi == lo { 0.0 } else { w });
+            w0.push(1.0 - w);
+            w1.push(w);
         }
-        Self { i0, i1, w1 }
+        Self { i0, i1, w0, w1 }
     }
 }
 
@@ -132,9 +121,7 @@ fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], ou
         let row = &cam.values[y * cam.width..(y + 1) * cam.width];
         (0..xs.i0.len())
             .map(|i| {
-                let a = row[xs.i0[i] as usize];
-                let b = row[xs.i1[i] as usize];
-                a + (b - a) * xs.w1[i]
+                row[xs.i0[i] as usize] * xs.w0[i] + row[xs.i1[i] as usize] * xs.w1[i]
             })
             .collect()
     };
@@ -148,9 +135,9 @@ fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], ou
             rows[y1] = Some(horizontal(y1));
         }
         let (r0, r1) = (rows[y0].as_ref().unwrap_or_else(|| unreachable!()), rows[y1].as_ref().unwrap_or_else(|| unreachable!()));
-        let w = ys.w1[oy];
+        let (w0, w1) = (ys.w0[oy], ys.w1[oy]);
         for (o, (a, b)) in chunk.iter_mut().zip(r0.iter().zip(r1.iter())) {
-            *o = a + (b - a) * w;
+            *o = a * w0 + b * w1;
         }
     }
 }
@@ -184,7 +171,7 @@ pub fn normalise_minmax(values: &mut [f32]) {
     }
 }
 
-/// A CAM on image pixels, normalised to [0, 1); pixels outside the CAM's region are 0.
+/// A CAM on image pixels, normalised to [0, 1); pixels outside the network's crop are 0.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageCam {
     pub width: u32,
@@ -201,52 +188,30 @@ fn nonneg_min_max(values: &[f32]) -> (u32, u32) {
     })
 }
 
-/// Maps a model CAM onto the image's pixel grid: bilinear resampling of the CAM over its region
-/// (PyTorch `align_corners=False` semantics relative to the region), ReLU and min-max
-/// normalisation over the pixels the region covers; 0 elsewhere.
-///
-/// For the full-image region this equals `F.interpolate(cam, (H, W), mode="bilinear",
-/// align_corners=False)` followed by the reference's normalisation.
-pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<ImageCam> {
-    output.region.validate()?;
-    let cam = &output.cam;
-    let r = output.region;
-    // Image pixels whose centres u fall inside [left, left + width) (same for rows).
-    let u0 = (r.left.ceil() as i64).max(0);
-    let v0 = (r.top.ceil() as i64).max(0);
-    let u1 = ((r.left + r.width).ceil() as i64).min(width as i64); // exclusive
-    let v1 = ((r.top + r.height).ceil() as i64).min(height as i64);
-    let mut out = vec![0.0f32; width as usize * height as usize];
-    if u1 <= u0 || v1 <= v0 {
-        return Ok(ImageCam { width, height, values: out });
-    }
-    let nu = (u1 - u0) as usize;
-    let sx = cam.width as f64 / r.width;
-    let sy = cam.height as f64 / r.height;
-    // Pixel centre u lies at region coordinate (u - left); half-pixel convention on the CAM grid.
-    let xs = AxisTaps::from_positions((u0..u1).map(|u| (u as f64 - r.left) * sx - 0.5), cam.width);
-    let ys = AxisTaps::from_positions((v0..v1).map(|v| (v as f64 - r.top) * sy - 0.5), cam.height);
+/// Upsamples a raw CAM to `out_w` x `out_h` (PyTorch bilinear, `align_corners=False`), applies
+/// ReLU and the reference's min-max normalisation, in one pass plus a division pass.
+pub fn upsample_normalised(cam: &Cam, out_w: usize, out_h: usize) -> Vec<f32> {
+    let sx = cam.width as f64 / out_w as f64;
+    let sy = cam.height as f64 / out_h as f64;
+    let xs = AxisTaps::from_positions((0..out_w).map(|x| (x as f64 + 0.5) * sx - 0.5), cam.width);
+    let ys = AxisTaps::from_positions((0..out_h).map(|y| (y as f64 + 0.5) * sy - 0.5), cam.height);
     // Horizontal pass over every CAM row (the CAM is small).
-    let mut rows = vec![0.0f32; cam.height * nu];
-    for (y, dst) in rows.chunks_exact_mut(nu).enumerate() {
+    let mut rows = vec![0.0f32; cam.height * out_w];
+    for (y, dst) in rows.chunks_exact_mut(out_w).enumerate() {
         let src = &cam.values[y * cam.width..(y + 1) * cam.width];
         for (i, d) in dst.iter_mut().enumerate() {
-            let a = src[xs.i0[i] as usize];
-            let b = src[xs.i1[i] as usize];
-            *d = a + (b - a) * xs.w1[i];
+            *d = src[xs.i0[i] as usize] * xs.w0[i] + src[xs.i1[i] as usize] * xs.w1[i];
         }
     }
-    // Vertical pass straight into the image, with the ReLU.
+    // Vertical pass with the ReLU, folding in the min and max.
+    let mut out = vec![0.0f32; out_w * out_h];
     let (mut lo_bits, mut hi_bits) = (u32::MAX, 0u32);
-    let w = width as usize;
-    for (j, v) in (v0..v1).enumerate() {
-        let (y0, y1, wy) = (ys.i0[j] as usize, ys.i1[j] as usize, ys.w1[j]);
-        let r0 = &rows[y0 * nu..(y0 + 1) * nu];
-        let r1 = &rows[y1 * nu..(y1 + 1) * nu];
-        let start = v as usize * w + u0 as usize;
-        let dst = &mut out[start..start + nu];
+    for (j, dst) in out.chunks_exact_mut(out_w).enumerate() {
+        let (y0, y1, w0, w1) = (ys.i0[j] as usize, ys.i1[j] as usize, ys.w0[j], ys.w1[j]);
+        let r0 = &rows[y0 * out_w..(y0 + 1) * out_w];
+        let r1 = &rows[y1 * out_w..(y1 + 1) * out_w];
         for ((d, a), b) in dst.iter_mut().zip(r0).zip(r1) {
-            let x = a + (b - a) * wy;
+            let x = a * w0 + b * w1;
             *d = if x > 0.0 { x } else { 0.0 };
         }
         let (l, h) = nonneg_min_max(dst);
@@ -255,13 +220,28 @@ pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<Image
     }
     let (lo, hi) = (f32::from_bits(lo_bits), f32::from_bits(hi_bits));
     let denom = (hi - lo) + MINMAX_EPSILON;
-    for v in v0..v1 {
-        let start = v as usize * w + u0 as usize;
-        for d in &mut out[start..start + nu] {
-            *d = (*d - lo) / denom;
-        }
+    for d in &mut out {
+        *d = (*d - lo) / denom;
     }
-    Ok(ImageCam { width, height, values: out })
+    out
+}
+
+/// Maps a model CAM onto the image's pixel grid: upsampled to the network input size and
+/// normalised ([`upsample_normalised`]), then resampled through the inverse crop onto the image
+/// (bilinear, zero outside the crop). For a network that saw the whole image at its own size the
+/// second step is the identity and is skipped.
+pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<ImageCam> {
+    let g = &output.geometry;
+    if g.input_width == 0 || g.input_height == 0 {
+        return Err(Error::Shape { what: "CAM geometry", reason: format!("network input size {}x{} must be non-zero", g.input_width, g.input_height) });
+    }
+    let on_input = upsample_normalised(&output.cam, g.input_width, g.input_height);
+    if *g == CamGeometry::full(width, height) {
+        return Ok(ImageCam { width, height, values: on_input });
+    }
+    let inv = g.crop.inverse(g.input_width, g.input_height, width, height);
+    let values = crop_resize_map(&on_input, g.input_width, g.input_height, &inv, width as usize, height as usize)?;
+    Ok(ImageCam { width, height, values })
 }
 
 #[cfg(test)]
@@ -291,10 +271,10 @@ mod tests {
     }
 
     #[test]
-    fn full_region_equals_resize_then_normalise() {
+    fn full_geometry_equals_resize_then_normalise() {
         let vals: Vec<f32> = (0..30 * 30).map(|i| ((i * 7919) % 101) as f32 / 10.0 - 2.0).collect();
         let cam = Cam::new(30, 30, vals).unwrap();
-        let out = CamOutput { cam: cam.clone(), logit: 3.0, region: CamRegion::full(480, 480) };
+        let out = CamOutput { cam: cam.clone(), logit: 3.0, geometry: CamGeometry::full(480, 480) };
         let img = cam_to_image(&out, 480, 480).unwrap();
         let mut expected = resize_bilinear(&cam, 480, 480).values;
         normalise_minmax(&mut expected);
@@ -303,32 +283,24 @@ mod tests {
     }
 
     #[test]
-    fn region_places_cam_and_zeroes_outside() {
-        // A 2x2 CAM covering pixels 10..14 x 20..24 of a 40x40 image.
-        let cam = Cam::new(2, 2, vec![0.0, 1.0, 2.0, 3.0]).unwrap();
-        let region = CamRegion { left: 9.5, top: 19.5, width: 4.0, height: 4.0 };
-        let img = cam_to_image(&CamOutput { cam: cam.clone(), logit: 0.0, region }, 40, 40).unwrap();
-        let mut patch = resize_bilinear(&cam, 4, 4).values;
-        normalise_minmax(&mut patch);
-        for v in 0..40usize {
-            for u in 0..40usize {
-                let got = img.values[v * 40 + u];
-                if (10..14).contains(&u) && (20..24).contains(&v) {
-                    assert!((got - patch[(v - 20) * 4 + (u - 10)]).abs() < 1e-6);
-                } else {
-                    assert_eq!(got, 0.0, "({u},{v})");
-                }
+    fn crop_geometry_pastes_back_inside_the_box_only() {
+        // A CAM seen through a 100x100 crop at (200, 150) of a 480x480 image, 64x64 input.
+        let cam = Cam::new(4, 4, (0..16).map(|i| i as f32).collect()).unwrap();
+        let geometry = CamGeometry { input_width: 64, input_height: 64, crop: CropBox { x0: 200.0, y0: 150.0, w: 100.0, h: 100.0 } };
+        let img = cam_to_image(&CamOutput { cam: cam.clone(), logit: 1.0, geometry }, 480, 480).unwrap();
+        let on_input = upsample_normalised(&cam, 64, 64);
+        for v in [0usize, 148, 251, 479] {
+            for u in [0usize, 198, 301, 479] {
+                assert_eq!(img.values[v * 480 + u], 0.0, "({u},{v}) outside the crop");
             }
         }
-    }
-
-    #[test]
-    fn region_clipped_by_image_border() {
-        let cam = Cam::new(3, 3, vec![1.0; 9]).unwrap();
-        let region = CamRegion { left: -20.5, top: -20.5, width: 100.0, height: 100.0 };
-        let img = cam_to_image(&CamOutput { cam, logit: 0.0, region }, 32, 16).unwrap();
-        assert_eq!(img.values.len(), 32 * 16);
-        assert!(img.values.iter().all(|v| v.is_finite()));
+        // Pixel (250, 200) has network coordinates ((250.5 - 200) * 0.64 - 0.5, ...) = (31.82, 31.82).
+        let (xn, yn) = ((250.5f64 - 200.0) * 0.64 - 0.5, (200.5f64 - 150.0) * 0.64 - 0.5);
+        let (x0, y0) = (xn.floor() as usize, yn.floor() as usize);
+        let (fx, fy) = ((xn - xn.floor()) as f32, (yn - yn.floor()) as f32);
+        let at = |x: usize, y: usize| on_input[y * 64 + x];
+        let expected = (at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx) * (1.0 - fy) + (at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx) * fy;
+        assert!((img.values[200 * 480 + 250] - expected).abs() < 1e-6);
     }
 
     #[test]

@@ -15,6 +15,7 @@ pub mod frames;
 pub mod lift;
 pub mod mask;
 pub mod pipeline;
+pub mod preprocess;
 pub mod skeleton;
 pub mod stream;
 

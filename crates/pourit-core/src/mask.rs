@@ -155,10 +155,15 @@ pub fn threshold(cam: &ImageCam, sigma: f32) -> Mask {
     Mask { width: cam.width, height: cam.height, data: cam.values.iter().map(|&v| v >= sigma).collect() }
 }
 
-/// The full mask stage from a normalised image CAM and the classifier probability.
+/// The full mask stage from a normalised image CAM and the classifier logit.
 /// `neck_uv` is the projected source-container neck, when the pose puts it in front of the camera.
-pub fn mask_from_cam(cam: &ImageCam, probability: f32, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
-    if (probability as f64) < p.min_probability {
+///
+/// The gate keeps the frame when `sigmoid(logit) > min_probability`, evaluated as
+/// `logit > ln(p / (1 - p))` so that the default 0.5 is exactly the reference's `logit > 0`.
+pub fn mask_from_cam(cam: &ImageCam, logit: f32, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
+    let q = p.min_probability;
+    let logit_threshold = (q / (1.0 - q)).ln();
+    if !((logit as f64) > logit_threshold) {
         return MaskResult {
             mask: Mask::empty(cam.width, cam.height),
             raw_pixels: 0,
@@ -270,11 +275,16 @@ mod tests {
     #[test]
     fn classifier_gate_empties_mask() {
         let cam = ImageCam { width: 2, height: 1, values: vec![1.0, 1.0] };
-        let r = mask_from_cam(&cam, 0.2, None, &MaskParams { min_component_area_px: 1, ..Default::default() });
-        assert_eq!(r.mask.count(), 0);
-        assert_eq!(r.empty_reason, Some(EmptyReason::ClassifierNegative));
-        let r = mask_from_cam(&cam, 0.9, None, &MaskParams { min_component_area_px: 1, ..Default::default() });
-        assert_eq!(r.mask.count(), 2);
+        let p = MaskParams { min_component_area_px: 1, ..Default::default() };
+        for (logit, kept) in [(-1.0, false), (0.0, false), (1e-30, true), (2.0, true)] {
+            let r = mask_from_cam(&cam, logit, None, &p);
+            assert_eq!(r.mask.count(), if kept { 2 } else { 0 }, "logit {logit}");
+            assert_eq!(r.empty_reason.is_some(), !kept);
+        }
+        // min_probability 0.9 <=> logit > ln 9 = 2.197
+        let p9 = MaskParams { min_probability: 0.9, ..p };
+        assert_eq!(mask_from_cam(&cam, 2.1, None, &p9).empty_reason, Some(EmptyReason::ClassifierNegative));
+        assert!(mask_from_cam(&cam, 2.3, None, &p9).empty_reason.is_none());
     }
 
     #[test]

@@ -160,7 +160,7 @@ impl Pipeline {
                 let img = cam_to_image(&out, w, h)?;
                 lap(&mut timings.cam_ns);
                 let prob = out.probability();
-                let m = mask_from_cam(&img, prob, neck, &self.params.mask);
+                let m = mask_from_cam(&img, out.logit, neck, &self.params.mask);
                 (prob, Some(img), m)
             }
             Perception::Mask { mask, filter } => {

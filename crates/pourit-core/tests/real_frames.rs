@@ -4,7 +4,7 @@
 mod common;
 
 use common::{examples_dir, load_example, pseudo_cam, vec3, FRAMES};
-use pourit_core::cam::{CamOutput, CamRegion};
+use pourit_core::cam::{CamGeometry, CamOutput};
 use pourit_core::config::StageParams;
 use pourit_core::frames::ContainerPoses;
 use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
@@ -79,7 +79,7 @@ fn pipeline_from_pseudo_cam_lands_near_reference_lowest_point() {
             .process(
                 FrameInput {
                     stamp_ns: 1_000_000,
-                    perception: Perception::Cam(CamOutput { cam, logit: 4.0, region: CamRegion::full(480, 480) }),
+                    perception: Perception::Cam(CamOutput { cam, logit: 4.0, geometry: CamGeometry::full(480, 480) }),
                     poses: Some(ContainerPoses { camera_from_source: ex.camera_from_source, camera_from_target: None }),
                     pose_status: PoseStatus::Fresh,
                 },
