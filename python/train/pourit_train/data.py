@@ -60,7 +60,10 @@ class PourItSplit:
                 raise FileNotFoundError(os.path.join(root, "JPEGImages", split, n + ".png"))
             mask = os.path.join(root, "Annotations", split, n + ".png")
             meta = os.path.join(root, "Meta", split, n)
-            lab = float(_lookup(self.labels, n)[0]) if self.labels else None
+            try:
+                lab = float(_lookup(self.labels, n)[0]) if self.labels else None
+            except KeyError:
+                lab = None  # evaluation falls back to "mask not empty"; training refuses
             item = {"name": n, "image": img, "label": lab, "mask": mask if os.path.exists(mask) else None}
             if os.path.exists(meta + "_Tobj2cam.txt"):
                 item["camK"] = meta + "_camK.txt"
