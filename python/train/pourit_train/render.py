@@ -890,8 +890,8 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
 # Sequence mode
 def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float = 30.0, target_motion: str = "static",
                     split: str = "seen", K=DEFAULT_K, width=480, height=480, progress=True):
-    """A pour over time: the container tilts up (pouring starts past a threshold angle), holds,
-    tilts back down; the target is static, moves linearly, or moves randomly (smooth random walk).
+    """A pour over time: the container tilts up about its lip (pouring starts past a threshold
+    angle), holds, tilts back down; the target is static, moves linearly, or moves randomly (smooth random walk).
     Writes out/frames/NNNNNN_{rgb,mask}.png, per-frame camK/Tobj2cam/Tcam2base txt and
     NNNNNN_scene.json (with "timestamp" in seconds), and out/sequence.json."""
     assert target_motion in ("static", "linear", "random")
@@ -902,6 +902,8 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
         if _in_view(base, base.source_t_base, 40):
             break
     tilt_max = base.tilt
+    R_max = source_rotation_base(base.pour_dir, tilt_max, base.roll, base.z_sign)
+    lip_world = base.source_t_base + R_max @ lip_point_obj(base.source, R_max)
     tilt_pour = math.radians(rng.uniform(45, 60))
     tilt_pour = min(tilt_pour, tilt_max - math.radians(8))
     n = int(round(duration * rate))
@@ -937,6 +939,11 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
             dxy = (amps * np.sin(2 * np.pi * freqs * ts + phases)).sum(0) - (amps * np.sin(phases)).sum(0)
         p = SceneParams(**{**base.__dict__})
         p.tilt = tilt
+        # the robot rotates the container about its (lowest) lip point, as in a real pour
+        Rt = source_rotation_base(p.pour_dir, tilt, p.roll, p.z_sign)
+        p.source_t_base = lip_world - Rt @ lip_point_obj(p.source, Rt)
+        # ... approaching from above (no offset once tilted past the pouring angle)
+        p.source_t_base = p.source_t_base + UP * p.source.height * max(0.0, 1.0 - tilt / tilt_pour)
         p.target_xy = base.target_xy + dxy
         p.pouring = tilt > tilt_pour
         p.v0 = base.v0 * math.sqrt(max(tilt - tilt_pour, 0.0) / max(tilt_max - tilt_pour, 1e-6)) if p.pouring else base.v0
