@@ -22,5 +22,8 @@ echo "== skeleton fixtures are scikit-image's output"
 echo "== cargo test"
 cargo test --workspace --quiet
 
-echo "== pytest"
+echo "== pytest (includes Rust/Python parity through target/debug/pourit-cli)"
+ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
+export ORT_DYLIB_PATH
+export POURIT_CLI="$PWD/target/debug/pourit-cli" POURIT_REQUIRE_RUST=1
 "$VPY" -m pytest python/train/tests -q

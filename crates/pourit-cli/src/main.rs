@@ -1,5 +1,6 @@
 //! `pourit-cli`: thin shell over pourit-core. Each subcommand lives in `commands/`.
 
+mod clock;
 mod commands;
 mod files;
 
@@ -8,7 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "pourit-cli", version, about = "PourIt! tools: lift masks to 3D, check configurations")]
+#[command(name = "pourit-cli", version, about = "PourIt! tools: run the CAM model, lift masks to 3D, check configurations")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -18,6 +19,8 @@ struct Cli {
 enum Command {
     /// Lift a liquid mask to 3D with the container pose and gravity; print JSON.
     Lift(commands::lift::LiftArgs),
+    /// Run the CAM model and the whole pipeline on one image; overlay picture and JSON.
+    Infer(commands::infer::InferArgs),
     /// Validate a robot.toml and print the effective configuration.
     CheckConfig(commands::check_config::CheckConfigArgs),
 }
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Lift(a) => commands::lift::run(a),
         Command::CheckConfig(a) => commands::check_config::run(a),
+        Command::Infer(a) => commands::infer::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

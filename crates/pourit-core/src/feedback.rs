@@ -91,6 +91,23 @@ pub enum InvalidReason {
     ExtrapolationTooFar,
 }
 
+impl InvalidReason {
+    /// The snake_case name used in JSON and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            InvalidReason::NoLiquid => "no_liquid",
+            InvalidReason::EmptyMask => "empty_mask",
+            InvalidReason::NoStream => "no_stream",
+            InvalidReason::DegenerateGeometry => "degenerate_geometry",
+            InvalidReason::NoSourcePose => "no_source_pose",
+            InvalidReason::NoTargetPose => "no_target_pose",
+            InvalidReason::StalePose => "stale_pose",
+            InvalidReason::UnhealthyPose => "unhealthy_pose",
+            InvalidReason::ExtrapolationTooFar => "extrapolation_too_far",
+        }
+    }
+}
+
 /// The feedback of one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Feedback {
@@ -341,6 +358,14 @@ mod tests {
         assert!(!inside);
         let (_, _, inside) = offset_to_mouth(&Vector3::new(0.5, 0.1, 0.8), &Point3::new(0.51, 0.1, 0.8), &t);
         assert!(inside);
+    }
+
+    #[test]
+    fn reason_names_match_serde() {
+        for r in [InvalidReason::NoLiquid, InvalidReason::EmptyMask, InvalidReason::NoStream, InvalidReason::DegenerateGeometry, InvalidReason::NoSourcePose,
+                  InvalidReason::NoTargetPose, InvalidReason::StalePose, InvalidReason::UnhealthyPose, InvalidReason::ExtrapolationTooFar] {
+            assert_eq!(serde_json::to_value(r).unwrap(), serde_json::Value::String(r.name().into()));
+        }
     }
 
     #[test]

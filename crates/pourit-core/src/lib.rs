@@ -14,9 +14,12 @@ pub mod feedback;
 pub mod frames;
 pub mod lift;
 pub mod mask;
+pub mod overlay;
 pub mod pipeline;
 pub mod preprocess;
 pub mod skeleton;
 pub mod stream;
 
 pub use error::{Error, Result};
+/// Re-exported so adapters use the same linear-algebra types as the core.
+pub use nalgebra;

@@ -100,6 +100,8 @@ pub struct FrameOutput {
     /// Every simplified polyline vertex lifted (the 3D polyline).
     pub polyline_points: LiftedSet,
     pub feedback: Feedback,
+    /// The target mouth radius the feedback used (for overlays).
+    pub mouth_radius_m: f64,
     pub command: Command,
     pub timings: StageTimings,
 }
@@ -238,6 +240,7 @@ impl Pipeline {
             mask_points,
             polyline_points,
             feedback,
+            mouth_radius_m: self.params.target.mouth_radius_m,
             command,
             timings,
         })
