@@ -14,6 +14,7 @@ use crate::frames::{isometry_from_matrix, Calibration, RowMajor4, DEFAULT_ORTHON
 use crate::lift::LiftParams;
 use crate::mask::MaskParams;
 use crate::stream::StreamParams;
+use crate::sync::PoseHealthParams;
 
 /// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -140,6 +141,7 @@ pub struct StageParams {
     pub feedback: FeedbackParams,
     pub control: ControlParams,
     pub sync: SyncParams,
+    pub pose_health: PoseHealthParams,
 }
 
 /// The whole `robot.toml`.
@@ -164,6 +166,8 @@ pub struct RobotConfig {
     pub control: ControlParams,
     #[serde(default)]
     pub sync: SyncParams,
+    #[serde(default)]
+    pub pose_health: PoseHealthParams,
     #[serde(default)]
     pub model: ModelConfig,
     #[serde(default)]
@@ -252,6 +256,15 @@ impl StageParams {
         if c.feedback_timeout_ms == 0 {
             return Err(bad("control.feedback_timeout_ms", "must be >= 1"));
         }
+        if self.sync.max_pose_skew_ms == 0 {
+            return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
+        }
+        let h = &self.pose_health;
+        if h.window_frames == 0 {
+            return Err(bad("pose_health.window_frames", "must be >= 1"));
+        }
+        positive("pose_health.max_mean_rotation_deg", h.max_mean_rotation_deg)?;
+        positive("pose_health.max_mean_translation_m", h.max_mean_translation_m)?;
         Ok(())
     }
 }
@@ -275,6 +288,7 @@ impl RobotConfig {
             feedback: self.feedback,
             control: self.control,
             sync: self.sync,
+            pose_health: self.pose_health,
         }
     }
 
@@ -377,6 +391,9 @@ base_from_camera = [
             ("[control]\nkp = 0.0\nki = 0.0", "control.kp"),
             ("[control]\ndeadband_m = nan", "control.deadband_m"),
             ("[control]\nfeedback_timeout_ms = 0", "control.feedback_timeout_ms"),
+            ("[sync]\nmax_pose_skew_ms = 0", "sync.max_pose_skew_ms"),
+            ("[pose_health]\nwindow_frames = 0", "pose_health.window_frames"),
+            ("[pose_health]\nmax_mean_translation_m = -0.01", "pose_health.max_mean_translation_m"),
             ("[model]\nintra_threads = 0", "model.intra_threads"),
             ("[model]\nexecution_provider = \"tpu\"", "model.execution_provider"),
             ("[zenoh]\nmode = \"server\"", "zenoh.mode"),

@@ -19,6 +19,7 @@ pub mod pipeline;
 pub mod preprocess;
 pub mod skeleton;
 pub mod stream;
+pub mod sync;
 
 pub use error::{Error, Result};
 /// Re-exported so adapters use the same linear-algebra types as the core.
