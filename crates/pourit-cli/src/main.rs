@@ -21,6 +21,8 @@ enum Command {
     Lift(commands::lift::LiftArgs),
     /// Run the CAM model and the whole pipeline on one image; overlay picture and JSON.
     Infer(commands::infer::InferArgs),
+    /// Per-stage latency of the whole frame path over folders of frames.
+    Bench(commands::bench::BenchArgs),
     /// Validate a robot.toml and print the effective configuration.
     CheckConfig(commands::check_config::CheckConfigArgs),
 }
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Lift(a) => commands::lift::run(a),
         Command::CheckConfig(a) => commands::check_config::run(a),
         Command::Infer(a) => commands::infer::run(a),
+        Command::Bench(a) => commands::bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

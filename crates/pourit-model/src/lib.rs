@@ -226,6 +226,11 @@ impl CamModel {
         let mut builder = Session::builder(env).map_err(|e| err("session builder", &e))?;
         builder = builder.with_intra_threads(opts.intra_threads.max(1)).map_err(|e| err("intra-op threads", &e))?;
         builder = builder.with_inter_threads(1).map_err(|e| err("inter-op threads", &e))?;
+        // All graph optimisations, as onnxruntime's Python default (constant folding of the int8
+        // weight dequantisation, operator fusion).
+        builder = builder
+            .with_optimization_level(ort::session::builder::GraphOptimizationLevel::All)
+            .map_err(|e| err("optimisation level", &e))?;
         let mut provider = Provider::Cpu;
         if opts.provider == Provider::Cuda {
             use ort::ep::ExecutionProvider;

@@ -25,6 +25,7 @@ from PIL import Image
 
 from pourit_train.camproc import normalize_cam
 from pourit_train.evaluate import OnnxPredictor, box_for
+from pourit_train.frames import write_example_layout
 from pourit_train.preprocess import crop_resize, normalize_image, paste_back
 
 REPO = Path(__file__).resolve().parents[3]
@@ -65,22 +66,6 @@ def ort_library() -> str:
     return os.environ.get("ORT_DYLIB_PATH") or libs[-1]
 
 
-def synthetic_frames(out: Path, n: int = 3) -> list[dict]:
-    from pourit_train.render import render_frame, sample_frame
-
-    frames = []
-    for i in range(n):
-        p, style, fx_rng, kind = sample_frame(11, "unseen" if i == 2 else "seen", i, kind="pour")
-        rgb, _, geo = render_frame(p, style, fx_rng)
-        stem = out / f"synth{i}"
-        Image.fromarray(rgb).save(f"{stem}_rgb.png")
-        np.savetxt(f"{stem}_camK.txt", p.K)
-        np.savetxt(f"{stem}_Tobj2cam.txt", geo["Tobj2cam"])
-        np.savetxt(f"{stem}_Tcam2base.txt", p.Tcam2base)
-        frames.append({"stem": str(stem)})
-    return frames
-
-
 def run_rust(cli: Path, model: Path, stem: str, dump: Path, flip: bool = False) -> dict:
     cmd = [str(cli), "infer", "--image", f"{stem}_rgb.png", "--model", str(model), "--intrinsics", f"{stem}_camK.txt",
            "--object-pose", f"{stem}_Tobj2cam.txt", "--hand-eye", f"{stem}_Tcam2base.txt", "--dump", str(dump)]
@@ -118,7 +103,7 @@ def frames_under_test(real_dir: str | None, tmp: Path) -> list[str]:
     stems = []
     if real_dir:
         stems += sorted(p[: -len("_rgb.png")] for p in glob.glob(os.path.join(real_dir, "*_rgb.png")))
-    stems += [f["stem"] for f in synthetic_frames(tmp)]
+    stems += write_example_layout(str(tmp / "synth"), 3)
     return stems
 
 

@@ -1,0 +1,32 @@
+"""Synthetic frames written in the real example frames' file layout
+(``<stem>_rgb.png``, ``<stem>_camK.txt``, ``<stem>_Tobj2cam.txt``, ``<stem>_Tcam2base.txt``), so
+that tools which read the examples (``pourit-cli infer``/``bench``, parity tests, benchmarks) can
+use rendered frames the same way. numpy + pillow only.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from PIL import Image
+
+
+def write_example_layout(out: str, n: int, seed: int = 11, kind: str = "pour", prefix: str = "synth") -> list[str]:
+    """Renders ``n`` frames (frame i from the seen split, every third from the unseen one) and
+    writes them in the example layout; returns the stems."""
+    from .render import render_frame, sample_frame
+
+    os.makedirs(out, exist_ok=True)
+    stems = []
+    for i in range(n):
+        split = "unseen" if i % 3 == 2 else "seen"
+        p, style, fx_rng, _ = sample_frame(seed, split, i, kind=kind)
+        rgb, _, geo = render_frame(p, style, fx_rng)
+        stem = os.path.join(out, f"{prefix}{i:03d}")
+        Image.fromarray(rgb).save(f"{stem}_rgb.png")
+        np.savetxt(f"{stem}_camK.txt", p.K)
+        np.savetxt(f"{stem}_Tobj2cam.txt", geo["Tobj2cam"])
+        np.savetxt(f"{stem}_Tcam2base.txt", p.Tcam2base)
+        stems.append(stem)
+    return stems
