@@ -47,7 +47,8 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.training_seed": str(args_ckpt.get("seed", "")),
         "pourit.training_iters": str(iter_done),
         "pourit.training_loss": ("cls-only" if args_ckpt.get("cls_only") else
-                                 "cls" + ("" if args_ckpt.get("no_pos") else "+pos") + ("" if args_ckpt.get("no_neg") else "+neg")),
+                                 "cls" + ("" if args_ckpt.get("no_pos") else "+pos") + ("" if args_ckpt.get("no_neg") else "+neg")
+                                 + f" (contrast from iteration {args_ckpt.get('contrast_start')}, weight {args_ckpt.get('contrast_weight', 1.0)})"),
     }
     if eval_report is not None:
         ev = {}

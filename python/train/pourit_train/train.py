@@ -3,7 +3,8 @@
 Iteration based, deterministic for a given seed: the batch of iteration ``it`` and its
 augmentation come from numpy RNG keyed by (seed, it) and torch's RNG is reseeded with (seed, it)
 each iteration, so a resumed run sees exactly the data a continuous run would.
-Loss: L_cls for the first ``--contrast-start`` iterations, then L_cls + L_pos + L_neg
+Loss: L_cls for the first ``--contrast-start`` iterations, then L_cls + w (L_pos + L_neg) (w =
+``--contrast-weight``, 1 in the reference)
 (``--no-pos`` / ``--no-neg`` / ``--cls-only`` for the ablation).
 Writes OUT/train_log.jsonl (one JSON object per logged iteration), OUT/ckpt_last.pt (resumable),
 OUT/ckpt_iterN.pt for each ``--save-at`` N, and OUT/config.json.
@@ -105,6 +106,7 @@ def build_parser():
     ap.add_argument("--warmup-ratio", type=float, default=1e-6)
     ap.add_argument("--contrast-start", type=int, default=600, help="iterations of L_cls only before L_pos/L_neg")
     ap.add_argument("--eps", type=float, default=0.7)
+    ap.add_argument("--contrast-weight", type=float, default=1.0, help="weight of L_pos + L_neg (reference: 1)")
     ap.add_argument("--no-pos", action="store_true")
     ap.add_argument("--no-neg", action="store_true")
     ap.add_argument("--cls-only", action="store_true")
@@ -187,7 +189,8 @@ def train(args) -> dict:
                 l_pos = lp
             if not args.no_neg:
                 l_neg = ln
-        loss = l_cls + l_pos + l_neg
+        cw = float(getattr(args, "contrast_weight", 1.0))
+        loss = l_cls + cw * (l_pos + l_neg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
