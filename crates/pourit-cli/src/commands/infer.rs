@@ -5,14 +5,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_core::camera::Intrinsics;
-use pourit_core::frames::{Calibration, ContainerPoses};
+use pourit_core::frames::ContainerPoses;
 use pourit_core::pipeline::{FrameInput, Perception, Pipeline, PoseStatus, Stopwatch};
 use pourit_core::preprocess::RgbView;
 use pourit_model::{CamModel, ModelOptions, Provider};
 use serde_json::json;
 
 use crate::clock::Monotonic;
+use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 
 /// The shipped model, relative to the repository root.
@@ -44,21 +44,8 @@ pub struct InferArgs {
     pub image: PathBuf,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Camera matrix 3x3 (`*_camK.txt`); with --object-pose and --hand-eye, instead of --config.
-    #[arg(long)]
-    pub intrinsics: Option<PathBuf>,
-    /// Source container pose, object -> camera 4x4 (`*_Tobj2cam.txt`).
-    #[arg(long)]
-    pub object_pose: Option<PathBuf>,
-    /// Hand-eye transform, camera -> base 4x4 (`*_Tcam2base.txt`).
-    #[arg(long)]
-    pub hand_eye: Option<PathBuf>,
-    /// Target container pose, target -> camera 4x4: adds the landing point and distance.
-    #[arg(long)]
-    pub target_pose: Option<PathBuf>,
-    /// robot.toml: calibration, processing parameters and model settings.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Overlay picture to write (PNG).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -125,25 +112,10 @@ pub fn run(args: &InferArgs) -> Result<()> {
     let t0 = clock.now_ns();
     let rgb = image::open(&args.image).map_err(|e| InputError(format!("{}: cannot decode image: {e}", args.image.display())))?.to_rgb8();
     let t_decode = clock.now_ns() - t0;
-    let config = args.config.as_deref().map(files::read_config).transpose()?;
-    let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
-    let intrinsics = match (&args.intrinsics, &config) {
-        (Some(p), _) => Intrinsics::from_matrix(&files::read_camera_matrix(p)?, rgb.width(), rgb.height()).map_err(|e| InputError(format!("{}: {e}", p.display())))?,
-        (None, Some(c)) => c.intrinsics()?,
-        (None, None) => return Err(InputError("--intrinsics or --config is required".into()).into()),
-    };
-    if (intrinsics.width, intrinsics.height) != (rgb.width(), rgb.height()) {
-        return Err(InputError(format!("{}: image is {}x{} but the camera is {}x{}", args.image.display(), rgb.width(), rgb.height(), intrinsics.width, intrinsics.height)).into());
-    }
-    let base_from_camera = match (&args.hand_eye, &config) {
-        (Some(p), _) => files::read_transform(p)?,
-        (None, Some(c)) => c.base_from_camera()?,
-        (None, None) => return Err(InputError("--hand-eye or --config is required".into()).into()),
-    };
-    let camera_from_source = args.object_pose.as_deref().map(files::read_transform).transpose()?;
-    let camera_from_target = args.target_pose.as_deref().map(files::read_transform).transpose()?;
-    let calibration = Calibration { intrinsics, base_from_camera };
-    let mut model = load_model(&args.model, args.config.as_deref().zip(config.as_ref()))?;
+    let scene = args.scene.load(&args.image, rgb.width(), rgb.height())?;
+    let (calibration, params) = (scene.calibration, scene.params);
+    let (camera_from_source, camera_from_target) = (scene.camera_from_source, scene.camera_from_target);
+    let mut model = load_model(&args.model, scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
     let mut pipeline = Pipeline::new(calibration, params).context("building the pipeline")?;
 
     let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };

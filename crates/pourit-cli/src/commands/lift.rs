@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use nalgebra::Vector3;
-use pourit_core::camera::Intrinsics;
 use pourit_core::frames::{Calibration, ContainerPoses};
 use pourit_core::lift::LiftedSet;
 use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
 use serde_json::json;
 
+use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 
 #[derive(Debug, Args)]
@@ -19,21 +19,8 @@ pub struct LiftArgs {
     /// Liquid mask image (PNG/JPEG; non-zero = liquid).
     #[arg(long)]
     pub mask: PathBuf,
-    /// Camera matrix, 3x3 whitespace text (`*_camK.txt`). Overrides the config's [camera].
-    #[arg(long)]
-    pub intrinsics: Option<PathBuf>,
-    /// Source container pose, object -> camera, 4x4 (`*_Tobj2cam.txt`).
-    #[arg(long)]
-    pub object_pose: PathBuf,
-    /// Hand-eye transform, camera -> base, 4x4 (`*_Tcam2base.txt`). Overrides the config's [hand_eye].
-    #[arg(long)]
-    pub hand_eye: Option<PathBuf>,
-    /// Target container pose, target -> camera, 4x4: adds the landing point and distance.
-    #[arg(long)]
-    pub target_pose: Option<PathBuf>,
-    /// robot.toml for the processing parameters (and calibration when the files are not given).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Apply the mask stage's component filter (minimum area, neck rule). Off by default: the
     /// reference lifts every mask pixel.
     #[arg(long)]
@@ -57,35 +44,9 @@ fn mean(points: &[[f64; 3]]) -> Option<[f64; 3]> {
 
 pub fn run(args: &LiftArgs) -> Result<()> {
     let mask = files::read_mask(&args.mask)?;
-    let config = args.config.as_deref().map(files::read_config).transpose()?;
-    let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
-    let intrinsics = match (&args.intrinsics, &config) {
-        (Some(p), _) => {
-            let k = files::read_camera_matrix(p)?;
-            Intrinsics::from_matrix(&k, mask.width, mask.height).map_err(|e| InputError(format!("{}: {e}", p.display())))?
-        }
-        (None, Some(c)) => c.intrinsics()?,
-        (None, None) => return Err(InputError("--intrinsics or --config is required".into()).into()),
-    };
-    if (intrinsics.width, intrinsics.height) != (mask.width, mask.height) {
-        return Err(InputError(format!(
-            "{}: mask is {}x{} but the camera is {}x{}",
-            args.mask.display(),
-            mask.width,
-            mask.height,
-            intrinsics.width,
-            intrinsics.height
-        ))
-        .into());
-    }
-    let base_from_camera = match (&args.hand_eye, &config) {
-        (Some(p), _) => files::read_transform(p)?,
-        (None, Some(c)) => c.base_from_camera()?,
-        (None, None) => return Err(InputError("--hand-eye or --config is required".into()).into()),
-    };
-    let camera_from_source = files::read_transform(&args.object_pose)?;
-    let camera_from_target = args.target_pose.as_deref().map(files::read_transform).transpose()?;
-    let calibration = Calibration { intrinsics, base_from_camera };
+    let scene = args.scene.load(&args.mask, mask.width, mask.height)?;
+    let camera_from_source = scene.camera_from_source.ok_or_else(|| InputError("--object-pose is required".into()))?;
+    let (calibration, params, camera_from_target) = (scene.calibration, scene.params, scene.camera_from_target);
     let mut pipeline = Pipeline::new(calibration, params).context("building the pipeline")?;
     let out = pipeline.process(
         FrameInput {

@@ -4,3 +4,4 @@ pub mod bench;
 pub mod check_config;
 pub mod infer;
 pub mod lift;
+pub mod scene;
