@@ -120,6 +120,7 @@ def build_parser():
     ap.add_argument("--ckpt-every", type=int, default=200)
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--time-limit", type=float, default=0.0, help="stop (and checkpoint) after this many minutes")
+    ap.add_argument("--stop-at", type=int, default=0, help="stop (and checkpoint) after this iteration; the schedule still uses --iters")
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
     return ap
@@ -209,11 +210,12 @@ def train(args) -> dict:
                             lr=f"{opt.param_groups[0]['lr']:.2e}")
         if (it + 1) in save_at:
             save_ckpt(os.path.join(args.out, f"ckpt_iter{it + 1}.pt"), net, opt, it + 1, args)
-        stop = args.time_limit > 0 and (time.time() - t0) > args.time_limit * 60
+        stop = (args.time_limit > 0 and (time.time() - t0) > args.time_limit * 60) or \
+            (getattr(args, "stop_at", 0) > 0 and it + 1 >= args.stop_at)
         if (it + 1) % args.ckpt_every == 0 or it + 1 == args.iters or stop:
             save_ckpt(os.path.join(args.out, "ckpt_last.pt"), net, opt, it + 1, args)
         if stop:
-            print(f"time limit reached at iteration {it + 1}")
+            print(f"stopped at iteration {it + 1}")
             break
     if bar is not None:
         bar.close()
