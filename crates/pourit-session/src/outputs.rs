@@ -1,0 +1,195 @@
+//! Building the format's messages: inputs (for `make-session` and recorders) and the outputs of a
+//! processed frame (mask and CAM pictures, 2D annotations, 3D scene, feedback, command).
+
+use foxglove::schemas::{
+    line_primitive, points_annotation, CameraCalibration, Color, CompressedImage, FrameTransform, ImageAnnotations, LinePrimitive, Point2, Point3, PointsAnnotation, Pose,
+    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Vector3,
+};
+use image::codecs::jpeg::JpegEncoder;
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ExtendedColorType, ImageEncoder};
+use pourit_core::camera::Intrinsics;
+use pourit_core::frames::Calibration;
+use pourit_core::nalgebra::{Isometry3, Point3 as NPoint3};
+use pourit_core::overlay::jet;
+use pourit_core::pipeline::FrameOutput;
+use pourit_core::sync::Pairing;
+
+use crate::proto;
+use crate::topics::{self, CAMERA_FRAME};
+use crate::writer::{encode, OutMessage};
+use crate::SessionError;
+
+/// Which outputs to produce besides feedback and command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutputOptions {
+    /// Mask (PNG) and CAM heat map (JPEG) pictures.
+    pub images: bool,
+    /// ImageAnnotations and SceneUpdate.
+    pub annotations: bool,
+    /// JPEG quality of the CAM heat map.
+    pub cam_jpeg_quality: u8,
+}
+
+impl Default for OutputOptions {
+    fn default() -> Self {
+        Self { images: true, annotations: true, cam_jpeg_quality: 80 }
+    }
+}
+
+fn ts(ns: u64) -> Option<foxglove::schemas::Timestamp> {
+    topics::timestamp(ns)
+}
+
+/// `foxglove.CameraCalibration` for pinhole intrinsics (no distortion).
+pub fn calibration(stamp_ns: u64, k: &Intrinsics) -> CameraCalibration {
+    CameraCalibration {
+        timestamp: ts(stamp_ns),
+        frame_id: CAMERA_FRAME.into(),
+        width: k.width,
+        height: k.height,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }
+}
+
+/// `foxglove.FrameTransform` for `parent_from_child` (the child frame's pose in the parent).
+pub fn frame_transform(stamp_ns: u64, parent: &str, child: &str, parent_from_child: &Isometry3<f64>) -> FrameTransform {
+    let t = parent_from_child.translation.vector;
+    let q = parent_from_child.rotation.quaternion();
+    FrameTransform {
+        timestamp: ts(stamp_ns),
+        parent_frame_id: parent.into(),
+        child_frame_id: child.into(),
+        translation: Some(Vector3 { x: t.x, y: t.y, z: t.z }),
+        rotation: Some(Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }),
+    }
+}
+
+/// `foxglove.CompressedImage` around encoded bytes.
+pub fn compressed_image(stamp_ns: u64, format: &str, data: Vec<u8>) -> CompressedImage {
+    CompressedImage { timestamp: ts(stamp_ns), frame_id: CAMERA_FRAME.into(), data: data.into(), format: format.into() }
+}
+
+/// PNG of an 8-bit grey or RGB buffer (fast, deterministic settings).
+pub fn png(width: u32, height: u32, data: &[u8], colour: ExtendedColorType) -> Result<Vec<u8>, SessionError> {
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
+        .write_image(data, width, height, colour)
+        .map_err(|e| SessionError::Encode { what: "PNG", reason: e.to_string() })?;
+    Ok(out)
+}
+
+/// JPEG of an RGB buffer.
+pub fn jpeg(width: u32, height: u32, rgb: &[u8], quality: u8) -> Result<Vec<u8>, SessionError> {
+    let mut out = Vec::new();
+    JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100))
+        .write_image(rgb, width, height, ExtendedColorType::Rgb8)
+        .map_err(|e| SessionError::Encode { what: "JPEG", reason: e.to_string() })?;
+    Ok(out)
+}
+
+fn colour(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
+    Some(Color { r, g, b, a })
+}
+
+/// Foxglove image coordinates: the origin is the top-left corner of the top-left pixel, pourit's
+/// pixel (u, v) centre is at (u + 0.5, v + 0.5).
+fn px(uv: [f64; 2]) -> Point2 {
+    Point2 { x: uv[0] + 0.5, y: uv[1] + 0.5 }
+}
+
+fn points(stamp_ns: u64, kind: points_annotation::Type, pts: Vec<Point2>, c: Option<Color>, thickness: f64) -> PointsAnnotation {
+    PointsAnnotation { timestamp: ts(stamp_ns), r#type: kind as i32, points: pts, outline_color: c, outline_colors: vec![], fill_color: c, thickness, metadata: vec![] }
+}
+
+fn sphere(p: [f64; 3], d: f64, c: Option<Color>) -> SpherePrimitive {
+    SpherePrimitive {
+        pose: Some(Pose { position: Some(Vector3 { x: p[0], y: p[1], z: p[2] }), orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }) }),
+        size: Some(Vector3 { x: d, y: d, z: d }),
+        color: c,
+    }
+}
+
+/// The output messages of one processed frame, all at log time `out.stamp_ns`.
+pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibration, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
+    let t = out.stamp_ns;
+    let mut msgs = Vec::with_capacity(6);
+    let k = &calibration.intrinsics;
+    if opts.images {
+        let m = &out.mask.mask;
+        let grey: Vec<u8> = m.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
+        let data = encode(&compressed_image(t, "png", png(m.width, m.height, &grey, ExtendedColorType::L8)?))?;
+        msgs.push(OutMessage { topic: topics::MASK, log_time: t, data });
+        if let Some(cam) = &out.image_cam {
+            let rgb: Vec<u8> = cam.values.iter().flat_map(|&v| jet(v)).collect();
+            let data = encode(&compressed_image(t, "jpeg", jpeg(cam.width, cam.height, &rgb, opts.cam_jpeg_quality)?))?;
+            msgs.push(OutMessage { topic: topics::CAM, log_time: t, data });
+        }
+    }
+    let fb = &out.feedback;
+    if opts.annotations {
+        let mut ann = ImageAnnotations { timestamp: ts(t), ..Default::default() };
+        if let Some(line) = &out.polyline {
+            ann.points.push(points(t, points_annotation::Type::LineStrip, line.vertices_px.iter().copied().map(px).collect(), colour(1.0, 0.9, 0.0, 1.0), 3.0));
+        }
+        let base_from_camera = calibration.base_from_camera;
+        let project = |p: [f64; 3]| k.project(&(base_from_camera.inverse() * NPoint3::from(p))).map(|uv| [uv.x, uv.y]);
+        let mut marks = Vec::new();
+        let mut cols = Vec::new();
+        if let Some(n) = out.neck_uv {
+            marks.push(px(n));
+            cols.push(Color { r: 0.0, g: 1.0, b: 1.0, a: 1.0 });
+        }
+        if let Some(uv) = fb.landing_point_base.and_then(project) {
+            marks.push(px(uv));
+            cols.push(if fb.inside_mouth == Some(true) { Color { r: 0.0, g: 1.0, b: 0.0, a: 1.0 } } else { Color { r: 1.0, g: 0.0, b: 0.0, a: 1.0 } });
+        }
+        if let Some(uv) = fb.mouth_center_base.and_then(project) {
+            marks.push(px(uv));
+            cols.push(Color { r: 0.2, g: 0.4, b: 1.0, a: 1.0 });
+        }
+        if !marks.is_empty() {
+            let mut a = points(t, points_annotation::Type::Points, marks, None, 8.0);
+            a.outline_colors = cols;
+            ann.points.push(a);
+        }
+        msgs.push(OutMessage { topic: topics::OVERLAY, log_time: t, data: encode(&ann)? });
+
+        let mut entity = SceneEntity { timestamp: ts(t), frame_id: topics::BASE_FRAME.into(), id: "pourit.stream".into(), frame_locked: false, ..Default::default() };
+        if out.polyline_points.points.len() >= 2 {
+            entity.lines.push(LinePrimitive {
+                r#type: line_primitive::Type::LineStrip as i32,
+                pose: None,
+                thickness: 0.004,
+                scale_invariant: false,
+                points: out.polyline_points.points.iter().map(|p| Point3 { x: p.base[0], y: p.base[1], z: p.base[2] }).collect(),
+                color: colour(1.0, 0.9, 0.0, 1.0),
+                colors: vec![],
+                indices: vec![],
+            });
+        }
+        if let Some(p) = fb.landing_point_base {
+            entity.spheres.push(sphere(p, 0.012, if fb.inside_mouth == Some(true) { colour(0.0, 1.0, 0.0, 1.0) } else { colour(1.0, 0.0, 0.0, 1.0) }));
+        }
+        if let Some(p) = fb.mouth_center_base {
+            entity.spheres.push(sphere(p, 2.0 * out.mouth_radius_m, colour(0.2, 0.4, 1.0, 0.3)));
+        }
+        if let Some(p) = fb.lowest_point_base {
+            entity.spheres.push(sphere(p, 0.008, colour(1.0, 0.5, 0.0, 1.0)));
+        }
+        msgs.push(OutMessage { topic: topics::SCENE, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity] })? });
+    }
+    let feedback = proto::Feedback::from_core(fb, pairing.source_skew_ns, pairing.target_skew_ns);
+    msgs.push(OutMessage { topic: topics::FEEDBACK, log_time: t, data: prost::Message::encode_to_vec(&feedback) });
+    msgs.push(command_message(&out.command));
+    Ok(msgs)
+}
+
+/// A command message (also the watchdog's HOLD).
+pub fn command_message(c: &pourit_core::control::Command) -> OutMessage {
+    OutMessage { topic: topics::COMMAND, log_time: c.stamp_ns, data: prost::Message::encode_to_vec(&proto::Command::from_core(c)) }
+}

@@ -1,0 +1,224 @@
+//! The per-frame processor shared by replay and the live daemon: it keeps the calibration and the
+//! pose histories, and turns each image into the pipeline's output and the format's messages:
+//! decode -> pair poses by capture time -> infer -> pipeline -> output messages.
+//!
+//! Time is the image's capture stamp; stage timings come from the caller's [`Stopwatch`] and go
+//! into [`FrameTimings`] only, never into messages.
+
+use std::collections::BTreeMap;
+
+use image::RgbImage;
+use pourit_core::cam::CamOutput;
+use pourit_core::camera::Intrinsics;
+use pourit_core::config::StageParams;
+use pourit_core::frames::Calibration;
+use pourit_core::nalgebra::Isometry3;
+use pourit_core::pipeline::{FrameInput, FrameOutput, Perception, Pipeline, StageTimings, Stopwatch};
+use pourit_core::preprocess::RgbView;
+use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory};
+use pourit_model::CamModel;
+
+use crate::inputs::{ImageMsg, Input};
+use crate::outputs::{self, OutputOptions};
+use crate::proto::GroundTruth;
+use crate::writer::OutMessage;
+
+/// What turns an image into a CAM (the ONNX model, or a test double).
+pub trait Perceiver {
+    /// CAM output plus (preprocess, inference) durations in ns.
+    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, now_ns: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String>;
+}
+
+impl Perceiver for CamModel {
+    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, now_ns: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String> {
+        let inf = self.infer(rgb, calibration, camera_from_source, now_ns).map_err(|e| e.to_string())?;
+        Ok((inf.output, inf.preprocess_ns, inf.inference_ns))
+    }
+}
+
+/// Why an image was not processed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FrameSkip {
+    #[error("image at {stamp_ns} ns: no camera calibration and hand-eye yet (session has no /camera/calibration or /tf/base_from_camera, and no config gave them)")]
+    NoCalibration { stamp_ns: u64 },
+    #[error("image at {stamp_ns} ns: cannot decode {format:?} payload: {reason}")]
+    CorruptImage { stamp_ns: u64, format: String, reason: String },
+    #[error("image at {stamp_ns} ns: {width}x{height}, but the calibration is {cal_width}x{cal_height}")]
+    WrongImageSize { stamp_ns: u64, width: u32, height: u32, cal_width: u32, cal_height: u32 },
+    #[error("image at {stamp_ns} ns: capture time not after the previous image's ({previous_ns} ns)")]
+    NonMonotonic { stamp_ns: u64, previous_ns: u64 },
+    #[error("image at {stamp_ns} ns: {reason}")]
+    Failed { stamp_ns: u64, reason: String },
+}
+
+impl FrameSkip {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            FrameSkip::NoCalibration { .. } => "no_calibration",
+            FrameSkip::CorruptImage { .. } => "corrupt_image",
+            FrameSkip::WrongImageSize { .. } => "wrong_image_size",
+            FrameSkip::NonMonotonic { .. } => "non_monotonic_image",
+            FrameSkip::Failed { .. } => "processing_error",
+        }
+    }
+}
+
+/// Durations of one frame's steps (ns), from the injected stopwatch.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FrameTimings {
+    pub decode_ns: u64,
+    pub preprocess_ns: u64,
+    pub inference_ns: u64,
+    pub pipeline: StageTimings,
+    pub encode_ns: u64,
+}
+
+/// One processed frame.
+#[derive(Debug, Clone)]
+pub struct Processed {
+    pub rgb: RgbImage,
+    pub output: FrameOutput,
+    pub pairing: Pairing,
+    pub calibration: Calibration,
+    /// The format's output messages (mask, CAM, overlay, scene, feedback, command).
+    pub messages: Vec<OutMessage>,
+    pub timings: FrameTimings,
+}
+
+/// Why a pose was not stored (counted by the caller).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseDrop {
+    NonMonotonic,
+    NonFinite,
+}
+
+/// The processor.
+pub struct FrameProcessor<P: Perceiver> {
+    perceiver: P,
+    params: StageParams,
+    options: OutputOptions,
+    intrinsics: Option<Intrinsics>,
+    base_from_camera: Option<Isometry3<f64>>,
+    pipeline: Option<Pipeline>,
+    source: PoseHistory,
+    target: PoseHistory,
+    health: PoseHealth,
+    last_image_ns: Option<u64>,
+    /// Ground truth by capture time (synthetic sessions).
+    pub ground_truth: BTreeMap<u64, GroundTruth>,
+}
+
+impl<P: Perceiver> FrameProcessor<P> {
+    /// `fallback`: calibration used until (unless) the session provides its own.
+    pub fn new(perceiver: P, params: StageParams, fallback: Option<Calibration>, options: OutputOptions) -> Self {
+        Self {
+            perceiver,
+            params,
+            options,
+            intrinsics: fallback.map(|c| c.intrinsics),
+            base_from_camera: fallback.map(|c| c.base_from_camera),
+            pipeline: None,
+            source: PoseHistory::default(),
+            target: PoseHistory::default(),
+            health: PoseHealth::new(params.pose_health),
+            last_image_ns: None,
+            ground_truth: BTreeMap::new(),
+        }
+    }
+
+    pub fn perceiver(&self) -> &P {
+        &self.perceiver
+    }
+
+    /// The current calibration, when both intrinsics and hand-eye are known.
+    pub fn calibration(&self) -> Option<Calibration> {
+        Some(Calibration { intrinsics: self.intrinsics?, base_from_camera: self.base_from_camera? })
+    }
+
+    fn set_calibration(&mut self, intrinsics: Option<Intrinsics>, base_from_camera: Option<Isometry3<f64>>) {
+        let changed = (intrinsics.is_some() && intrinsics != self.intrinsics) || (base_from_camera.is_some() && base_from_camera != self.base_from_camera);
+        if let Some(k) = intrinsics {
+            self.intrinsics = Some(k);
+        }
+        if let Some(t) = base_from_camera {
+            self.base_from_camera = Some(t);
+        }
+        if changed {
+            // A new calibration restarts the pipeline (and its controller).
+            self.pipeline = None;
+        }
+    }
+
+    /// Feeds a non-image input. Images go through [`Self::process_image`].
+    pub fn handle(&mut self, input: Input) -> Result<(), PoseDrop> {
+        let drop = |e: pourit_core::sync::PoseRejection| match e {
+            pourit_core::sync::PoseRejection::NonMonotonic => PoseDrop::NonMonotonic,
+            pourit_core::sync::PoseRejection::NonFinite => PoseDrop::NonFinite,
+        };
+        match input {
+            Input::Calibration(k) => self.set_calibration(Some(k), None),
+            Input::HandEye { base_from_camera, .. } => self.set_calibration(None, Some(base_from_camera)),
+            Input::SourcePose { stamp_ns, camera_from_source } => {
+                self.source.push(stamp_ns, camera_from_source).map_err(drop)?;
+                self.health.update(&camera_from_source);
+            }
+            Input::TargetPose { stamp_ns, camera_from_target } => self.target.push(stamp_ns, camera_from_target).map_err(drop)?,
+            Input::GroundTruth(g) => {
+                self.ground_truth.insert(g.stamp_ns, g);
+            }
+            Input::Image(_) => {}
+        }
+        Ok(())
+    }
+
+    /// The watchdog's HOLD at `now_ns`, when feedback is overdue (for frames that were skipped).
+    pub fn watchdog(&mut self, now_ns: u64) -> Option<OutMessage> {
+        self.pipeline.as_mut()?.watchdog(now_ns).map(|c| outputs::command_message(&c))
+    }
+
+    /// Processes one image.
+    pub fn process_image(&mut self, img: &ImageMsg, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
+        let stamp_ns = img.stamp_ns;
+        let Some(calibration) = self.calibration() else { return Err(FrameSkip::NoCalibration { stamp_ns }) };
+        if let Some(prev) = self.last_image_ns {
+            if stamp_ns <= prev {
+                return Err(FrameSkip::NonMonotonic { stamp_ns, previous_ns: prev });
+            }
+        }
+        let t0 = clock.now_ns();
+        let fmt = match img.format.as_str() {
+            "jpeg" | "jpg" => image::ImageFormat::Jpeg,
+            "png" => image::ImageFormat::Png,
+            other => return Err(FrameSkip::CorruptImage { stamp_ns, format: other.into(), reason: "unsupported format (jpeg, png)".into() }),
+        };
+        let rgb = image::load_from_memory_with_format(&img.data, fmt)
+            .map_err(|e| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() })?
+            .into_rgb8();
+        let decode_ns = clock.now_ns().saturating_sub(t0);
+        let k = calibration.intrinsics;
+        if rgb.dimensions() != (k.width, k.height) {
+            return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
+        }
+        self.last_image_ns = Some(stamp_ns);
+        if self.pipeline.is_none() {
+            self.pipeline = Some(Pipeline::new(calibration, self.params).map_err(|e| FrameSkip::Failed { stamp_ns, reason: format!("building the pipeline: {e}") })?);
+        }
+        let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
+        let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
+        let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
+        let now = || clock.now_ns();
+        let (cam, preprocess_ns, inference_ns) = self
+            .perceiver
+            .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), &now)
+            .map_err(|reason| FrameSkip::Failed { stamp_ns, reason })?;
+        let pipeline = self.pipeline.as_mut().ok_or_else(|| FrameSkip::Failed { stamp_ns, reason: "no pipeline".into() })?;
+        let output = pipeline
+            .process(FrameInput { stamp_ns, perception: Perception::Cam(cam), poses: pairing.poses, pose_status: pairing.status }, clock)
+            .map_err(|e| FrameSkip::Failed { stamp_ns, reason: e.to_string() })?;
+        let t1 = clock.now_ns();
+        let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.options).map_err(|e| FrameSkip::Failed { stamp_ns, reason: e.to_string() })?;
+        let encode_ns = clock.now_ns().saturating_sub(t1);
+        let timings = FrameTimings { decode_ns, preprocess_ns, inference_ns, pipeline: output.timings, encode_ns };
+        Ok(Processed { rgb, output, pairing, calibration, messages, timings })
+    }
+}
