@@ -208,3 +208,14 @@ def test_missing_runtime_library_is_a_named_error(cli, model, tmp_path, real_dir
     fake.write_bytes(b"\x7fELF nope")
     r = subprocess.run(cmd[:-1] + [str(fake)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and str(fake) in r.stderr and "panicked" not in r.stderr, r.stderr
+
+
+def test_cuda_request_falls_back_to_cpu_with_a_warning(cli, model, tmp_path, real_dir):
+    """This machine's ONNX Runtime has no CUDA: asking for it must still run, on CPU, and say so."""
+    stem = os.path.join(real_dir, "scene1_000248")
+    cmd = [str(cli), "infer", "--image", f"{stem}_rgb.png", "--model", str(model), "--intrinsics", f"{stem}_camK.txt",
+           "--object-pose", f"{stem}_Tobj2cam.txt", "--hand-eye", f"{stem}_Tcam2base.txt", "--provider", "cuda", "--threads", "1"]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, ORT_DYLIB_PATH=ort_library()), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "falling back to CPU" in r.stderr, r.stderr
+    assert json.loads(r.stdout)["model"]["provider"] == "cpu"
