@@ -25,6 +25,12 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// Validate a robot.toml and print the effective configuration.
     CheckConfig(commands::check_config::CheckConfigArgs),
+    /// Build a session (MCAP, format v1) from a folder of frames.
+    MakeSession(commands::make_session::MakeSessionArgs),
+    /// Replay a session through the live code path: output MCAP, JSON lines, overlays, summary.
+    Replay(commands::replay::ReplayArgs),
+    /// Channels, counts, time span and what is missing in a session.
+    Info(commands::info::InfoArgs),
 }
 
 fn main() -> ExitCode {
@@ -38,13 +44,18 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => commands::check_config::run(a),
         Command::Infer(a) => commands::infer::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::MakeSession(a) => commands::make_session::run(a),
+        Command::Replay(a) => commands::replay::run(a),
+        Command::Info(a) => commands::info::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            // Bad user input (files, values) -> 2; anything else -> 1.
-            if e.chain().any(|c| c.is::<files::InputError>()) {
+            // Bad user input (files, values) -> 2; interrupted replay -> 130; anything else -> 1.
+            if e.chain().any(|c| c.is::<commands::replay::Interrupted>()) {
+                ExitCode::from(130)
+            } else if e.chain().any(|c| c.is::<files::InputError>()) {
                 ExitCode::from(2)
             } else {
                 ExitCode::from(1)

@@ -172,8 +172,8 @@ impl<P: Perceiver> FrameProcessor<P> {
     }
 
     /// The watchdog's HOLD at `now_ns`, when feedback is overdue (for frames that were skipped).
-    pub fn watchdog(&mut self, now_ns: u64) -> Option<OutMessage> {
-        self.pipeline.as_mut()?.watchdog(now_ns).map(|c| outputs::command_message(&c))
+    pub fn watchdog(&mut self, now_ns: u64) -> Option<pourit_core::control::Command> {
+        self.pipeline.as_mut()?.watchdog(now_ns)
     }
 
     /// Processes one image.

@@ -3,5 +3,8 @@
 pub mod bench;
 pub mod check_config;
 pub mod infer;
+pub mod info;
 pub mod lift;
+pub mod make_session;
+pub mod replay;
 pub mod scene;

@@ -1,0 +1,116 @@
+//! `pourit-cli info session.mcap`: channels, schemas, counts, time span, metadata, and what a
+//! replay would miss.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use pourit_session::inputs::{decode, Input};
+use pourit_session::reader::read_session;
+use pourit_session::topics;
+use serde_json::json;
+
+use crate::files::InputError;
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The session (MCAP).
+    pub session: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: &InfoArgs) -> Result<()> {
+    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let s = read_session(&bytes);
+    if s.messages.is_empty() && s.read_error.is_some() {
+        return Err(InputError(format!("{}: not a readable MCAP session: {}", args.session.display(), s.read_error.unwrap_or_default())).into());
+    }
+    // topic -> (schema, count, first, last)
+    let mut channels: BTreeMap<String, (String, usize, u64, u64)> = BTreeMap::new();
+    let mut issues: BTreeMap<String, usize> = BTreeMap::new();
+    let mut first_issue: BTreeMap<String, String> = BTreeMap::new();
+    let mut good: BTreeMap<&'static str, usize> = BTreeMap::new();
+    for m in &s.messages {
+        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_else(|| "(none)".into());
+        let e = channels.entry(m.channel.topic.clone()).or_insert((schema, 0, m.log_time, m.log_time));
+        e.1 += 1;
+        e.2 = e.2.min(m.log_time);
+        e.3 = e.3.max(m.log_time);
+        match decode(m) {
+            Ok(Some(input)) => {
+                let k = match input {
+                    Input::Image(_) => "images",
+                    Input::Calibration(_) => "calibration",
+                    Input::HandEye { .. } => "hand_eye",
+                    Input::SourcePose { .. } => "source_poses",
+                    Input::TargetPose { .. } => "target_poses",
+                    Input::GroundTruth(_) => "ground_truth",
+                };
+                *good.entry(k).or_default() += 1;
+            }
+            Ok(None) => {}
+            Err(e) => {
+                *issues.entry(e.kind().into()).or_default() += 1;
+                first_issue.entry(e.kind().into()).or_insert_with(|| e.to_string());
+            }
+        }
+    }
+    let (t0, t1) = (s.messages.first().map(|m| m.log_time).unwrap_or(0), s.messages.last().map(|m| m.log_time).unwrap_or(0));
+    let has_config = s.metadata.get("pourit.config").is_some();
+    let mut missing = Vec::new();
+    for (k, what) in [
+        ("images", format!("{} (camera images)", topics::IMAGE)),
+        ("calibration", format!("{} (intrinsics{})", topics::CALIBRATION, if has_config { "; the recorded config has them" } else { "" })),
+        ("hand_eye", format!("{} (hand-eye base_from_camera{})", topics::HAND_EYE, if has_config { "; the recorded config has it" } else { "" })),
+        ("source_poses", format!("{} (source container poses: feedback would be invalid)", topics::SOURCE_POSE)),
+        ("target_poses", format!("{} (target poses: no landing distance)", topics::TARGET_POSE)),
+    ] {
+        if !good.contains_key(k) {
+            missing.push(what);
+        }
+    }
+    let report = json!({
+        "file": args.session.display().to_string(),
+        "session_format": s.session_format(),
+        "messages": s.messages.len(),
+        "start_ns": t0, "end_ns": t1, "duration_s": (t1 - t0) as f64 / 1e9,
+        "channels": channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
+        "valid_inputs": good,
+        "input_issues": issues,
+        "first_issue": first_issue,
+        "metadata": s.metadata.iter().map(|(k, v)| (k.clone(), v.keys().cloned().collect::<Vec<_>>())).collect::<BTreeMap<_, _>>(),
+        "missing": missing,
+        "read_error": s.read_error,
+        "log_time_regressions": s.log_time_regressions,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("{}: session format {}, {} messages over {:.3} s", args.session.display(), s.session_format().unwrap_or("(unknown)"), s.messages.len(), (t1 - t0) as f64 / 1e9);
+    if let Some(e) = &s.read_error {
+        println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
+    }
+    for (t, (schema, n, a, b)) in &channels {
+        println!("  {t:<28} {schema:<28} {n:>6} msgs  {:.3} .. {:.3} s", *a as f64 / 1e9, *b as f64 / 1e9);
+    }
+    for (name, keys) in &s.metadata {
+        println!("  metadata {name}: {}", keys.keys().cloned().collect::<Vec<_>>().join(", "));
+    }
+    for (k, n) in &issues {
+        println!("  {n} bad input messages ({k}), first: {}", first_issue.get(k).map(String::as_str).unwrap_or(""));
+    }
+    if s.log_time_regressions > 0 {
+        println!("  {} messages out of log-time order in the file (replay sorts them)", s.log_time_regressions);
+    }
+    if missing.is_empty() {
+        println!("  nothing missing");
+    }
+    for m in &missing {
+        println!("  missing: {m}");
+    }
+    Ok(())
+}

@@ -1,0 +1,302 @@
+//! `pourit-cli replay session.mcap`: a recorded session through the live code path (the
+//! session adapter's frame processor), with the session's capture stamps as the clock. Writes the
+//! output MCAP (inputs + outputs), JSON lines of feedback and command, overlay pictures and a
+//! summary. Output files are byte-identical across runs: stage timings go to the summary only.
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use pourit_core::config::RobotConfig;
+use pourit_core::pipeline::Stopwatch;
+use pourit_session::inputs::{decode, Input};
+use pourit_session::outputs::OutputOptions;
+use pourit_session::processor::{FrameProcessor, PoseDrop};
+use pourit_session::reader::read_session;
+use pourit_session::stats::RunStats;
+use pourit_session::topics;
+use pourit_session::writer::SessionWriter;
+use serde_json::json;
+
+use crate::clock::Monotonic;
+use crate::commands::infer::{load_model, ModelArgs};
+use crate::files::{self, InputError};
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The session to replay (MCAP, session format v1).
+    pub session: PathBuf,
+    /// robot.toml (default: the config recorded in the session, else built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output session: the inputs plus mask, CAM, overlay, scene, feedback and command.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// JSON lines: one {stamp_ns, feedback, command, pairing} per processed frame.
+    #[arg(long)]
+    pub jsonl: Option<PathBuf>,
+    /// Folder for overlay pictures (NNNNNN.png per processed frame).
+    #[arg(long)]
+    pub overlays: Option<PathBuf>,
+    /// Summary as JSON (timings included: not byte-stable).
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// Leave the mask and CAM pictures out of the output session.
+    #[arg(long)]
+    pub no_images: bool,
+}
+
+/// Warnings per kind printed before going quiet (all are counted in the summary).
+const WARN_LIMIT: usize = 3;
+
+fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotConfig>, Option<String>, &'static str)> {
+    if let Some(p) = &args.config {
+        let cfg = files::read_config(p)?;
+        return Ok((Some(cfg), Some(files::read_text(p)?), "--config"));
+    }
+    match recorded {
+        Some(text) => {
+            let cfg = RobotConfig::from_toml_str(text).map_err(|e| InputError(format!("{}: the config recorded in the session (metadata pourit.config) is invalid: {e}", args.session.display())))?;
+            Ok((Some(cfg), Some(text.clone()), "session metadata"))
+        }
+        None => Ok((None, None, "built-in defaults")),
+    }
+}
+
+pub fn run(args: &ReplayArgs) -> Result<()> {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        // A second handler cannot be installed in one process; that only matters in tests.
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    }
+    let clock = Monotonic::start();
+    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let session = read_session(&bytes);
+    drop(bytes);
+    if session.messages.is_empty() {
+        let why = session.read_error.clone().unwrap_or_else(|| "it holds no messages".into());
+        return Err(InputError(format!("{}: nothing to replay: {why}", args.session.display())).into());
+    }
+    if let Some(e) = &session.read_error {
+        eprintln!("warning: {}: truncated or corrupt after {} complete messages ({e}); replaying those", args.session.display(), session.messages.len());
+    }
+    match session.session_format() {
+        Some(v) if v == pourit_session::SESSION_FORMAT.to_string() => {}
+        Some(v) => eprintln!("warning: {}: session format {v}, this pourit reads format {}", args.session.display(), pourit_session::SESSION_FORMAT),
+        None => eprintln!("warning: {}: no pourit session_format metadata; reading it as format {}", args.session.display(), pourit_session::SESSION_FORMAT),
+    }
+    let recorded = session.metadata.get("pourit.config").and_then(|m| m.get("robot.toml"));
+    let (config, config_text, config_from) = config_source(args, recorded)?;
+    let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
+    let fallback = match &config {
+        Some(c) => Some(c.calibration().map_err(|e| InputError(format!("config calibration: {e}")))?),
+        None => None,
+    };
+    let model_cfg = args.config.as_deref().zip(config.as_ref());
+    let model = load_model(&args.model, model_cfg)?;
+    let model_meta = model.spec().metadata.clone();
+    let model_file = model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let options = OutputOptions { images: !args.no_images, ..OutputOptions::default() };
+    let mut processor = FrameProcessor::new(model, params, fallback, options);
+
+    let mut writer = match &args.out {
+        Some(p) => {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
+            }
+            let mut w = SessionWriter::create(p).with_context(|| format!("{}: cannot create the output session", p.display()))?;
+            let mut meta = BTreeMap::new();
+            meta.insert("session_format".to_string(), pourit_session::SESSION_FORMAT.to_string());
+            meta.insert("pourit_version".to_string(), pourit_session::POURIT_VERSION.to_string());
+            meta.insert("producer".to_string(), "pourit-cli replay".to_string());
+            meta.insert("config_from".to_string(), config_from.to_string());
+            w.metadata("pourit", meta)?;
+            if let Some(text) = &config_text {
+                w.metadata("pourit.config", [("robot.toml".to_string(), text.clone())].into())?;
+            }
+            let mut mm: BTreeMap<String, String> = model_meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+            mm.insert("file".into(), model_file.clone());
+            w.metadata("pourit.model", mm)?;
+            if let Some(input) = session.metadata.get("pourit") {
+                w.metadata("pourit.input", input.clone())?;
+            }
+            Some(w)
+        }
+        None => None,
+    };
+    let mut jsonl = match &args.jsonl {
+        Some(p) => {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
+            }
+            Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?))
+        }
+        None => None,
+    };
+    if let Some(d) = &args.overlays {
+        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create folder", d.display()))?;
+    }
+
+    let total_images = session.messages.iter().filter(|m| m.channel.topic == topics::IMAGE).count();
+    let progress = std::io::stderr().is_terminal();
+    let mut stats = RunStats::default();
+    let mut warned: BTreeMap<String, usize> = BTreeMap::new();
+    let mut warn = |kind: &str, text: &dyn std::fmt::Display| {
+        let n = warned.entry(kind.to_string()).or_default();
+        *n += 1;
+        if *n <= WARN_LIMIT {
+            eprintln!("{}warning: {text}{}", if progress { "\r\x1b[K" } else { "" }, if *n == WARN_LIMIT { " (further ones of this kind are only counted)" } else { "" });
+        }
+    };
+    let t_start = clock.now_ns();
+    let mut was_interrupted = false;
+    for msg in &session.messages {
+        if interrupted.load(Ordering::SeqCst) {
+            was_interrupted = true;
+            break;
+        }
+        let input = match decode(msg) {
+            Ok(Some(i)) => i,
+            Ok(None) => continue,
+            Err(e) => {
+                stats.issue(e.kind());
+                warn(e.kind(), &e);
+                continue;
+            }
+        };
+        if let (Some(w), Some(schema)) = (writer.as_mut(), msg.channel.schema.as_ref()) {
+            w.write_raw(&msg.channel.topic, schema, msg.log_time, &msg.data)?;
+        }
+        let Input::Image(img) = input else {
+            if let Err(d) = processor.handle(input) {
+                let kind = match d {
+                    PoseDrop::NonMonotonic => "non_monotonic_pose",
+                    PoseDrop::NonFinite => "non_finite_pose",
+                };
+                stats.pose_drop(kind);
+                warn(kind, &format!("{}: pose at log time {} ns dropped ({kind})", msg.channel.topic, msg.log_time));
+            }
+            continue;
+        };
+        stats.image(img.stamp_ns);
+        match processor.process_image(&img, &clock) {
+            Ok(p) => {
+                let gt = processor.ground_truth.get(&img.stamp_ns).cloned();
+                stats.frame(&p, gt.as_ref());
+                if let Some(w) = writer.as_mut() {
+                    for m in &p.messages {
+                        w.write(m)?;
+                    }
+                }
+                if let Some(j) = jsonl.as_mut() {
+                    let line = json!({
+                        "stamp_ns": p.output.stamp_ns,
+                        "feedback": p.output.feedback,
+                        "command": p.output.command,
+                        "pose_status": p.pairing.status,
+                        "source_pose_skew_ns": p.pairing.source_skew_ns,
+                        "target_pose_skew_ns": p.pairing.target_skew_ns,
+                    });
+                    writeln!(j, "{line}").context("writing the JSON lines")?;
+                }
+                if let Some(d) = &args.overlays {
+                    let picture = pourit_core::overlay::draw(&p.rgb, &p.output, &p.calibration);
+                    let path = d.join(format!("{:06}.png", stats.processed - 1));
+                    picture.save_with_format(&path, image::ImageFormat::Png).with_context(|| format!("{}: cannot write", path.display()))?;
+                }
+            }
+            Err(skip) => {
+                stats.skip(skip.kind());
+                warn(skip.kind(), &skip);
+                if let Some(c) = processor.watchdog(img.stamp_ns) {
+                    stats.command(&c);
+                    if let Some(w) = writer.as_mut() {
+                        w.write(&pourit_session::outputs::command_message(&c))?;
+                    }
+                }
+            }
+        }
+        if progress {
+            eprint!("\rreplay: {}/{} frames", stats.images, total_images);
+        }
+    }
+    let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
+    if progress {
+        eprint!("\r\x1b[K");
+    }
+    if let Some(w) = writer {
+        w.finish().context("finishing the output session")?;
+    }
+    if let Some(mut j) = jsonl {
+        j.flush().context("writing the JSON lines")?;
+    }
+    let summary = stats.summary();
+    print_summary(&summary, wall_s, &args.session, was_interrupted);
+    if let Some(p) = &args.summary_json {
+        let mut v = serde_json::to_value(&summary)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("wall_s".into(), json!(wall_s));
+            o.insert("frames_per_s".into(), json!(summary.processed as f64 / wall_s.max(1e-9)));
+            o.insert("x_real_time".into(), json!(summary.session_duration_s / wall_s.max(1e-9)));
+            o.insert("interrupted".into(), json!(was_interrupted));
+            o.insert("config_from".into(), json!(config_from));
+        }
+        files::write_file(p, format!("{}\n", serde_json::to_string_pretty(&v)?).as_bytes())?;
+    }
+    if was_interrupted {
+        return Err(Interrupted.into());
+    }
+    if summary.processed == 0 {
+        let why = summary.skipped.iter().max_by_key(|(_, n)| **n).map(|(k, n)| format!("{n} frames skipped: {k}")).unwrap_or_else(|| "the session has no /camera/image messages".into());
+        return Err(InputError(format!("{}: no frame could be processed ({why})", args.session.display())).into());
+    }
+    Ok(())
+}
+
+/// Replay stopped by SIGINT (exit code 130); the outputs written so far are complete files.
+#[derive(Debug)]
+pub struct Interrupted;
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("interrupted: output files were finished and are valid up to the last processed frame")
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+fn print_summary(s: &pourit_session::stats::Summary, wall_s: f64, session: &Path, interrupted: bool) {
+    let mut out = String::new();
+    let mut line = |t: String| {
+        out.push_str(&t);
+        out.push('\n');
+    };
+    line(format!("replay {}{}", session.display(), if interrupted { " (INTERRUPTED)" } else { "" }));
+    line(format!("  frames: {} images, {} processed, skipped {:?}", s.images, s.processed, s.skipped));
+    line(format!("  valid feedback: {} ({:.1} %); invalid {:?}", s.valid_feedback, s.valid_feedback_percent, s.invalid_feedback));
+    line(format!("  commands: {} track, holds {:?}", s.commands_track, s.holds));
+    if !s.input_issues.is_empty() || !s.pose_drops.is_empty() {
+        line(format!("  bad inputs: {:?}, poses dropped: {:?}", s.input_issues, s.pose_drops));
+    }
+    if let Some(d) = s.distance_m {
+        line(format!("  distance landing->mouth: median {:.1} mm, p90 {:.1} mm, max {:.1} mm (n={})", d.median * 1e3, d.p90 * 1e3, d.max * 1e3, d.n));
+    }
+    if s.ground_truth_pouring_frames > 0 {
+        line(format!("  ground truth: {} pouring frames, {} with valid feedback", s.ground_truth_pouring_frames, s.ground_truth_pouring_frames_with_valid_feedback));
+        if let Some(e) = s.landing_error_m {
+            line(format!("  landing error vs ground truth: median {:.1} mm, p90 {:.1} mm, max {:.1} mm (n={})", e.median * 1e3, e.p90 * 1e3, e.max * 1e3, e.n));
+        }
+    }
+    let timing: Vec<String> = s.timing_median_ms.iter().map(|(k, v)| format!("{k} {v:.2}")).collect();
+    line(format!("  median ms: {}", timing.join(", ")));
+    let fps = s.processed as f64 / wall_s.max(1e-9);
+    line(format!("  speed: {:.2} s wall for {:.2} s of session: {:.1} frames/s, {:.2}x real time", wall_s, s.session_duration_s, fps, s.session_duration_s / wall_s.max(1e-9)));
+    eprint!("{out}");
+}
