@@ -115,26 +115,17 @@ impl AxisTaps {
 }
 
 fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], out_w: usize) {
-    // First interpolate the needed source rows horizontally, then blend rows vertically.
-    let mut rows: Vec<Option<Vec<f32>>> = vec![None; cam.height];
-    let horizontal = |y: usize| -> Vec<f32> {
-        let row = &cam.values[y * cam.width..(y + 1) * cam.width];
-        (0..xs.i0.len())
-            .map(|i| {
-                row[xs.i0[i] as usize] * xs.w0[i] + row[xs.i1[i] as usize] * xs.w1[i]
-            })
-            .collect()
-    };
+    // Horizontal pass over every CAM row (the CAM is small), then blend rows vertically.
+    let mut rows = vec![0.0f32; cam.height * out_w];
+    for (y, dst) in rows.chunks_exact_mut(out_w).enumerate() {
+        let src = &cam.values[y * cam.width..(y + 1) * cam.width];
+        for (i, d) in dst.iter_mut().enumerate() {
+            *d = src[xs.i0[i] as usize] * xs.w0[i] + src[xs.i1[i] as usize] * xs.w1[i];
+        }
+    }
     for (oy, chunk) in out.chunks_mut(out_w).enumerate() {
-        let y0 = ys.i0[oy] as usize;
-        let y1 = ys.i1[oy] as usize;
-        if rows[y0].is_none() {
-            rows[y0] = Some(horizontal(y0));
-        }
-        if rows[y1].is_none() {
-            rows[y1] = Some(horizontal(y1));
-        }
-        let (r0, r1) = (rows[y0].as_ref().unwrap_or_else(|| unreachable!()), rows[y1].as_ref().unwrap_or_else(|| unreachable!()));
+        let (y0, y1) = (ys.i0[oy] as usize, ys.i1[oy] as usize);
+        let (r0, r1) = (&rows[y0 * out_w..(y0 + 1) * out_w], &rows[y1 * out_w..(y1 + 1) * out_w]);
         let (w0, w1) = (ys.w0[oy], ys.w1[oy]);
         for (o, (a, b)) in chunk.iter_mut().zip(r0.iter().zip(r1.iter())) {
             *o = a * w0 + b * w1;
