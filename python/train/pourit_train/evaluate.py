@@ -8,6 +8,8 @@ pixel accuracy and mean accuracy; classifier precision / recall / F1 (logit > 0)
 Baselines: "all_background" (empty masks) and "threshold" (colour difference to the local mean,
 restricted to the same crop box the model sees, threshold tuned on the domain's val split).
 Real frames: IoU of the model's mask (sigma 0.7) against the reference model's mask.
+Diagnostics: the same mIoU for the CAM without the class gate, on all frames and on positives.
+Picture grid rows: image | CAM heat map (before the gate) | mask (sigma 0.7, gated) | ground truth.
 """
 
 from __future__ import annotations
@@ -92,7 +94,8 @@ def box_for(pred, sample):
 
 
 def infer(pred, samples, flip: bool = False, batch: int = 8):
-    """-> list of (cam in source image coords (H,W) float32 in [0,1], logit, box)."""
+    """-> list of (cam in source image coords (H,W) float32 in [0,1], logit, box, cam without the
+    class gate)."""
     out = []
     for b0 in range(0, len(samples), batch):
         chunk = samples[b0:b0 + batch]
@@ -104,8 +107,8 @@ def infer(pred, samples, flip: bool = False, batch: int = 8):
             cam = np.maximum(cam, cam_f[..., ::-1])
         for s, bx, c, lg in zip(chunk, boxes, cam, logit):
             H, W = s["rgb"].shape[:2]
-            cn = normalize_cam(c[0], pred.size, pred.size, float(lg[0]))
-            out.append((paste_back(cn, bx, W, H), float(lg[0]), bx))
+            cu = paste_back(normalize_cam(c[0], pred.size, pred.size, None), bx, W, H)
+            out.append((cu if float(lg[0]) > 0 else np.zeros_like(cu), float(lg[0]), bx, cu))
     return out
 
 
@@ -142,9 +145,9 @@ def heat(c: np.ndarray) -> np.ndarray:
 
 def grid_rows(samples, results, sigma=0.7, tile=160, n=8):
     rows = []
-    for s, (cam, logit, bx) in list(zip(samples, results))[:n]:
+    for s, (cam, logit, bx, *_rest) in list(zip(samples, results))[:n]:
         img = s["rgb"]
-        hm = (0.5 * img + 0.5 * heat(cam)).astype(np.uint8)
+        hm = (0.5 * img + 0.5 * heat(_rest[0] if _rest else cam)).astype(np.uint8)  # CAM before the class gate
         m = np.repeat(((cam > sigma) * 255).astype(np.uint8)[..., None], 3, -1)
         gt = np.repeat((s.get("mask", np.zeros(img.shape[:2])) * 255).astype(np.uint8)[..., None], 3, -1)
         tiles = [Image.fromarray(a).resize((tile, tile), Image.BILINEAR) for a in (img, hm, m, gt)]
@@ -165,11 +168,21 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
     res = infer(pred, samples, flip=flip)
     dt = time.time() - t0
     confs = {s: Confusion() for s in SIGMAS}
-    for s, (cam, logit, bx) in zip(samples, res):
+    ung = {s: Confusion() for s in SIGMAS}
+    pos_only = {s: Confusion() for s in SIGMAS}
+    for s, (cam, logit, bx, cu) in zip(samples, res):
         for sg in SIGMAS:
             confs[sg].add(s["mask"], cam > sg)
+            ung[sg].add(s["mask"], cu > sg)
+            if s["mask"].any():
+                pos_only[sg].add(s["mask"], cu > sg)
     model = {f"sigma_{sg}": confs[sg].metrics() for sg in SIGMAS}
     model["miou_mean_0.5_0.7"] = 0.5 * (model["sigma_0.5"]["miou"] + model["sigma_0.7"]["miou"])
+    # diagnostics: the CAM without the class gate, on all frames and on the positive frames only
+    diag = {"ungated": {f"sigma_{sg}": ung[sg].metrics() for sg in SIGMAS},
+            "ungated_positive_frames": {f"sigma_{sg}": pos_only[sg].metrics() for sg in SIGMAS}}
+    for d in diag.values():
+        d["miou_mean_0.5_0.7"] = 0.5 * (d["sigma_0.5"]["miou"] + d["sigma_0.7"]["miou"])
     labels = [s["label"] if s["label"] is not None else float(s["mask"].any()) for s in samples]
     cls = cls_metrics(np.array(labels) > 0.5, [r[1] > 0 for r in res])
     # baselines
@@ -189,6 +202,7 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
         th.add(s["mask"], (threshold_baseline_score(s["rgb"]) * box_mask(r[2], W, H)) > thr)
     return {
         "frames": n, "positives": int(np.sum(np.array(labels) > 0.5)), "model": model, "classifier": cls,
+        "cam_diagnostics": diag,
         "baselines": {"all_background": bg.metrics(), "threshold": {**th.metrics(), "threshold": thr}},
         "seconds_per_frame": dt / max(1, n) / (2 if flip else 1),
     }, samples, res
@@ -206,12 +220,13 @@ def evaluate_real(pred, real_dir: str, sigma=0.7):
             s["Tobj2cam"] = np.loadtxt(stem + "_Tobj2cam.txt")
             s["Tcam2base"] = np.loadtxt(stem + "_Tcam2base.txt")
         ref = np.asarray(Image.open(stem + "_mask.png").convert("L")) > 127
-        cam, logit, bx = infer(pred, [s])[0]
+        cam, logit, bx, cu = infer(pred, [s])[0]
         out[os.path.basename(stem)] = {"iou_vs_reference": iou(cam > sigma, ref), "logit": logit,
+                                       "iou_vs_reference_ungated": iou(cu > sigma, ref),
                                        "mask_pixels": int((cam > sigma).sum()), "reference_pixels": int(ref.sum()),
                                        "box": [float(b) for b in bx]}
         s["mask"] = ref.astype(np.uint8)
-        out[os.path.basename(stem)]["_sample"] = (s, (cam, logit, bx))
+        out[os.path.basename(stem)]["_sample"] = (s, (cam, logit, bx, cu))
     return out
 
 
@@ -244,7 +259,8 @@ def main(argv=None):
                   f"@0.5 {100 * m['sigma_0.5']['miou']:.1f} @0.7 {100 * m['sigma_0.7']['miou']:.1f} "
                   f"@0.9 {100 * m['sigma_0.9']['miou']:.1f} | cls F1 {r['classifier']['f1']:.3f} | "
                   f"baselines bg {100 * r['baselines']['all_background']['miou']:.1f} "
-                  f"thr {100 * r['baselines']['threshold']['miou']:.1f}")
+                  f"thr {100 * r['baselines']['threshold']['miou']:.1f} | ungated CAM "
+                  f"{100 * r['cam_diagnostics']['ungated']['miou_mean_0.5_0.7']:.1f}")
             pos = [i for i, s in enumerate(samples) if s["mask"].any()][:4]
             neg = [i for i, s in enumerate(samples) if not s["mask"].any()][:2]
             pick = pos + neg
