@@ -114,8 +114,8 @@ impl AxisTaps {
     }
 }
 
-fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], out_w: usize) {
-    // Horizontal pass over every CAM row (the CAM is small), then blend rows vertically.
+/// Every CAM row interpolated horizontally to `out_w` columns (the CAM is small).
+fn horizontal_pass(cam: &Cam, xs: &AxisTaps, out_w: usize) -> Vec<f32> {
     let mut rows = vec![0.0f32; cam.height * out_w];
     for (y, dst) in rows.chunks_exact_mut(out_w).enumerate() {
         let src = &cam.values[y * cam.width..(y + 1) * cam.width];
@@ -123,6 +123,11 @@ fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], ou
             *d = src[xs.i0[i] as usize] * xs.w0[i] + src[xs.i1[i] as usize] * xs.w1[i];
         }
     }
+    rows
+}
+
+fn sample_separable(cam: &Cam, xs: &AxisTaps, ys: &AxisTaps, out: &mut [f32], out_w: usize) {
+    let rows = horizontal_pass(cam, xs, out_w);
     for (oy, chunk) in out.chunks_mut(out_w).enumerate() {
         let (y0, y1) = (ys.i0[oy] as usize, ys.i1[oy] as usize);
         let (r0, r1) = (&rows[y0 * out_w..(y0 + 1) * out_w], &rows[y1 * out_w..(y1 + 1) * out_w]);
@@ -186,14 +191,7 @@ pub fn upsample_normalised(cam: &Cam, out_w: usize, out_h: usize) -> Vec<f32> {
     let sy = cam.height as f64 / out_h as f64;
     let xs = AxisTaps::from_positions((0..out_w).map(|x| (x as f64 + 0.5) * sx - 0.5), cam.width);
     let ys = AxisTaps::from_positions((0..out_h).map(|y| (y as f64 + 0.5) * sy - 0.5), cam.height);
-    // Horizontal pass over every CAM row (the CAM is small).
-    let mut rows = vec![0.0f32; cam.height * out_w];
-    for (y, dst) in rows.chunks_exact_mut(out_w).enumerate() {
-        let src = &cam.values[y * cam.width..(y + 1) * cam.width];
-        for (i, d) in dst.iter_mut().enumerate() {
-            *d = src[xs.i0[i] as usize] * xs.w0[i] + src[xs.i1[i] as usize] * xs.w1[i];
-        }
-    }
+    let rows = horizontal_pass(cam, &xs, out_w);
     // Vertical pass with the ReLU, folding in the min and max.
     let mut out = vec![0.0f32; out_w * out_h];
     let (mut lo_bits, mut hi_bits) = (u32::MAX, 0u32);
