@@ -169,6 +169,7 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
     dt = time.time() - t0
     confs = {s: Confusion() for s in SIGMAS}
     ung = {s: Confusion() for s in SIGMAS}
+    sweep = {round(float(x), 2): Confusion() for x in np.arange(0.1, 0.95, 0.1)}
     pos_only = {s: Confusion() for s in SIGMAS}
     for s, (cam, logit, bx, cu) in zip(samples, res):
         for sg in SIGMAS:
@@ -176,6 +177,8 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
             ung[sg].add(s["mask"], cu > sg)
             if s["mask"].any():
                 pos_only[sg].add(s["mask"], cu > sg)
+        for sg, c in sweep.items():
+            c.add(s["mask"], cam > sg)
     model = {f"sigma_{sg}": confs[sg].metrics() for sg in SIGMAS}
     model["miou_mean_0.5_0.7"] = 0.5 * (model["sigma_0.5"]["miou"] + model["sigma_0.7"]["miou"])
     # diagnostics: the CAM without the class gate, on all frames and on the positive frames only
@@ -183,6 +186,7 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
             "ungated_positive_frames": {f"sigma_{sg}": pos_only[sg].metrics() for sg in SIGMAS}}
     for d in diag.values():
         d["miou_mean_0.5_0.7"] = 0.5 * (d["sigma_0.5"]["miou"] + d["sigma_0.7"]["miou"])
+    diag["sigma_sweep_miou"] = {str(k): c.metrics()["miou"] for k, c in sweep.items()}
     labels = [s["label"] if s["label"] is not None else float(s["mask"].any()) for s in samples]
     cls = cls_metrics(np.array(labels) > 0.5, [r[1] > 0 for r in res])
     # baselines

@@ -18,7 +18,8 @@ import numpy as np
 FORMAT_VERSION = "1"
 
 
-def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = None, extra: dict | None = None) -> dict:
+def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = None, extra: dict | None = None,
+                   default_sigma: float = 0.7) -> dict:
     from .preprocess import MEAN, STD, roi_from_args
 
     roi = roi_from_args(args_ckpt)
@@ -40,7 +41,7 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.roi_spec": "python/train/pourit_train/preprocess.py roi_box (DeepIM crop around t + forward*a - drop*g)",
         "pourit.resample": "bilinear, zero outside, pixel-centre aligned (roi_align aligned=True); no antialias",
         "pourit.cam_postprocess": "bilinear upsample to SxS (align_corners=False), ReLU, (c-min)/(max+1e-5), x (logit>0)",
-        "pourit.default_sigma": "0.7",
+        "pourit.default_sigma": str(default_sigma),
         "pourit.object_frame": "Tobj2cam: +y neck axis, z = lifting-plane normal axis (before removing gravity)",
         "pourit.training_data": str(args_ckpt.get("data", "")),
         "pourit.training_domain": f"{args_ckpt.get('domain', 'seen')}/{args_ckpt.get('split', 'train')}",
@@ -146,7 +147,7 @@ def load_net(ckpt_path: str, quantize: bool):
 
 
 def export_onnx(ckpt_path: str, out_path: str, eval_json: str | None = None, opset: int = 18, dynamic_batch: bool = True,
-                dynamo: bool = True, quantize: bool = True) -> dict:
+                dynamo: bool = True, quantize: bool = True, default_sigma: float = 0.7) -> dict:
     import onnx
     import torch
 
@@ -172,7 +173,7 @@ def export_onnx(ckpt_path: str, out_path: str, eval_json: str | None = None, ops
     if quantize:
         n = pack_int8_initializers(m)
         extra["pourit.weights_packed"] = n
-    md = build_metadata(a, int(ck.get("iter", 0)), rep, extra)
+    md = build_metadata(a, int(ck.get("iter", 0)), rep, extra, default_sigma)
     del m.metadata_props[:]
     for k, v in md.items():
         p = m.metadata_props.add()
@@ -253,12 +254,14 @@ def main(argv=None):
     ap.add_argument("--data", default=None, help="synthetic dataset root for the parity check")
     ap.add_argument("--tol", type=float, default=1e-4)
     ap.add_argument("--float32-weights", action="store_true", help="do not pack weights as int8 (4x larger file)")
+    ap.add_argument("--default-sigma", type=float, default=0.7, help="mask threshold the runtime uses by default")
     a = ap.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
     q = not a.float32_weights
-    md = export_onnx(a.checkpoint, a.out, a.eval_json, a.opset, not a.static_batch, not a.legacy_exporter, q)
+    md = export_onnx(a.checkpoint, a.out, a.eval_json, a.opset, not a.static_batch, not a.legacy_exporter, q,
+                     a.default_sigma)
     ck = torch.load(a.checkpoint, map_location="cpu", weights_only=False)
     x = parity_inputs(ck["args"], a.real, a.data)
     d = parity(a.checkpoint, a.out, x, q)
