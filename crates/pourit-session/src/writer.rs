@@ -44,7 +44,7 @@ impl SessionWriter<BufWriter<File>> {
 
 impl<W: Write + Seek> SessionWriter<W> {
     pub fn new(w: W) -> Result<Self, SessionError> {
-        let opts = mcap::WriteOptions::new().profile("").library(format!("pourit {}", crate::POURIT_VERSION));
+        let opts = mcap::WriteOptions::new().compression(None).profile("").library(format!("pourit {}", crate::POURIT_VERSION));
         Ok(Self { inner: opts.create(w)?, channels: BTreeMap::new(), schemas: BTreeMap::new() })
     }
 
