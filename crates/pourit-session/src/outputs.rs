@@ -114,22 +114,29 @@ fn sphere(p: [f64; 3], d: f64, c: Option<Color>) -> SpherePrimitive {
     }
 }
 
-/// The output messages of one processed frame, all at log time `out.stamp_ns`.
+/// The mask (PNG) and CAM heat map (JPEG) pictures of a processed frame, at its log time. Pure,
+/// so callers may run it on another thread (replay does).
+pub fn image_messages(out: &FrameOutput, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
+    let t = out.stamp_ns;
+    let mut msgs = Vec::with_capacity(2);
+    let m = &out.mask.mask;
+    let grey: Vec<u8> = m.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
+    let data = encode(&compressed_image(t, "png", png(m.width, m.height, &grey, ExtendedColorType::L8)?))?;
+    msgs.push(OutMessage { topic: topics::MASK, log_time: t, data });
+    if let Some(cam) = &out.image_cam {
+        let rgb: Vec<u8> = cam.values.iter().flat_map(|&v| jet(v)).collect();
+        let data = encode(&compressed_image(t, "jpeg", jpeg(cam.width, cam.height, &rgb, opts.cam_jpeg_quality)?))?;
+        msgs.push(OutMessage { topic: topics::CAM, log_time: t, data });
+    }
+    Ok(msgs)
+}
+
+/// The output messages of one processed frame, all at log time `out.stamp_ns`, in a fixed order:
+/// pictures (when `opts.images`), overlay, scene, feedback, command.
 pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibration, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
     let t = out.stamp_ns;
-    let mut msgs = Vec::with_capacity(6);
     let k = &calibration.intrinsics;
-    if opts.images {
-        let m = &out.mask.mask;
-        let grey: Vec<u8> = m.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
-        let data = encode(&compressed_image(t, "png", png(m.width, m.height, &grey, ExtendedColorType::L8)?))?;
-        msgs.push(OutMessage { topic: topics::MASK, log_time: t, data });
-        if let Some(cam) = &out.image_cam {
-            let rgb: Vec<u8> = cam.values.iter().flat_map(|&v| jet(v)).collect();
-            let data = encode(&compressed_image(t, "jpeg", jpeg(cam.width, cam.height, &rgb, opts.cam_jpeg_quality)?))?;
-            msgs.push(OutMessage { topic: topics::CAM, log_time: t, data });
-        }
-    }
+    let mut msgs = if opts.images { image_messages(out, opts)? } else { Vec::with_capacity(4) };
     let fb = &out.feedback;
     if opts.annotations {
         let mut ann = ImageAnnotations { timestamp: ts(t), ..Default::default() };

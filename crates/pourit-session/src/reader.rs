@@ -33,6 +33,8 @@ pub struct SessionFile {
     pub read_error: Option<String>,
     /// Messages whose log time is before the previous message's in file order.
     pub log_time_regressions: usize,
+    /// Whether the file ends with a readable summary and footer (its writer finished it).
+    pub finished: bool,
 }
 
 impl SessionFile {
@@ -79,6 +81,7 @@ pub fn read_session(bytes: &[u8]) -> SessionFile {
         }
     }
     out.messages.sort_by_key(|m| m.log_time);
+    out.finished = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
     if let Ok(reader) = mcap::read::LinearReader::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()) {
         for r in reader {
             match r {
@@ -113,6 +116,7 @@ mod tests {
     fn reads_back_sorted_with_metadata() {
         let s = read_session(&sample());
         assert!(s.read_error.is_none(), "{:?}", s.read_error);
+        assert!(s.finished);
         assert_eq!(s.messages.len(), 200);
         assert_eq!(s.log_time_regressions, 199);
         assert!(s.messages.windows(2).all(|w| w[0].log_time <= w[1].log_time));
@@ -128,6 +132,7 @@ mod tests {
         for cut in 0..bytes.len() {
             let s = read_session(&bytes[..cut]);
             assert!(s.messages.len() <= full, "cut {cut}");
+            assert!(!s.finished, "cut {cut}");
             if cut < bytes.len() / 2 {
                 assert!(s.read_error.is_some() || s.messages.len() < full, "cut {cut}");
             }

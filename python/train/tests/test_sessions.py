@@ -235,10 +235,10 @@ def compare_feedback(a: list, b: list, tol: float):
 
 
 def test_thread_counts(cli, model, sample_replay):
-    """ONNX Runtime with 1 and 2 intra-op threads: measured on the sample, every validity flag,
-    reason, hold and mask pixel count is equal and the float fields differ by at most 1e-6 (the
-    CAM's parallel reductions may round differently; the mask threshold at sigma makes pixel
-    flips possible in principle, so the statement is checked here, not assumed)."""
+    """ONNX Runtime with 1 and 2 intra-op threads. Asserted: every validity flag, reason, hold and
+    mask pixel count equal, float fields within 1e-6 (parallel reductions in the network may
+    round differently, and a CAM value at the threshold could flip a pixel, so exact equality is
+    not promised). Measured on the sample with the test model: identical (largest difference 0)."""
     tmp, _, _, jl = sample_replay
     r, _, jl2 = replay(cli, model, SAMPLE / "session.mcap", tmp, "--threads", "2", name="t2")
     assert r.returncode == 0, r.stderr

@@ -84,6 +84,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         "metadata": s.metadata.iter().map(|(k, v)| (k.clone(), v.keys().cloned().collect::<Vec<_>>())).collect::<BTreeMap<_, _>>(),
         "missing": missing,
         "read_error": s.read_error,
+        "finished": s.finished,
         "log_time_regressions": s.log_time_regressions,
     });
     if args.json {
@@ -93,6 +94,8 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     println!("{}: session format {}, {} messages over {:.3} s", args.session.display(), s.session_format().unwrap_or("(unknown)"), s.messages.len(), (t1 - t0) as f64 / 1e9);
     if let Some(e) = &s.read_error {
         println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
+    } else if !s.finished {
+        println!("  INCOMPLETE: no summary/footer (the writer did not finish; every message is readable)");
     }
     for (t, (schema, n, a, b)) in &channels {
         println!("  {t:<28} {schema:<28} {n:>6} msgs  {:.3} .. {:.3} s", *a as f64 / 1e9, *b as f64 / 1e9);

@@ -86,6 +86,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     if let Some(e) = &session.read_error {
         eprintln!("warning: {}: truncated or corrupt after {} complete messages ({e}); replaying those", args.session.display(), session.messages.len());
+    } else if !session.finished {
+        eprintln!("warning: {}: no summary/footer (its writer did not finish); every message was read", args.session.display());
     }
     match session.session_format() {
         Some(v) if v == pourit_session::SESSION_FORMAT.to_string() => {}
@@ -103,10 +105,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let model = load_model(&args.model, model_cfg)?;
     let model_meta = model.spec().metadata.clone();
     let model_file = model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let options = OutputOptions { images: !args.no_images, ..OutputOptions::default() };
+    // Pictures are encoded on the output thread (below), everything else in the processor.
+    let images = !args.no_images;
+    let options = OutputOptions { images: false, ..OutputOptions::default() };
     let mut processor = FrameProcessor::new(model, params, fallback, options);
 
-    let mut writer = match &args.out {
+    let writer = match &args.out {
         Some(p) => {
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
@@ -131,7 +135,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
         None => None,
     };
-    let mut jsonl = match &args.jsonl {
+    let jsonl = match &args.jsonl {
         Some(p) => {
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
@@ -143,6 +147,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if let Some(d) = &args.overlays {
         std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create folder", d.display()))?;
     }
+    let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0 };
 
     let total_images = session.messages.iter().filter(|m| m.channel.topic == topics::IMAGE).count();
     let progress = std::io::stderr().is_terminal();
@@ -157,6 +162,20 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     };
     let t_start = clock.now_ns();
     let mut was_interrupted = false;
+    // Two stages: this thread decodes, pairs, infers and runs the pipeline; the output thread
+    // encodes pictures and writes, in the order it receives jobs (so the bytes do not depend on
+    // timing). The bounded channel keeps at most a few frames in flight.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(4);
+    let output = std::thread::Builder::new()
+        .name("replay-output".into())
+        .spawn(move || -> Result<Sink> {
+            for job in rx {
+                sink.handle(job)?;
+            }
+            Ok(sink)
+        })
+        .context("starting the output thread")?;
+    let mut send = |job: Job| tx.send(job).is_ok();
     for msg in &session.messages {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
@@ -171,8 +190,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 continue;
             }
         };
-        if let (Some(w), Some(schema)) = (writer.as_mut(), msg.channel.schema.as_ref()) {
-            w.write_raw(&msg.channel.topic, schema, msg.log_time, &msg.data)?;
+        if let Some(schema) = msg.channel.schema.as_ref() {
+            if !send(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data.clone() }) {
+                break;
+            }
         }
         let Input::Image(img) = input else {
             if let Err(d) = processor.handle(input) {
@@ -190,26 +211,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             Ok(p) => {
                 let gt = processor.ground_truth.get(&img.stamp_ns).cloned();
                 stats.frame(&p, gt.as_ref());
-                if let Some(w) = writer.as_mut() {
-                    for m in &p.messages {
-                        w.write(m)?;
-                    }
-                }
-                if let Some(j) = jsonl.as_mut() {
-                    let line = json!({
-                        "stamp_ns": p.output.stamp_ns,
-                        "feedback": p.output.feedback,
-                        "command": p.output.command,
-                        "pose_status": p.pairing.status,
-                        "source_pose_skew_ns": p.pairing.source_skew_ns,
-                        "target_pose_skew_ns": p.pairing.target_skew_ns,
-                    });
-                    writeln!(j, "{line}").context("writing the JSON lines")?;
-                }
-                if let Some(d) = &args.overlays {
-                    let picture = pourit_core::overlay::draw(&p.rgb, &p.output, &p.calibration);
-                    let path = d.join(format!("{:06}.png", stats.processed - 1));
-                    picture.save_with_format(&path, image::ImageFormat::Png).with_context(|| format!("{}: cannot write", path.display()))?;
+                if !send(Job::Frame(Box::new(p))) {
+                    break;
                 }
             }
             Err(skip) => {
@@ -217,8 +220,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 warn(skip.kind(), &skip);
                 if let Some(c) = processor.watchdog(img.stamp_ns) {
                     stats.command(&c);
-                    if let Some(w) = writer.as_mut() {
-                        w.write(&pourit_session::outputs::command_message(&c))?;
+                    if !send(Job::Message(pourit_session::outputs::command_message(&c))) {
+                        break;
                     }
                 }
             }
@@ -227,16 +230,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             eprint!("\rreplay: {}/{} frames", stats.images, total_images);
         }
     }
+    drop(send);
+    drop(tx);
+    let sink = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
     let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
     if progress {
         eprint!("\r\x1b[K");
     }
-    if let Some(w) = writer {
-        w.finish().context("finishing the output session")?;
-    }
-    if let Some(mut j) = jsonl {
-        j.flush().context("writing the JSON lines")?;
-    }
+    sink.finish()?;
     let summary = stats.summary();
     print_summary(&summary, wall_s, &args.session, was_interrupted);
     if let Some(p) = &args.summary_json {
@@ -258,6 +259,82 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         return Err(InputError(format!("{}: no frame could be processed ({why})", args.session.display())).into());
     }
     Ok(())
+}
+
+/// Work for the output thread.
+enum Job {
+    /// An input message copied to the output session.
+    Raw { topic: String, schema: pourit_session::topics::SchemaDef, log_time: u64, data: Vec<u8> },
+    /// A processed frame: pictures, its messages, a JSON line, an overlay.
+    Frame(Box<pourit_session::processor::Processed>),
+    /// A lone message (the watchdog's HOLD).
+    Message(pourit_session::writer::OutMessage),
+}
+
+/// Where replay output goes (owned by the output thread).
+struct Sink {
+    writer: Option<SessionWriter<std::io::BufWriter<std::fs::File>>>,
+    jsonl: Option<std::io::BufWriter<std::fs::File>>,
+    overlays: Option<PathBuf>,
+    images: bool,
+    frames: usize,
+}
+
+impl Sink {
+    fn handle(&mut self, job: Job) -> Result<()> {
+        match job {
+            Job::Raw { topic, schema, log_time, data } => {
+                if let Some(w) = self.writer.as_mut() {
+                    w.write_raw(&topic, &schema, log_time, &data)?;
+                }
+            }
+            Job::Message(m) => {
+                if let Some(w) = self.writer.as_mut() {
+                    w.write(&m)?;
+                }
+            }
+            Job::Frame(p) => {
+                if let Some(w) = self.writer.as_mut() {
+                    if self.images {
+                        for m in pourit_session::outputs::image_messages(&p.output, &OutputOptions::default())? {
+                            w.write(&m)?;
+                        }
+                    }
+                    for m in &p.messages {
+                        w.write(m)?;
+                    }
+                }
+                if let Some(j) = self.jsonl.as_mut() {
+                    let line = json!({
+                        "stamp_ns": p.output.stamp_ns,
+                        "feedback": p.output.feedback,
+                        "command": p.output.command,
+                        "pose_status": p.pairing.status,
+                        "source_pose_skew_ns": p.pairing.source_skew_ns,
+                        "target_pose_skew_ns": p.pairing.target_skew_ns,
+                    });
+                    writeln!(j, "{line}").context("writing the JSON lines")?;
+                }
+                if let Some(d) = &self.overlays {
+                    let picture = pourit_core::overlay::draw(&p.rgb, &p.output, &p.calibration);
+                    let path = d.join(format!("{:06}.png", self.frames));
+                    picture.save_with_format(&path, image::ImageFormat::Png).with_context(|| format!("{}: cannot write", path.display()))?;
+                }
+                self.frames += 1;
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> Result<()> {
+        if let Some(w) = self.writer {
+            w.finish().context("finishing the output session")?;
+        }
+        if let Some(mut j) = self.jsonl {
+            j.flush().context("writing the JSON lines")?;
+        }
+        Ok(())
+    }
 }
 
 /// Replay stopped by SIGINT (exit code 130); the outputs written so far are complete files.
