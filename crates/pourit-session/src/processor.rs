@@ -222,3 +222,88 @@ impl<P: Perceiver> FrameProcessor<P> {
         Ok(Processed { rgb, output, pairing, calibration, messages, timings })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pourit_core::cam::{Cam, CamGeometry};
+    use pourit_core::feedback::InvalidReason;
+    use pourit_core::pipeline::{NoStopwatch, PoseStatus};
+
+    /// A perceiver that reports "no liquid" (negative logit) and counts its calls.
+    struct NoLiquid(usize);
+
+    impl Perceiver for NoLiquid {
+        fn perceive(&mut self, rgb: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String> {
+            self.0 += 1;
+            let cam = Cam::new(4, 4, vec![0.0; 16]).map_err(|e| e.to_string())?;
+            Ok((CamOutput { cam, logit: -3.0, geometry: CamGeometry::full(rgb.width, rgb.height) }, 0, 0))
+        }
+    }
+
+    /// A camera looking along base +x (its y axis is base down).
+    fn base_from_camera() -> Isometry3<f64> {
+        use pourit_core::nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+        let r = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+        Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), UnitQuaternion::from_rotation_matrix(&r))
+    }
+
+    fn calibration() -> Calibration {
+        Calibration { intrinsics: Intrinsics::new(100.0, 100.0, 15.5, 11.5, 32, 24).unwrap(), base_from_camera: base_from_camera() }
+    }
+
+    fn png_image(w: u32, h: u32) -> Vec<u8> {
+        outputs::png(w, h, &vec![90u8; (w * h * 3) as usize], image::ExtendedColorType::Rgb8).unwrap()
+    }
+
+    fn image_at(ms: u64) -> ImageMsg {
+        ImageMsg { stamp_ns: ms * 1_000_000, format: "png".into(), data: png_image(32, 24) }
+    }
+
+    fn pose() -> Isometry3<f64> {
+        Isometry3::translation(0.0, 0.0, 0.5)
+    }
+
+    #[test]
+    fn pairs_by_capture_time_and_holds_on_stale_or_missing_poses() {
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        // No source pose at all.
+        let out = p.process_image(&image_at(0), &NoStopwatch).unwrap();
+        assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::NoSourcePose));
+        assert!(out.output.command.hold_reason.is_some());
+        // A pose 40 ms before the image: within the default 50 ms skew.
+        p.handle(Input::SourcePose { stamp_ns: 60_000_000, camera_from_source: pose() }).unwrap();
+        let out = p.process_image(&image_at(100), &NoStopwatch).unwrap();
+        assert_eq!(out.pairing.status, PoseStatus::Fresh);
+        assert_eq!(out.pairing.source_skew_ns, Some(40_000_000));
+        assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::NoLiquid));
+        // 140 ms later without a new pose: stale.
+        let out = p.process_image(&image_at(200), &NoStopwatch).unwrap();
+        assert_eq!(out.pairing.status, PoseStatus::Stale);
+        assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::StalePose));
+        // Messages in the documented order, the feedback decodable.
+        let topics: Vec<&str> = out.messages.iter().map(|m| m.topic).collect();
+        assert_eq!(topics, vec![crate::topics::MASK, crate::topics::CAM, crate::topics::OVERLAY, crate::topics::SCENE, crate::topics::FEEDBACK, crate::topics::COMMAND]);
+        let fb = <crate::proto::Feedback as prost::Message>::decode(out.messages[4].data.as_slice()).unwrap();
+        assert_eq!(fb.invalid_reason, crate::proto::InvalidReason::StalePose as i32);
+        assert_eq!(p.perceiver().0, 3);
+    }
+
+    #[test]
+    fn bad_images_are_skipped_with_their_reason() {
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), None, OutputOptions::default());
+        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoCalibration { .. })));
+        p.handle(Input::Calibration(calibration().intrinsics)).unwrap();
+        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoCalibration { .. })), "hand-eye still missing");
+        p.handle(Input::HandEye { stamp_ns: 0, base_from_camera: base_from_camera() }).unwrap();
+        let corrupt = ImageMsg { stamp_ns: 1, format: "jpeg".into(), data: b"\xff\xd8 nope".to_vec() };
+        assert_eq!(p.process_image(&corrupt, &NoStopwatch).unwrap_err().kind(), "corrupt_image");
+        let small = ImageMsg { stamp_ns: 2, format: "png".into(), data: png_image(16, 12) };
+        assert_eq!(p.process_image(&small, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
+        assert!(p.process_image(&image_at(10), &NoStopwatch).is_ok());
+        assert_eq!(p.process_image(&image_at(10), &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
+        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(PoseDrop::NonFinite));
+        // The perceiver ran only for the one good frame.
+        assert_eq!(p.perceiver().0, 1);
+    }
+}
