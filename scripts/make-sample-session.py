@@ -8,7 +8,8 @@ ground truth as JSON lines. The rendered folder is temporary and never committed
 
 --golden also replays the new session with the shipped model (or POURIT_MODEL) and writes
 data/sample/golden_feedback.jsonl and golden_model.json (the model's identity), the reference the
-tests compare replays against.
+tests compare replays against. --golden-only does just that on the committed session (after a new
+model ships).
 """
 import argparse
 import hashlib
@@ -107,6 +108,13 @@ def model_identity(path: pathlib.Path) -> dict:
     return {"file": path.name, "bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
+def write_golden(exe: str, out: pathlib.Path):
+    model = pathlib.Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
+    subprocess.run([exe, "replay", str(out / "session.mcap"), "--config", str(out / "robot.toml"), "--model", str(model),
+                    "--threads", "1", "--jsonl", str(out / "golden_feedback.jsonl")], check=True)
+    (out / "golden_model.json").write_text(json.dumps(model_identity(model), indent=1, sort_keys=True) + "\n")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=1)
@@ -117,9 +125,13 @@ def main() -> int:
     ap.add_argument("--out", default=str(SAMPLE))
     ap.add_argument("--frames", help="use this already rendered sequence folder instead of rendering")
     ap.add_argument("--golden", action="store_true", help="also write golden_feedback.jsonl with the model")
+    ap.add_argument("--golden-only", action="store_true", help="only rewrite the golden feedback of the existing session")
     a = ap.parse_args()
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.golden_only:
+        write_golden(cli(), out)
+        return 0
     tmp = tempfile.mkdtemp(prefix="pourit-sample-")
     try:
         seq = pathlib.Path(a.frames) if a.frames else pathlib.Path(tmp) / "seq"
@@ -136,10 +148,7 @@ def main() -> int:
         subprocess.run([exe, "make-session", "--frames", str(seq), "--out", str(out / "session.mcap"), "--rate", str(a.rate),
                         "--jpeg-quality", str(a.jpeg_quality), "--config", str(out / "robot.toml")], check=True)
         if a.golden:
-            model = pathlib.Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
-            subprocess.run([exe, "replay", str(out / "session.mcap"), "--config", str(out / "robot.toml"), "--model", str(model),
-                            "--threads", "1", "--jsonl", str(out / "golden_feedback.jsonl")], check=True)
-            (out / "golden_model.json").write_text(json.dumps(model_identity(model), indent=1, sort_keys=True) + "\n")
+            write_golden(exe, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
