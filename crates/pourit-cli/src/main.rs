@@ -31,6 +31,12 @@ enum Command {
     Replay(commands::replay::ReplayArgs),
     /// Channels, counts, time span and what is missing in a session.
     Info(commands::info::InfoArgs),
+    /// Publish a session's inputs over Zenoh with their original timing (camera + pose estimator).
+    Publish(commands::publish::PublishArgs),
+    /// Record a robot's pourit keys from Zenoh into a session.
+    Record(commands::record::RecordArgs),
+    /// Query the status of running pourit daemons over Zenoh.
+    Status(commands::status::StatusArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +53,9 @@ fn main() -> ExitCode {
         Command::MakeSession(a) => commands::make_session::run(a),
         Command::Replay(a) => commands::replay::run(a),
         Command::Info(a) => commands::info::run(a),
+        Command::Publish(a) => commands::publish::run(a),
+        Command::Record(a) => commands::record::run(a),
+        Command::Status(a) => commands::status::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

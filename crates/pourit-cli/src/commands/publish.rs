@@ -1,0 +1,338 @@
+//! `pourit-cli publish session.mcap [--rate R] [--loop]`: publishes a recorded session's inputs
+//! over Zenoh with their original timing, as a camera and a pose estimator would. Capture stamps
+//! are moved to the wall clock (`--keep-stamps`: the recorded ones; looping then shifts each pass
+//! by the session's span so time never runs backwards); only the stamp field is rewritten, every
+//! other value is sent bit for bit. Calibration and hand-eye are repeated every second so late
+//! subscribers get them. `--measure` subscribes to the daemon's JSON feedback and reports the
+//! transport overhead: image published -> feedback received, minus the daemon's own time.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform};
+use foxglove::{Decode, Encode};
+use pourit_session::reader::read_session;
+use pourit_session::topics;
+use pourit_transport::keys::Keys;
+use pourit_transport::{Payload, Publisher, SessionOptions, Traffic, Transport};
+use serde_json::json;
+
+use crate::files::{self, InputError};
+
+/// Zenoh session and key-space options shared by publish, record and status.
+#[derive(Debug, Clone, Args)]
+pub struct NetArgs {
+    /// Zenoh JSON5 configuration file.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode: peer (default), client or router.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Turn multicast scouting off.
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+    /// Key prefix.
+    #[arg(long, default_value = "pourit/v1")]
+    pub prefix: String,
+    /// Robot id.
+    #[arg(long, default_value = "robot1")]
+    pub robot_id: String,
+}
+
+impl NetArgs {
+    pub fn session_options(&self) -> SessionOptions {
+        SessionOptions {
+            config_file: self.zenoh_config.clone(),
+            mode: self.mode.clone(),
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            multicast_scouting: self.no_multicast_scouting.then_some(false),
+        }
+    }
+
+    pub fn keys(&self) -> Keys {
+        Keys::new(&self.prefix, &self.robot_id)
+    }
+}
+
+/// A multi-threaded async runtime for the network tools.
+pub fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")
+}
+
+#[derive(Debug, Args)]
+pub struct PublishArgs {
+    /// The session whose inputs to publish (MCAP, session format v1).
+    pub session: PathBuf,
+    /// Playback speed factor (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Start again at the end, until interrupted (or --duration).
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Send the recorded capture stamps instead of wall-clock ones.
+    #[arg(long)]
+    pub keep_stamps: bool,
+    /// Wait this long after opening the session before publishing (discovery), seconds.
+    #[arg(long, default_value_t = 1.0)]
+    pub warmup: f64,
+    /// Fault injection: stop publishing poses after this many seconds (images go on), as a pose
+    /// estimator that fails; prints when the last pose was published (Unix time).
+    #[arg(long)]
+    pub stop_poses_after: Option<f64>,
+    /// Measure the transport overhead against the daemon's JSON feedback; print a JSON summary.
+    #[arg(long)]
+    pub measure: bool,
+    /// Also write the measurement summary to this file.
+    #[arg(long)]
+    pub measure_json: Option<PathBuf>,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+/// `data` with its timestamp field set to `stamp_ns` (everything else unchanged).
+fn restamp(topic: &str, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
+    let ts = topics::timestamp(stamp_ns).ok_or_else(|| format!("stamp {stamp_ns} ns out of range"))?;
+    let mut out = Vec::with_capacity(data.len() + 16);
+    let r = match topic {
+        topics::IMAGE => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+            m.timestamp = Some(ts);
+            m.encode(&mut out)
+        }),
+        topics::CALIBRATION => CameraCalibration::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+            m.timestamp = Some(ts);
+            m.encode(&mut out)
+        }),
+        _ => FrameTransform::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+            m.timestamp = Some(ts);
+            m.encode(&mut out)
+        }),
+    };
+    r?.map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+fn wall_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted.get(i).copied()
+}
+
+fn spread(mut v: Vec<f64>) -> serde_json::Value {
+    v.sort_by(f64::total_cmp);
+    json!({ "n": v.len(), "median": percentile(&v, 0.5), "p90": percentile(&v, 0.9), "p99": percentile(&v, 0.99), "max": v.last() })
+}
+
+struct Message {
+    topic: &'static str,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+pub fn run(args: &PublishArgs) -> Result<()> {
+    if !(args.rate > 0.0 && args.rate.is_finite()) {
+        return Err(InputError(format!("--rate must be > 0, got {}", args.rate)).into());
+    }
+    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let session = read_session(&bytes);
+    drop(bytes);
+    let messages: Vec<Message> = session
+        .messages
+        .iter()
+        .filter_map(|m| topics::INPUTS.iter().find(|t| **t == m.channel.topic).map(|t| Message { topic: t, log_time: m.log_time, data: m.data.clone() }))
+        .collect();
+    let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
+        return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
+    };
+    let (t_first, span) = (first.log_time, last.log_time - first.log_time);
+    let period = messages.iter().filter(|m| m.topic == topics::IMAGE).map(|m| m.log_time).collect::<Vec<_>>().windows(2).map(|w| w[1] - w[0]).min().unwrap_or(33_333_333);
+    runtime()?.block_on(publish(args, messages, t_first, span + period))
+}
+
+async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_ns: u64) -> Result<()> {
+    let keys = args.net.keys();
+    let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
+    let mut publishers: Vec<(&'static str, Publisher)> = Vec::new();
+    for topic in topics::INPUTS {
+        let def = Keys::def_of_topic(topic).with_context(|| format!("no key for {topic}"))?;
+        let traffic = if topic == topics::IMAGE { Traffic::Bulk } else { Traffic::Control };
+        let schema = def.schema.with_context(|| format!("no schema for {topic}"))?;
+        publishers.push((topic, transport.publisher(&keys.key(&def), Payload::Protobuf(schema), traffic).await?));
+    }
+    let feedback_sub = if args.measure { Some(transport.subscriber(&keys.key(&pourit_transport::keys::FEEDBACK_JSON)).await?) } else { None };
+    // stamp -> publish instant of the last images (bounded).
+    let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
+    let measured: std::sync::Arc<std::sync::Mutex<(Vec<f64>, Vec<f64>, Vec<f64>)>> = Default::default();
+    let collector = feedback_sub.map(|sub| {
+        let (sent, measured) = (sent.clone(), measured.clone());
+        tokio::spawn(async move {
+            while let Some(r) = sub.recv().await {
+                let now = Instant::now();
+                let Ok(v) = serde_json::from_slice::<serde_json::Value>(&r.payload) else { continue };
+                let (Some(stamp), Some(daemon_ns)) = (v["stamp_ns"].as_u64(), v["daemon_latency_ns"].as_u64()) else { continue };
+                let at = sent.lock().ok().and_then(|s| s.iter().find(|(t, _)| *t == stamp).map(|(_, i)| *i));
+                if let (Some(at), Ok(mut m)) = (at, measured.lock()) {
+                    let e2e_ms = now.duration_since(at).as_secs_f64() * 1e3;
+                    let daemon_ms = daemon_ns as f64 / 1e6;
+                    m.0.push(e2e_ms);
+                    m.1.push(daemon_ms);
+                    m.2.push(e2e_ms - daemon_ms);
+                }
+            }
+        })
+    });
+    tokio::time::sleep(Duration::from_secs_f64(args.warmup.max(0.0))).await;
+
+    let start = Instant::now();
+    let deadline = args.duration.map(|d| start + Duration::from_secs_f64(d.max(0.0)));
+    let wall_start = wall_ns();
+    let mut published = 0u64;
+    let mut images = 0u64;
+    let mut latched: Vec<(&'static str, Vec<u8>)> = Vec::new();
+    let mut last_latch = Instant::now();
+    let mut interrupted = false;
+    let mut pass = 0u64;
+    let poses_stop = args.stop_poses_after.map(|d| start + Duration::from_secs_f64(d.max(0.0)));
+    let mut last_pose_unix: Option<f64> = None;
+    let mut stop = Box::pin(async {
+        use tokio::signal::unix::{signal, SignalKind};
+        match (signal(SignalKind::terminate()), signal(SignalKind::interrupt())) {
+            (Ok(mut t), Ok(mut i)) => {
+                tokio::select! { _ = t.recv() => {}, _ = i.recv() => {} }
+            }
+            _ => std::future::pending::<()>().await,
+        }
+    });
+    'outer: loop {
+        let pass_start = start + Duration::from_secs_f64((pass * pass_ns) as f64 / 1e9 / args.rate);
+        for m in &messages {
+            let due = pass_start + Duration::from_secs_f64((m.log_time - t_first) as f64 / 1e9 / args.rate);
+            if deadline.is_some_and(|d| due > d) {
+                break 'outer;
+            }
+            tokio::select! {
+                _ = tokio::time::sleep_until(due.into()) => {}
+                _ = &mut stop => { interrupted = true; break 'outer; }
+            }
+            let offset_stamp = m.log_time - t_first + pass * pass_ns;
+            let stamp = if args.keep_stamps { t_first + offset_stamp } else { wall_start + ((offset_stamp as f64) / args.rate) as u64 };
+            let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, &m.data, stamp).map_err(|e| InputError(format!("{}: {} at {} ns: {e}", args.session.display(), m.topic, m.log_time)))? };
+            let is_pose = m.topic == topics::SOURCE_POSE || m.topic == topics::TARGET_POSE;
+            if is_pose && poses_stop.is_some_and(|t| Instant::now() >= t) {
+                if let Some(t) = last_pose_unix.take() {
+                    eprintln!("poses stopped: last pose published at unix {t:.6}");
+                }
+                continue;
+            }
+            let Some((_, p)) = publishers.iter().find(|(t, _)| *t == m.topic) else { continue };
+            if m.topic == topics::IMAGE {
+                if let Ok(mut s) = sent.lock() {
+                    s.push_back((stamp, Instant::now()));
+                    if s.len() > 256 {
+                        s.pop_front();
+                    }
+                }
+                images += 1;
+            }
+            p.put(data.clone()).await?;
+            published += 1;
+            if is_pose && poses_stop.is_some() {
+                last_pose_unix = Some(wall_ns() as f64 / 1e9);
+            }
+            if m.topic == topics::CALIBRATION || m.topic == topics::HAND_EYE {
+                latched.retain(|(t, _)| *t != m.topic);
+                latched.push((m.topic, data));
+            }
+            if last_latch.elapsed() >= Duration::from_secs(1) {
+                last_latch = Instant::now();
+                for (t, d) in &latched {
+                    if let Some((_, p)) = publishers.iter().find(|(pt, _)| pt == t) {
+                        p.put(d.clone()).await?;
+                    }
+                }
+            }
+        }
+        pass += 1;
+        if !args.repeat {
+            break;
+        }
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    if args.measure {
+        // Let the last feedback arrive.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    if let Some(c) = collector {
+        c.abort();
+    }
+    eprintln!("published {published} messages ({images} images) in {elapsed:.2} s{}", if interrupted { " (interrupted)" } else { "" });
+    if args.measure {
+        let (e2e, daemon, overhead) = measured.lock().map(|m| m.clone()).unwrap_or_default();
+        let summary = json!({
+            "images_published": images,
+            "feedback_matched": e2e.len(),
+            "rate_hz": images as f64 / elapsed.max(1e-9),
+            "published_to_feedback_ms": spread(e2e),
+            "daemon_ms": spread(daemon),
+            "transport_overhead_ms": spread(overhead),
+        });
+        let text = serde_json::to_string_pretty(&summary)?;
+        println!("{text}");
+        if let Some(p) = &args.measure_json {
+            files::write_file(p, format!("{text}\n").as_bytes())?;
+        }
+    }
+    drop(publishers);
+    transport.close().await?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn restamp_changes_only_the_stamp() {
+        let t = FrameTransform {
+            timestamp: topics::timestamp(5),
+            parent_frame_id: "camera".into(),
+            child_frame_id: "source".into(),
+            translation: Some(foxglove::schemas::Vector3 { x: 0.1, y: -0.2, z: 0.7 }),
+            rotation: Some(foxglove::schemas::Quaternion { x: 0.1, y: 0.2, z: 0.3, w: (1.0f64 - 0.14).sqrt() }),
+        };
+        let mut data = Vec::new();
+        t.encode(&mut data).unwrap();
+        let out = restamp(topics::SOURCE_POSE, &data, 1_765_700_000_123_456_789).unwrap();
+        let back = FrameTransform::decode(out.as_slice()).unwrap();
+        assert_eq!(back.timestamp.map(|ts| topics::nanos(&ts)), Some(1_765_700_000_123_456_789));
+        assert_eq!((back.translation, back.rotation, back.parent_frame_id.as_str()), (t.translation, t.rotation, "camera"));
+        assert!(restamp(topics::IMAGE, b"\xff\xff\xff", 1).is_err());
+    }
+
+    #[test]
+    fn spread_of_measurements() {
+        let s = spread((1..=100).map(f64::from).collect());
+        assert_eq!(s["n"], 100);
+        assert_eq!(s["median"], 51.0);
+        assert_eq!(s["p99"], 99.0);
+        assert_eq!(s["max"], 100.0);
+    }
+}

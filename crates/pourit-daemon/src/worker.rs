@@ -1,0 +1,284 @@
+//! The latest-frame slot and the processing thread.
+//!
+//! Inputs arrive on the async side and go into [`Slot`]: images into a single slot (a newer image
+//! replaces a waiting one, which is counted as dropped), poses and calibration into a bounded queue
+//! in arrival order. The processing thread takes the waiting image together with the inputs that
+//! arrived before it, so poses are paired exactly as replay pairs them, runs the shared
+//! [`FrameProcessor`] (decode -> pair -> infer -> pipeline) and publishes the outputs.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Instant;
+
+use pourit_core::control::CommandMode;
+use pourit_core::pipeline::Stopwatch;
+use pourit_model::CamModel;
+use pourit_session::inputs::{ImageMsg, Input};
+use pourit_session::processor::{FrameProcessor, FrameSkip, PoseDrop};
+use pourit_session::topics;
+use pourit_transport::Publisher;
+use serde_json::json;
+
+use crate::recorder::RecordTx;
+use crate::status::{LastLatency, Status};
+
+/// Non-image inputs waiting at most (poses at 30 Hz: over a minute).
+const MAX_PENDING_INPUTS: usize = 4096;
+
+/// Nanoseconds since creation: the stopwatch injected into the pipeline.
+#[derive(Debug, Clone, Copy)]
+pub struct Monotonic(Instant);
+
+impl Monotonic {
+    pub fn start() -> Self {
+        Self(Instant::now())
+    }
+}
+
+impl Stopwatch for Monotonic {
+    fn now_ns(&self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
+/// An image waiting for the processing thread.
+pub struct PendingImage {
+    seq: u64,
+    pub image: ImageMsg,
+    pub received: Instant,
+}
+
+#[derive(Default)]
+struct Queue {
+    seq: u64,
+    image: Option<PendingImage>,
+    others: VecDeque<(u64, Input)>,
+    stop: bool,
+}
+
+/// What the processing thread takes at once.
+struct Batch {
+    before: Vec<Input>,
+    image: Option<PendingImage>,
+}
+
+/// The single image slot plus the bounded input queue.
+#[derive(Default)]
+pub struct Slot {
+    queue: Mutex<Queue>,
+    ready: Condvar,
+}
+
+impl Slot {
+    fn with<R>(&self, f: impl FnOnce(&mut Queue) -> R) -> R {
+        let mut g = match self.queue.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        let r = f(&mut g);
+        self.ready.notify_one();
+        r
+    }
+
+    /// Puts an image; `true` when it replaced (dropped) a waiting one.
+    pub fn put_image(&self, image: ImageMsg, received: Instant) -> bool {
+        self.with(|q| {
+            q.seq += 1;
+            q.image.replace(PendingImage { seq: q.seq, image, received }).is_some()
+        })
+    }
+
+    /// Queues a non-image input; `false` when the queue was full and its oldest entry was dropped.
+    pub fn put_input(&self, input: Input) -> bool {
+        self.with(|q| {
+            q.seq += 1;
+            let seq = q.seq;
+            q.others.push_back((seq, input));
+            if q.others.len() > MAX_PENDING_INPUTS {
+                q.others.pop_front();
+                false
+            } else {
+                true
+            }
+        })
+    }
+
+    pub fn stop(&self) {
+        self.with(|q| q.stop = true);
+    }
+
+    /// Blocks until there is work; `None` once stopped.
+    fn take(&self) -> Option<Batch> {
+        let mut g = match self.queue.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        loop {
+            if g.stop {
+                return None;
+            }
+            if g.image.is_some() || !g.others.is_empty() {
+                break;
+            }
+            g = match self.ready.wait(g) {
+                Ok(g) => g,
+                Err(p) => p.into_inner(),
+            };
+        }
+        let image = g.image.take();
+        let limit = image.as_ref().map_or(u64::MAX, |i| i.seq);
+        let mut before = Vec::new();
+        while g.others.front().is_some_and(|(s, _)| *s < limit) {
+            if let Some((_, i)) = g.others.pop_front() {
+                before.push(i);
+            }
+        }
+        Some(Batch { before, image })
+    }
+}
+
+/// The daemon's output publishers.
+pub struct Outputs {
+    pub feedback: Publisher,
+    pub feedback_json: Option<Publisher>,
+    pub command: Publisher,
+    pub overlay: Publisher,
+}
+
+impl Outputs {
+    fn put(&self, p: &Publisher, data: Vec<u8>, status: &Status) {
+        if let Err(e) = p.put_blocking(data) {
+            status.bad_message("publish_error", &e);
+        }
+    }
+}
+
+/// The processing loop; returns when the slot is stopped.
+pub fn run(slot: Arc<Slot>, mut processor: FrameProcessor<CamModel>, outputs: Arc<Outputs>, status: Arc<Status>, record: Option<RecordTx>) {
+    let clock = Monotonic::start();
+    while let Some(batch) = slot.take() {
+        for input in batch.before {
+            if let Err(d) = processor.handle(input) {
+                let kind = match d {
+                    PoseDrop::NonMonotonic => "non_monotonic_pose",
+                    PoseDrop::NonFinite => "non_finite_pose",
+                };
+                status.bad_message(kind, &"pose dropped");
+            }
+        }
+        let Some(pending) = batch.image else { continue };
+        let taken = Instant::now();
+        let img = &pending.image;
+        match processor.process_image(img, &clock) {
+            Ok(p) => {
+                let t_pub = Instant::now();
+                let received_to_published_ns = t_pub.duration_since(pending.received).as_nanos() as u64;
+                for m in &p.messages {
+                    match m.topic {
+                        topics::FEEDBACK => outputs.put(&outputs.feedback, m.data.clone(), &status),
+                        topics::COMMAND => outputs.put(&outputs.command, m.data.clone(), &status),
+                        topics::OVERLAY => outputs.put(&outputs.overlay, m.data.clone(), &status),
+                        _ => {}
+                    }
+                }
+                if let Some(j) = &outputs.feedback_json {
+                    let line = json!({
+                        "stamp_ns": p.output.stamp_ns,
+                        "feedback": p.output.feedback,
+                        "command": p.output.command,
+                        "pose_status": p.pairing.status,
+                        "source_pose_skew_ns": p.pairing.source_skew_ns,
+                        "target_pose_skew_ns": p.pairing.target_skew_ns,
+                        "daemon_latency_ns": received_to_published_ns,
+                    });
+                    outputs.put(j, line.to_string().into_bytes(), &status);
+                }
+                let publish_ns = t_pub.elapsed().as_nanos() as u64;
+                if let Some(r) = &record {
+                    for m in &p.messages {
+                        r.send(m.topic, m.log_time, m.data.clone());
+                    }
+                }
+                let t = p.timings;
+                let latency = LastLatency {
+                    received_to_published_ns,
+                    slot_wait_ns: taken.duration_since(pending.received).as_nanos() as u64,
+                    decode_ns: t.decode_ns,
+                    preprocess_ns: t.preprocess_ns,
+                    inference_ns: t.inference_ns,
+                    pipeline_ns: t.pipeline.total_ns(),
+                    encode_ns: t.encode_ns,
+                    publish_ns,
+                };
+                let cmd = &p.output.command;
+                let valid = p.output.feedback.valid && cmd.mode == CommandMode::Track;
+                let reason = cmd.hold_reason.and_then(|r| serde_json::to_value(r).ok()).map(|v| v.to_string().trim_matches('"').to_string());
+                status.processed(pending.received, valid, p.output.stamp_ns, reason, latency);
+            }
+            Err(skip) => {
+                match &skip {
+                    FrameSkip::WrongImageSize { .. } | FrameSkip::CorruptImage { .. } | FrameSkip::NonMonotonic { .. } => status.bad_message(skip.kind(), &skip),
+                    _ => {
+                        status.frame_skipped(skip.kind());
+                        status.bad_message(skip.kind(), &skip);
+                    }
+                }
+                if let Some(c) = processor.watchdog(img.stamp_ns) {
+                    let m = pourit_session::outputs::command_message(&c);
+                    outputs.put(&outputs.command, m.data.clone(), &status);
+                    if let Some(r) = &record {
+                        r.send(m.topic, m.log_time, m.data);
+                    }
+                    status.watchdog_hold("frame_skipped");
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pourit_core::nalgebra::Isometry3;
+
+    fn image(stamp_ns: u64) -> ImageMsg {
+        ImageMsg { stamp_ns, format: "jpeg".into(), data: vec![] }
+    }
+
+    fn pose(stamp_ns: u64) -> Input {
+        Input::SourcePose { stamp_ns, camera_from_source: Isometry3::identity() }
+    }
+
+    #[test]
+    fn latest_image_wins_and_inputs_keep_arrival_order() {
+        let slot = Slot::default();
+        let t = Instant::now();
+        assert!(slot.put_input(pose(1)));
+        assert!(!slot.put_image(image(10), t));
+        assert!(slot.put_input(pose(2)));
+        // A newer image replaces the waiting one (dropped).
+        assert!(slot.put_image(image(20), t));
+        assert!(slot.put_input(pose(3)));
+        let b = slot.take().unwrap();
+        assert_eq!(b.image.as_ref().map(|i| i.image.stamp_ns), Some(20));
+        // Only the inputs that arrived before the taken image.
+        assert_eq!(b.before, vec![pose(1), pose(2)]);
+        let b = slot.take().unwrap();
+        assert!(b.image.is_none());
+        assert_eq!(b.before, vec![pose(3)]);
+        slot.stop();
+        assert!(slot.take().is_none());
+    }
+
+    #[test]
+    fn the_input_queue_is_bounded() {
+        let slot = Slot::default();
+        for k in 0..MAX_PENDING_INPUTS as u64 {
+            assert!(slot.put_input(pose(k)));
+        }
+        assert!(!slot.put_input(pose(u64::MAX)));
+        let b = slot.take().unwrap();
+        assert_eq!(b.before.len(), MAX_PENDING_INPUTS);
+        assert_eq!(b.before[0], pose(1));
+    }
+}

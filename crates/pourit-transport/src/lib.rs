@@ -1,0 +1,326 @@
+//! pourit-transport: the Zenoh adapter, the only crate that knows Zenoh. `pourit-daemon` and the
+//! `pourit-cli` network tools (publish, record, status) talk to the network through it.
+//!
+//! * [`keys`]: the key expressions `<prefix>/<robot_id>/...` and their session-format topics.
+//! * [`Transport`]: a Zenoh session opened from a config file plus overrides, with publishers,
+//!   subscribers, a liveliness token, a JSON queryable and queries.
+//!
+//! Every sample carries its encoding: `application/protobuf;<schema>` for the pourit.v1 and
+//! Foxglove messages, `application/json` for the JSON mirror and the status.
+
+pub mod keys;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use zenoh::bytes::Encoding;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+/// Errors of the adapter.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("zenoh configuration {what}: {reason}")]
+    Config { what: String, reason: String },
+    #[error("zenoh: {what}: {reason}")]
+    Zenoh { what: String, reason: String },
+}
+
+fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError {
+    let what = what.into();
+    move |e| TransportError::Zenoh { what, reason: e.to_string() }
+}
+
+/// How to open the session: a Zenoh JSON5 config file, then these overrides.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SessionOptions {
+    pub config_file: Option<PathBuf>,
+    /// "peer" (default), "client" or "router".
+    pub mode: Option<String>,
+    /// Endpoints such as `tcp/127.0.0.1:7447`.
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    /// `None`: the file's (or Zenoh's default) setting.
+    pub multicast_scouting: Option<bool>,
+}
+
+fn json5_string_list(items: &[String]) -> Result<String, TransportError> {
+    serde_json::to_string(items).map_err(|e| TransportError::Config { what: "endpoint list".into(), reason: e.to_string() })
+}
+
+impl SessionOptions {
+    /// The Zenoh configuration these options describe.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, TransportError> {
+        let mut config = match &self.config_file {
+            Some(p) => zenoh::Config::from_file(p).map_err(|e| TransportError::Config { what: p.display().to_string(), reason: e.to_string() })?,
+            None => zenoh::Config::default(),
+        };
+        let mut set = |key: &str, value: String| {
+            config.insert_json5(key, &value).map_err(|e| TransportError::Config { what: format!("{key} = {value}"), reason: e.to_string() })
+        };
+        let mode = self.mode.clone().unwrap_or_else(|| "peer".into());
+        if !matches!(mode.as_str(), "peer" | "client" | "router") {
+            return Err(TransportError::Config { what: "mode".into(), reason: format!("must be peer, client or router, got {mode:?}") });
+        }
+        if self.mode.is_some() || self.config_file.is_none() {
+            set("mode", format!("\"{mode}\""))?;
+        }
+        if !self.connect.is_empty() {
+            set("connect/endpoints", json5_string_list(&self.connect)?)?;
+        }
+        if !self.listen.is_empty() {
+            set("listen/endpoints", json5_string_list(&self.listen)?)?;
+        }
+        if let Some(on) = self.multicast_scouting {
+            set("scouting/multicast/enabled", on.to_string())?;
+        }
+        Ok(config)
+    }
+}
+
+/// What a publisher carries: decides congestion control and priority.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Traffic {
+    /// Commands, feedback, poses, calibration: never dropped (blocking congestion control).
+    Control,
+    /// Images, overlays: dropped under congestion.
+    Bulk,
+}
+
+/// A payload's encoding: `application/protobuf` with a schema name, or JSON.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Payload {
+    Protobuf(&'static str),
+    Json,
+}
+
+impl Payload {
+    fn encoding(&self) -> Encoding {
+        match self {
+            Payload::Protobuf(schema) => Encoding::APPLICATION_PROTOBUF.with_schema(*schema),
+            Payload::Json => Encoding::APPLICATION_JSON,
+        }
+    }
+}
+
+/// A received sample, detached from Zenoh.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Received {
+    pub key: String,
+    pub payload: Vec<u8>,
+    /// The encoding without its schema, e.g. `application/protobuf`.
+    pub encoding: String,
+    /// The encoding's schema, e.g. `foxglove.CompressedImage` (empty if none).
+    pub schema: String,
+}
+
+fn split_encoding(e: &Encoding) -> (String, String) {
+    let text = e.to_string();
+    match text.split_once(';') {
+        Some((enc, schema)) => (enc.to_string(), schema.to_string()),
+        None => (text, String::new()),
+    }
+}
+
+/// An open Zenoh session.
+#[derive(Clone)]
+pub struct Transport {
+    session: zenoh::Session,
+}
+
+/// A declared publisher.
+pub struct Publisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Publisher {
+    pub async fn put(&self, payload: Vec<u8>) -> Result<(), TransportError> {
+        self.inner.put(payload).await.map_err(zerr(format!("put on {}", self.inner.key_expr())))
+    }
+
+    /// Blocking put, for threads outside the async runtime.
+    pub fn put_blocking(&self, payload: Vec<u8>) -> Result<(), TransportError> {
+        self.inner.put(payload).wait().map_err(zerr(format!("put on {}", self.inner.key_expr())))
+    }
+
+    pub fn key(&self) -> &str {
+        self.inner.key_expr().as_str()
+    }
+}
+
+/// A declared subscriber (bounded FIFO of Zenoh's default size).
+pub struct Subscriber {
+    inner: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+impl Subscriber {
+    /// The next sample; `None` when the session closed.
+    pub async fn recv(&self) -> Option<Received> {
+        let s = self.inner.recv_async().await.ok()?;
+        let (encoding, schema) = split_encoding(s.encoding());
+        Some(Received { key: s.key_expr().as_str().to_string(), payload: s.payload().to_bytes().into_owned(), encoding, schema })
+    }
+}
+
+/// A liveliness token, withdrawn when dropped.
+pub struct Alive {
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// A queryable answering with JSON from a callback.
+pub struct Queryable {
+    _inner: zenoh::query::Queryable<()>,
+}
+
+impl Transport {
+    pub async fn open(opts: &SessionOptions) -> Result<Self, TransportError> {
+        let config = opts.zenoh_config()?;
+        let session = zenoh::open(config).await.map_err(zerr("opening the session"))?;
+        Ok(Self { session })
+    }
+
+    /// This session's Zenoh id.
+    pub fn id(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    pub async fn publisher(&self, key: &str, payload: Payload, traffic: Traffic) -> Result<Publisher, TransportError> {
+        let (cc, prio) = match traffic {
+            Traffic::Control => (CongestionControl::Block, Priority::InteractiveHigh),
+            Traffic::Bulk => (CongestionControl::Drop, Priority::DataHigh),
+        };
+        let inner = self
+            .session
+            .declare_publisher(key.to_string())
+            .encoding(payload.encoding())
+            .congestion_control(cc)
+            .priority(prio)
+            .express(true)
+            .await
+            .map_err(zerr(format!("declaring publisher {key}")))?;
+        Ok(Publisher { inner })
+    }
+
+    pub async fn subscriber(&self, key_expr: &str) -> Result<Subscriber, TransportError> {
+        let inner = self.session.declare_subscriber(key_expr.to_string()).await.map_err(zerr(format!("declaring subscriber {key_expr}")))?;
+        Ok(Subscriber { inner })
+    }
+
+    pub async fn liveliness(&self, key: &str) -> Result<Alive, TransportError> {
+        let token = self.session.liveliness().declare_token(key.to_string()).await.map_err(zerr(format!("declaring liveliness token {key}")))?;
+        Ok(Alive { _token: token })
+    }
+
+    /// Keys of the liveliness tokens alive under `key_expr`.
+    pub async fn alive(&self, key_expr: &str, timeout: Duration) -> Result<Vec<String>, TransportError> {
+        let replies = self.session.liveliness().get(key_expr.to_string()).timeout(timeout).await.map_err(zerr(format!("liveliness query {key_expr}")))?;
+        let mut keys = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                keys.push(s.key_expr().as_str().to_string());
+            }
+        }
+        keys.sort();
+        Ok(keys)
+    }
+
+    /// Answers queries on `key` with the JSON `answer()` returns.
+    pub async fn json_queryable<F>(&self, key: &str, answer: F) -> Result<Queryable, TransportError>
+    where
+        F: Fn() -> String + Send + Sync + 'static,
+    {
+        let reply_key = key.to_string();
+        let inner = self
+            .session
+            .declare_queryable(key.to_string())
+            .callback(move |query| {
+                let body = answer();
+                if let Err(e) = query.reply(reply_key.clone(), body).encoding(Encoding::APPLICATION_JSON).wait() {
+                    tracing::warn!("replying to a status query: {e}");
+                }
+            })
+            .await
+            .map_err(zerr(format!("declaring queryable {key}")))?;
+        Ok(Queryable { _inner: inner })
+    }
+
+    /// Queries `selector`; every reply as (key, payload text).
+    pub async fn query(&self, selector: &str, timeout: Duration) -> Result<Vec<(String, String)>, TransportError> {
+        let replies = self.session.get(selector.to_string()).timeout(timeout).await.map_err(zerr(format!("query {selector}")))?;
+        let mut out = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            match r.result() {
+                Ok(s) => out.push((s.key_expr().as_str().to_string(), String::from_utf8_lossy(&s.payload().to_bytes()).into_owned())),
+                Err(e) => tracing::warn!("query {selector}: error reply: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    pub async fn close(self) -> Result<(), TransportError> {
+        self.session.close().await.map_err(zerr("closing the session"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_build_a_config() {
+        let o = SessionOptions { mode: Some("client".into()), connect: vec!["tcp/127.0.0.1:7447".into()], multicast_scouting: Some(false), ..Default::default() };
+        let c = o.zenoh_config().unwrap();
+        let text = format!("{c}");
+        assert!(text.contains("client"), "{text}");
+        assert!(text.contains("tcp/127.0.0.1:7447"), "{text}");
+        let bad = SessionOptions { mode: Some("server".into()), ..Default::default() };
+        assert!(matches!(bad.zenoh_config(), Err(TransportError::Config { .. })));
+        let missing = SessionOptions { config_file: Some("/nonexistent/zenoh.json5".into()), ..Default::default() };
+        assert!(matches!(missing.zenoh_config(), Err(TransportError::Config { .. })));
+    }
+
+    #[test]
+    fn encodings_carry_the_schema() {
+        let (enc, schema) = split_encoding(&Payload::Protobuf("pourit.v1.Feedback").encoding());
+        assert_eq!((enc.as_str(), schema.as_str()), ("application/protobuf", "pourit.v1.Feedback"));
+        let (enc, schema) = split_encoding(&Payload::Json.encoding());
+        assert_eq!((enc.as_str(), schema.as_str()), ("application/json", ""));
+    }
+
+    /// Two loopback sessions: a put arrives with its encoding; the queryable answers; the
+    /// liveliness token is seen and withdrawn.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn loopback_pub_sub_query_liveliness() {
+        let port = 47_391;
+        let a = Transport::open(&SessionOptions { listen: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
+        let b = Transport::open(&SessionOptions { connect: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
+        let sub = b.subscriber("test/**").await.unwrap();
+        let publ = a.publisher("test/x", Payload::Protobuf("pourit.v1.Command"), Traffic::Control).await.unwrap();
+        let _q = a.json_queryable("test/status", || "{\"state\":\"ok\"}".to_string()).await.unwrap();
+        let token = a.liveliness("test/alive").await.unwrap();
+        let mut got = None;
+        for _ in 0..100 {
+            publ.put(vec![1, 2, 3]).await.unwrap();
+            if let Ok(Some(r)) = tokio::time::timeout(Duration::from_millis(50), sub.recv()).await {
+                got = Some(r);
+                break;
+            }
+        }
+        let r = got.expect("no sample within 100 tries");
+        assert_eq!(r, Received { key: "test/x".into(), payload: vec![1, 2, 3], encoding: "application/protobuf".into(), schema: "pourit.v1.Command".into() });
+        let replies = b.query("test/status", Duration::from_secs(2)).await.unwrap();
+        assert_eq!(replies, vec![("test/status".to_string(), "{\"state\":\"ok\"}".to_string())]);
+        assert_eq!(b.alive("test/*", Duration::from_secs(2)).await.unwrap(), vec!["test/alive".to_string()]);
+        drop(token);
+        let mut gone = false;
+        for _ in 0..50 {
+            if b.alive("test/*", Duration::from_millis(500)).await.unwrap().is_empty() {
+                gone = true;
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(gone, "liveliness token still visible after drop");
+    }
+}
