@@ -175,7 +175,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             Ok(sink)
         })
         .context("starting the output thread")?;
-    let mut send = |job: Job| tx.send(job).is_ok();
+    let send = |job: Job| tx.send(job).is_ok();
     for msg in &session.messages {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
@@ -230,7 +230,6 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             eprint!("\rreplay: {}/{} frames", stats.images, total_images);
         }
     }
-    drop(send);
     drop(tx);
     let sink = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
     let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
