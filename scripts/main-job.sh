@@ -1,29 +1,30 @@
 #!/usr/bin/env bash
-# The main job on a fresh machine: set up, build, and lift the real example frames' reference masks
-# to 3D with the container pose and gravity (the offline path of the reference's 3D demo).
-# Writes out/lift_<frame>.json and prints the key numbers.
+# The main job on a fresh machine: set up (virtualenv with onnxruntime, no torch), build, and replay
+# the shipped sample session (data/sample/session.mcap: a 3 s, 30 Hz synthetic pour) through the
+# live code path with the shipped model (models/pourit-b0.onnx).
+# Writes out/sample_replay.mcap (inputs + outputs, open it in Foxglove), out/sample_feedback.jsonl,
+# overlay pictures in out/sample_overlays/ and out/sample_summary.json, and prints the summary.
+# Also lifts the real example frames' reference masks to 3D (out/lift_*.json) when
+# ../shared/data/pourit-examples is present.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
-EX="${POURIT_EXAMPLES:-$(cd .. && pwd)/shared/data/pourit-examples}"
-if [ ! -f "$EX/reference_lift.json" ]; then
-  echo "main-job.sh: example frames not found at $EX (set POURIT_EXAMPLES)" >&2
-  exit 2
-fi
+bash scripts/setup.sh --no-torch --no-build
 cargo build --release -p pourit-cli --quiet
+ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
+export ORT_DYLIB_PATH
 mkdir -p out
-for f in scene1_000248 scene2_000246; do
-  ./target/release/pourit-cli lift \
-    --mask "$EX/${f}_mask.png" --intrinsics "$EX/${f}_camK.txt" \
-    --object-pose "$EX/${f}_Tobj2cam.txt" --hand-eye "$EX/${f}_Tcam2base.txt" \
-    --config config/robot.toml --json "out/lift_${f}.json" > /dev/null
-  python3 - "$f" "out/lift_${f}.json" <<'PY'
-import json, sys
-r = json.load(open(sys.argv[2]))
-fmt = lambda v: "[" + ", ".join(f"{x:.4f}" for x in v) + "]"
-print(f"{sys.argv[1]}: {r['mask_pixels']} mask px, {r['skeleton_pixels']} skeleton px, "
-      f"{len(r['polyline']['vertices_px'])} polyline vertices, stream {r['feedback']['stream_length_m']*100:.1f} cm; "
-      f"lowest point (base) {fmt(r['lowest_point_base'])} m at pixel {r['lowest_pixel_uv']}")
-PY
-done
-echo "JSON written to out/lift_scene1_000248.json and out/lift_scene2_000246.json"
+./target/release/pourit-cli replay data/sample/session.mcap --config data/sample/robot.toml \
+  --out out/sample_replay.mcap --jsonl out/sample_feedback.jsonl \
+  --overlays out/sample_overlays --summary-json out/sample_summary.json
+
+EX="${POURIT_EXAMPLES:-$(cd .. && pwd)/shared/data/pourit-examples}"
+if [ -f "$EX/reference_lift.json" ]; then
+  for f in scene1_000248 scene2_000246; do
+    ./target/release/pourit-cli lift \
+      --mask "$EX/${f}_mask.png" --intrinsics "$EX/${f}_camK.txt" \
+      --object-pose "$EX/${f}_Tobj2cam.txt" --hand-eye "$EX/${f}_Tcam2base.txt" \
+      --config config/robot.toml --json "out/lift_${f}.json" > /dev/null
+  done
+  echo "lifted the real example masks: out/lift_scene1_000248.json, out/lift_scene2_000246.json"
+fi

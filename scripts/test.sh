@@ -22,6 +22,10 @@ echo "== skeleton fixtures are scikit-image's output"
 echo "== cargo test"
 cargo test --workspace --quiet
 
+echo "== cargo build --release -p pourit-cli (replay tests use the release binary)"
+cargo build --release -p pourit-cli --quiet
+export POURIT_CLI_RELEASE="$PWD/target/release/pourit-cli"
+
 echo "== pytest (includes Rust/Python parity through target/debug/pourit-cli)"
 ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
 export ORT_DYLIB_PATH
