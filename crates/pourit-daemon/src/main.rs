@@ -147,7 +147,6 @@ fn on_input(r: pourit_transport::Received, keys: &Keys, slot: &Slot, status: &St
     };
     // Our own outputs come back through the wildcard subscriber.
     let (true, Some(topic)) = (def.input, def.topic) else { return };
-    status.received(def.suffix);
     let received = Instant::now();
     let message_encoding = if r.encoding == "application/protobuf" { "protobuf".to_string() } else { r.encoding.clone() };
     let channel = ChannelInfo { topic: topic.to_string(), message_encoding, schema: Some(SchemaDef { name: r.schema.clone(), encoding: "protobuf".into(), data: Cow::Borrowed(&[]) }) };
@@ -161,6 +160,8 @@ fn on_input(r: pourit_transport::Received, keys: &Keys, slot: &Slot, status: &St
             return;
         }
     };
+    // Counted once decoded: bad messages are counted by kind instead.
+    status.received(def.suffix);
     let stamp = match &input {
         Input::Image(i) => Some(i.stamp_ns),
         Input::SourcePose { stamp_ns, .. } | Input::TargetPose { stamp_ns, .. } | Input::HandEye { stamp_ns, .. } => Some(*stamp_ns),
@@ -210,7 +211,9 @@ async fn watchdog(outputs: Arc<Outputs>, status: Arc<Status>, timeout: Duration,
             _ = tick.tick() => {}
             _ = stop.changed() => break,
         }
-        let (fresh, last_valid) = status.feedback_fresh(timeout);
+        // Fresh means from an image received within the timeout less one tick, so the HOLD is out
+        // within the timeout of the last valid frame's arrival.
+        let (fresh, last_valid) = status.feedback_fresh(timeout.saturating_sub(WATCHDOG_TICK));
         if fresh {
             next_hold = None;
             continue;

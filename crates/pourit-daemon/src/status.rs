@@ -82,7 +82,7 @@ impl Status {
         self.with(|s| s.state = state);
     }
 
-    /// A message arrived on an input key (counted before validation).
+    /// A valid message arrived on an input key.
     pub fn received(&self, suffix: &'static str) {
         let now = Instant::now();
         self.with(|s| {

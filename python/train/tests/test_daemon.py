@@ -7,7 +7,8 @@ by a Python Zenoh subscriber (this file) and by the example subscriber python/ex
 2. the session published with its recorded stamps: every feedback the daemon published is
    byte-identical to replay's feedback for that frame (the same frame processor);
 3. the session again with the pose stream cut mid-pour: HOLD within 200 ms of the last pose (measured);
-4. a restarted publisher: the daemon resumes (valid feedback and TRACK commands again);
+4. a restarted publisher: the daemon resumes (valid feedback and TRACK commands again); then the
+   camera stops mid-pour: the watchdog's HOLD within 200 ms of the last TRACK command;
 5. garbage on every input key (undecodable, wrong schema, NaN pose, wrong image size): counted in
    the status, the daemon keeps running;
 6. SIGTERM: exit 0, the --record session is a valid MCAP (independent reader) and replays.
@@ -152,6 +153,13 @@ def live(bins, model, tmp_path_factory):
         out["phase3"] = (t0, time.time())
         out["status3"] = query_status(session)
 
+        # The camera stops mid-pour (valid frames at 0.47-0.8 s of the session).
+        t0 = time.time()
+        r = publish(bins, endpoint, "--duration", "0.7")
+        assert r.returncode == 0, r.stderr
+        time.sleep(0.6)
+        out["phase4"] = (t0, time.time())
+
         # Garbage on every input key.
         t0 = time.time()
         inputs = {"camera/image": "foxglove.CompressedImage", "camera/calibration": "foxglove.CameraCalibration",
@@ -279,6 +287,23 @@ def test_hold_within_200_ms_after_the_pose_stream_stops(live):
     assert 0 < latency <= HOLD_LIMIT_S
 
 
+def test_watchdog_hold_within_200_ms_after_the_frames_stop(live):
+    c = commands(live, live["phase4"])
+    track = [t for t, x in c if enum(x, "mode") == "TRACK"]
+    assert track, [(enum(x, "mode"), enum(x, "invalid_feedback_reason")) for _, x in c]
+    t_track = track[-1]
+    after = [(t, x) for t, x in c if t > t_track]
+    assert after and all(enum(x, "mode") == "HOLD" for _, x in after)
+    t_hold, first = after[0]
+    assert enum(first, "hold_reason") == "STALE_FEEDBACK"
+    latency = t_hold - t_track
+    print(f"\nwatchdog HOLD {latency * 1e3:.1f} ms after the last TRACK command")
+    assert 0 < latency <= HOLD_LIMIT_S
+    # Then HOLD at 20 Hz until the end of the window.
+    span = after[-1][0] - t_hold
+    assert span > 0.3 and abs((len(after) - 1) / span - 20) < 3, (len(after), span)
+
+
 def test_daemon_resumes_after_the_publisher_restarts(live):
     Feedback = live["classes"]["Feedback"]
     fb = [Feedback.FromString(p) for _, _, p in samples(live, "feedback", live["phase3"])]
@@ -310,7 +335,8 @@ def test_sigterm_finishes_a_replayable_recording(live, bins, model):
             topics[ch.topic] = topics.get(ch.topic, 0) + 1
     for t in ("/camera/image", "/camera/calibration", "/pose/camera_from_source", "/pose/camera_from_target", "/pourit/feedback", "/pourit/command", "/pourit/overlay"):
         assert topics.get(t, 0) > 0, topics
-    assert topics["/camera/image"] == 271  # 3 x 90 + the wrong-size one
+    # Every decodable image: 3 x 90, the stopped run's, the wrong-size one.
+    assert topics["/camera/image"] == live["garbage_status"]["frames"]["received"] > 270
     r = run(bins["cli"], "replay", live["tmp"] / "live.mcap", "--model", model, "--threads", "1", "--no-images", "--summary-json", live["tmp"] / "live-replay.json")
     assert r.returncode == 0, r.stderr
     s = json.loads((live["tmp"] / "live-replay.json").read_text())
