@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # pourit-daemon on loopback: transport overhead (image published -> feedback received, minus the
 # daemon's own receive-to-publish time) at 30 Hz, and a soak with the daemon's resident memory
-# sampled every 5 s. Usage: bash scripts/bench-daemon.sh [SECONDS]   (default 60; the soak goal is 600)
+# sampled every 5 s. Usage: bash scripts/bench-daemon.sh [SECONDS]   (default 60; the soak goal is 600);
+# POURIT_BENCH_RATE=0.5 publishes at 15 Hz (the daemon then keeps up: overhead without CPU saturation).
 # Results: out/bench-daemon/{overhead.json,rss.tsv,status.json,summary.json}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,7 +33,7 @@ sleep 2
     sleep 5
   done ) &
 SPID=$!
-"$BIN/pourit-cli" publish data/sample/session.mcap --loop --duration "$SECONDS_RUN" --connect "$EP" --no-multicast-scouting \
+"$BIN/pourit-cli" publish data/sample/session.mcap --loop --rate "${POURIT_BENCH_RATE:-1}" --duration "$SECONDS_RUN" --connect "$EP" --no-multicast-scouting \
   --measure --measure-json "$OUT/overhead.json" > /dev/null
 "$BIN/pourit-cli" status --connect "$EP" --no-multicast-scouting > "$OUT/status.json"
 kill -TERM "$DPID"
