@@ -30,7 +30,7 @@ use pourit_session::processor::FrameProcessor;
 use pourit_session::reader::{ChannelInfo, RawMessage};
 use pourit_session::topics::SchemaDef;
 use pourit_transport::keys::{self, Keys};
-use pourit_transport::{Payload, SessionOptions, Subscriber, Traffic, Transport};
+use pourit_transport::{Payload, SessionOptions, Traffic, Transport};
 use serde_json::json;
 use tokio::sync::watch;
 
@@ -188,19 +188,6 @@ fn on_input(r: pourit_transport::Received, keys: &Keys, slot: &Slot, status: &St
     }
 }
 
-async fn input_loop(sub: Subscriber, keys: Keys, slot: Arc<Slot>, status: Arc<Status>, record: Option<RecordTx>, mut stop: watch::Receiver<bool>) {
-    let mut last_stamp = 0u64;
-    loop {
-        tokio::select! {
-            r = sub.recv() => match r {
-                Some(r) => on_input(r, &keys, &slot, &status, record.as_ref(), &mut last_stamp),
-                None => break,
-            },
-            _ = stop.changed() => break,
-        }
-    }
-}
-
 async fn watchdog(outputs: Arc<Outputs>, status: Arc<Status>, timeout: Duration, record: Option<RecordTx>, mut stop: watch::Receiver<bool>) {
     let mut tick = tokio::time::interval(WATCHDOG_TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -277,18 +264,35 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
         command: transport.publisher(&keys.key(&keys::COMMAND), Payload::Protobuf("pourit.v1.Command"), Traffic::Control).await?,
         overlay: transport.publisher(&keys.key(&keys::OVERLAY), Payload::Protobuf("foxglove.ImageAnnotations"), Traffic::Bulk).await?,
     });
-    let sub = transport.subscriber(&keys.all()).await?;
+    let slot = Arc::new(Slot::default());
+    // Inputs are decoded on Zenoh's receiving thread (cheap: images are decompressed by the
+    // pipeline thread) and handed to the slot, without a queue or a task wake-up in between.
+    let stopped = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sub = {
+        let (keys, slot, status, record, stopped) = (keys.clone(), slot.clone(), status.clone(), record.clone(), stopped.clone());
+        let last_stamp = std::sync::Mutex::new(0u64);
+        transport
+            .subscriber_callback(&keys.all(), move |r| {
+                if stopped.load(std::sync::atomic::Ordering::SeqCst) {
+                    return;
+                }
+                let mut last = match last_stamp.lock() {
+                    Ok(g) => g,
+                    Err(p) => p.into_inner(),
+                };
+                on_input(r, &keys, &slot, &status, record.as_ref(), &mut last);
+            })
+            .await?
+    };
     let q_status = status.clone();
     let queryable = transport.json_queryable(&keys.status(), move || q_status.to_json().to_string()).await?;
     let alive = transport.liveliness(&keys.alive()).await?;
 
-    let slot = Arc::new(Slot::default());
     let worker = {
         let (slot, outputs, status, record) = (slot.clone(), outputs.clone(), status.clone(), record.clone());
         std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(slot, processor, outputs, status, record)).context("starting the pipeline thread")?
     };
     let (stop_tx, stop_rx) = watch::channel(false);
-    let inputs = tokio::spawn(input_loop(sub, keys.clone(), slot.clone(), status.clone(), record.clone(), stop_rx.clone()));
     let timeout = Duration::from_millis(cfg.control.feedback_timeout_ms);
     let dog = tokio::spawn(watchdog(outputs.clone(), status.clone(), timeout, record.clone(), stop_rx));
     tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
@@ -297,8 +301,9 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
     tracing::info!("{sig}: stopping");
     status.set_state("stopping");
     let _ = stop_tx.send(true);
+    stopped.store(true, std::sync::atomic::Ordering::SeqCst);
+    drop(sub);
     slot.stop();
-    let _ = inputs.await;
     let _ = dog.await;
     let joined = tokio::task::spawn_blocking(move || worker.join()).await;
     if !matches!(joined, Ok(Ok(()))) {

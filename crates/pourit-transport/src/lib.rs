@@ -162,6 +162,11 @@ impl Subscriber {
     }
 }
 
+/// A subscriber declared with a callback.
+pub struct CallbackSubscriber {
+    _inner: zenoh::pubsub::Subscriber<()>,
+}
+
 /// A liveliness token, withdrawn when dropped.
 pub struct Alive {
     _token: zenoh::liveliness::LivelinessToken,
@@ -204,6 +209,24 @@ impl Transport {
     pub async fn subscriber(&self, key_expr: &str) -> Result<Subscriber, TransportError> {
         let inner = self.session.declare_subscriber(key_expr.to_string()).await.map_err(zerr(format!("declaring subscriber {key_expr}")))?;
         Ok(Subscriber { inner })
+    }
+
+    /// Calls `on_sample` on Zenoh's receiving thread for every sample (no queue, no task wake-up):
+    /// the callback must be quick and must not block. Undeclared when the handle is dropped.
+    pub async fn subscriber_callback<F>(&self, key_expr: &str, on_sample: F) -> Result<CallbackSubscriber, TransportError>
+    where
+        F: Fn(Received) + Send + Sync + 'static,
+    {
+        let inner = self
+            .session
+            .declare_subscriber(key_expr.to_string())
+            .callback(move |s| {
+                let (encoding, schema) = split_encoding(s.encoding());
+                on_sample(Received { key: s.key_expr().as_str().to_string(), payload: s.payload().to_bytes().into_owned(), encoding, schema });
+            })
+            .await
+            .map_err(zerr(format!("declaring subscriber {key_expr}")))?;
+        Ok(CallbackSubscriber { _inner: inner })
     }
 
     pub async fn liveliness(&self, key: &str) -> Result<Alive, TransportError> {

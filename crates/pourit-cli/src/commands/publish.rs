@@ -177,28 +177,32 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
         let schema = def.schema.with_context(|| format!("no schema for {topic}"))?;
         publishers.push((topic, transport.publisher(&keys.key(&def), Payload::Protobuf(schema), traffic).await?));
     }
-    let feedback_sub = if args.measure { Some(transport.subscriber(&keys.key(&pourit_transport::keys::FEEDBACK_JSON)).await?) } else { None };
     // stamp -> publish instant of the last images (bounded).
     let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
     let measured: std::sync::Arc<std::sync::Mutex<(Vec<f64>, Vec<f64>, Vec<f64>)>> = Default::default();
-    let collector = feedback_sub.map(|sub| {
+    // The receipt instant is taken on Zenoh's receiving thread (callback subscriber).
+    let collector = if args.measure {
         let (sent, measured) = (sent.clone(), measured.clone());
-        tokio::spawn(async move {
-            while let Some(r) = sub.recv().await {
-                let now = Instant::now();
-                let Ok(v) = serde_json::from_slice::<serde_json::Value>(&r.payload) else { continue };
-                let (Some(stamp), Some(daemon_ns)) = (v["stamp_ns"].as_u64(), v["daemon_latency_ns"].as_u64()) else { continue };
-                let at = sent.lock().ok().and_then(|s| s.iter().find(|(t, _)| *t == stamp).map(|(_, i)| *i));
-                if let (Some(at), Ok(mut m)) = (at, measured.lock()) {
-                    let e2e_ms = now.duration_since(at).as_secs_f64() * 1e3;
-                    let daemon_ms = daemon_ns as f64 / 1e6;
-                    m.0.push(e2e_ms);
-                    m.1.push(daemon_ms);
-                    m.2.push(e2e_ms - daemon_ms);
-                }
-            }
-        })
-    });
+        Some(
+            transport
+                .subscriber_callback(&keys.key(&pourit_transport::keys::FEEDBACK_JSON), move |r| {
+                    let now = Instant::now();
+                    let Ok(v) = serde_json::from_slice::<serde_json::Value>(&r.payload) else { return };
+                    let (Some(stamp), Some(daemon_ns)) = (v["stamp_ns"].as_u64(), v["daemon_latency_ns"].as_u64()) else { return };
+                    let at = sent.lock().ok().and_then(|s| s.iter().find(|(t, _)| *t == stamp).map(|(_, i)| *i));
+                    if let (Some(at), Ok(mut m)) = (at, measured.lock()) {
+                        let e2e_ms = now.duration_since(at).as_secs_f64() * 1e3;
+                        let daemon_ms = daemon_ns as f64 / 1e6;
+                        m.0.push(e2e_ms);
+                        m.1.push(daemon_ms);
+                        m.2.push(e2e_ms - daemon_ms);
+                    }
+                })
+                .await?,
+        )
+    } else {
+        None
+    };
     tokio::time::sleep(Duration::from_secs_f64(args.warmup.max(0.0))).await;
 
     let start = Instant::now();
@@ -280,9 +284,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
         // Let the last feedback arrive.
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
-    if let Some(c) = collector {
-        c.abort();
-    }
+    drop(collector);
     eprintln!("published {published} messages ({images} images) in {elapsed:.2} s{}", if interrupted { " (interrupted)" } else { "" });
     if args.measure {
         let (e2e, daemon, overhead) = measured.lock().map(|m| m.clone()).unwrap_or_default();
