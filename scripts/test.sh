@@ -22,9 +22,9 @@ echo "== skeleton fixtures are scikit-image's output"
 echo "== cargo test"
 cargo test --workspace --quiet
 
-echo "== cargo build --release -p pourit-cli (replay tests use the release binary)"
-cargo build --release -p pourit-cli --quiet
-export POURIT_CLI_RELEASE="$PWD/target/release/pourit-cli"
+echo "== cargo build --release -p pourit-cli -p pourit-daemon (replay and daemon tests use release binaries)"
+cargo build --release -p pourit-cli -p pourit-daemon --quiet
+export POURIT_CLI_RELEASE="$PWD/target/release/pourit-cli" POURIT_DAEMON_RELEASE="$PWD/target/release/pourit-daemon"
 
 echo "== pytest (includes Rust/Python parity through target/debug/pourit-cli)"
 ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
