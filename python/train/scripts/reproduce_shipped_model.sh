@@ -8,7 +8,9 @@
 # schedule and stopped at iteration 800; phases 2 and 3 resume it with a 3600-iteration schedule
 # (so the LR jumps from 0.667 to 0.778 of the base at iteration 800). Phase 2 is the cls-only
 # ablation; phase 3 (the shipped model) resumes phase 2 at iteration 2000, where both runs are
-# identical, and adds L_pos + L_neg. Both end at 3600 iterations: the same budget.
+# identical, and adds 0.2 (L_pos + L_neg). Both stop at iteration 2800 of the 3600-iteration
+# schedule (the CPU time ran out; LR at the stop = 0.22 of the base): the same budget.
+# Phases 2 and 3 ran in parallel (1 thread each).
 set -eu
 PY=${PY:-.venv/bin}
 DATA=${DATA:-out/synth-v1}
@@ -26,10 +28,10 @@ COMMON="--data $DATA --domain seen --backbone mit_b0 --input-size 256 --mode roi
 "$PY/pourit-train" $COMMON --out $P1 --iters 2400 --contrast-start 800 --save-at 800 --stop-at 800
 # 2. the cls-only ablation, 800-3600 (keeps its iteration-2000 checkpoint)
 "$PY/pourit-train" $COMMON --out $ABL --iters 3600 --contrast-start 2000 --resume $P1/ckpt_iter800.pt \
-  --cls-only --save-at 2000
+  --cls-only --save-at 2000 --stop-at "${STOP:-2800}"
 # 3. the shipped model: from the ablation's iteration 2000, L_cls + w (L_pos + L_neg), 2000-3600
 "$PY/pourit-train" $COMMON --out $RUN --iters 3600 --contrast-start 2000 --resume $ABL/ckpt_iter2000.pt \
-  --contrast-weight "${CW:-0.2}"
+  --contrast-weight "${CW:-0.2}" --stop-at "${STOP:-2800}"
 # 4. export (int8-packed weights), evaluate the exported file (what ships), re-export with the numbers
 mkdir -p models
 "$PY/pourit-export" $RUN/ckpt_last.pt --out models/pourit-b0.onnx --real "$EX" --data "$DATA"
