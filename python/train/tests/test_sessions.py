@@ -260,20 +260,20 @@ def landing_errors(lines, gt):
 def test_feedback_against_ground_truth(sample_replay):
     """Replayed landing points against the renderer's true stream crossing of the mouth height.
 
-    Measured with the model of data/sample/golden_model.json (an early export of the shipped
-    architecture): 35 of 59 pouring frames give valid feedback, landing error median 76 mm, p90
-    242 mm. The bound 0.10 m on the median is that measurement plus 30 % margin; the mouth radius
-    of the sample target is 33 mm, so this bound says the early model only finds the side of the
-    mouth the stream falls on. A better shipped model must tighten it (regenerate the golden file)."""
+    Measured with the shipped model (data/sample/golden_model.json): 11 of 59 pouring frames give
+    valid feedback (the weak CAM often misses the stream or its component near the neck), and on
+    those the landing error is median 9.7 mm, p90 15.3 mm (mouth radius of the sample target:
+    33 mm). Bounds: at least 9 valid frames and a median of at most 13 mm (the measurement plus
+    about 30 %). A better model must raise the count and may tighten the bound."""
     tmp, _, _, jl = sample_replay
     lines = jsonl(jl)
     gt = jsonl(SAMPLE / "ground_truth.jsonl")
     errs = landing_errors(lines, gt)
     pouring = sum(g["pouring"] for g in gt)
-    assert len(errs) >= 0.4 * pouring, (len(errs), pouring)
+    assert len(errs) >= 9, (len(errs), pouring)
     median = errs[len(errs) // 2]
     print(f"landing error vs ground truth: n={len(errs)}/{pouring}, median {median * 1e3:.1f} mm")
-    assert median <= 0.10
+    assert median <= 0.013
     # Frames without liquid never produce a valid landing point far from where liquid would fall:
     # every frame before the pour starts holds or reports the stream as missing.
     first_pour = min(g["stamp_ns"] for g in gt if g["pouring"])
