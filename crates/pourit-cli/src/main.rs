@@ -1,6 +1,5 @@
 //! `pourit-cli`: thin shell over pourit-core. Each subcommand lives in `commands/`.
 
-mod clock;
 mod commands;
 mod files;
 

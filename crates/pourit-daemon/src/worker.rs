@@ -11,10 +11,9 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
 use pourit_core::control::CommandMode;
-use pourit_core::pipeline::Stopwatch;
 use pourit_model::CamModel;
 use pourit_session::inputs::{ImageMsg, Input};
-use pourit_session::processor::{FrameProcessor, FrameSkip, PoseDrop};
+use pourit_session::processor::{FrameProcessor, FrameSkip, Monotonic, PoseDrop};
 use pourit_session::topics;
 use pourit_transport::Publisher;
 use serde_json::json;
@@ -24,22 +23,6 @@ use crate::status::{LastLatency, Status};
 
 /// Non-image inputs waiting at most (poses at 30 Hz: over a minute).
 const MAX_PENDING_INPUTS: usize = 4096;
-
-/// Nanoseconds since creation: the stopwatch injected into the pipeline.
-#[derive(Debug, Clone, Copy)]
-pub struct Monotonic(Instant);
-
-impl Monotonic {
-    pub fn start() -> Self {
-        Self(Instant::now())
-    }
-}
-
-impl Stopwatch for Monotonic {
-    fn now_ns(&self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
-    }
-}
 
 /// An image waiting for the processing thread.
 pub struct PendingImage {
@@ -182,15 +165,8 @@ pub fn run(slot: Arc<Slot>, mut processor: FrameProcessor<CamModel>, outputs: Ar
                     }
                 }
                 if let Some(j) = &outputs.feedback_json {
-                    let line = json!({
-                        "stamp_ns": p.output.stamp_ns,
-                        "feedback": p.output.feedback,
-                        "command": p.output.command,
-                        "pose_status": p.pairing.status,
-                        "source_pose_skew_ns": p.pairing.source_skew_ns,
-                        "target_pose_skew_ns": p.pairing.target_skew_ns,
-                        "daemon_latency_ns": received_to_published_ns,
-                    });
+                    let mut line = p.feedback_json();
+                    line["daemon_latency_ns"] = json!(received_to_published_ns);
                     outputs.put(j, line.to_string().into_bytes(), &status);
                 }
                 let publish_ns = t_pub.elapsed().as_nanos() as u64;

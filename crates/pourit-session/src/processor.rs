@@ -73,6 +73,23 @@ pub struct FrameTimings {
     pub encode_ns: u64,
 }
 
+/// The shells' monotonic stopwatch (nanoseconds since creation), injected into the pipeline for
+/// stage timings by replay, the CLI tools and the daemon.
+#[derive(Debug, Clone, Copy)]
+pub struct Monotonic(std::time::Instant);
+
+impl Monotonic {
+    pub fn start() -> Self {
+        Self(std::time::Instant::now())
+    }
+}
+
+impl Stopwatch for Monotonic {
+    fn now_ns(&self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
 /// One processed frame.
 #[derive(Debug, Clone)]
 pub struct Processed {
@@ -83,6 +100,20 @@ pub struct Processed {
     /// The format's output messages (mask, CAM, overlay, scene, feedback, command).
     pub messages: Vec<OutMessage>,
     pub timings: FrameTimings,
+}
+
+impl Processed {
+    /// The JSON line of this frame that replay writes and the daemon mirrors.
+    pub fn feedback_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "stamp_ns": self.output.stamp_ns,
+            "feedback": self.output.feedback,
+            "command": self.output.command,
+            "pose_status": self.pairing.status,
+            "source_pose_skew_ns": self.pairing.source_skew_ns,
+            "target_pose_skew_ns": self.pairing.target_skew_ns,
+        })
+    }
 }
 
 /// Why a pose was not stored (counted by the caller).

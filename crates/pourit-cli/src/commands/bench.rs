@@ -13,7 +13,7 @@ use pourit_core::pipeline::{FrameInput, Perception, Pipeline, PoseStatus, Stopwa
 use pourit_core::preprocess::RgbView;
 use serde_json::json;
 
-use crate::clock::Monotonic;
+use pourit_session::processor::Monotonic;
 use crate::commands::infer::{load_model, ModelArgs};
 use crate::files::{self, InputError};
 

@@ -11,7 +11,7 @@ use pourit_core::preprocess::RgbView;
 use pourit_model::{CamModel, ModelOptions, Provider};
 use serde_json::json;
 
-use crate::clock::Monotonic;
+use pourit_session::processor::Monotonic;
 use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 

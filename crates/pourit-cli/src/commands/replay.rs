@@ -22,7 +22,7 @@ use pourit_session::topics;
 use pourit_session::writer::SessionWriter;
 use serde_json::json;
 
-use crate::clock::Monotonic;
+use pourit_session::processor::Monotonic;
 use crate::commands::infer::{load_model, ModelArgs};
 use crate::files::{self, InputError};
 
@@ -304,15 +304,7 @@ impl Sink {
                     }
                 }
                 if let Some(j) = self.jsonl.as_mut() {
-                    let line = json!({
-                        "stamp_ns": p.output.stamp_ns,
-                        "feedback": p.output.feedback,
-                        "command": p.output.command,
-                        "pose_status": p.pairing.status,
-                        "source_pose_skew_ns": p.pairing.source_skew_ns,
-                        "target_pose_skew_ns": p.pairing.target_skew_ns,
-                    });
-                    writeln!(j, "{line}").context("writing the JSON lines")?;
+                    writeln!(j, "{}", p.feedback_json()).context("writing the JSON lines")?;
                 }
                 if let Some(d) = &self.overlays {
                     let picture = pourit_core::overlay::draw(&p.rgb, &p.output, &p.calibration);
