@@ -27,3 +27,15 @@ def tiny_synth(tmp_path_factory):
 
 def torch_or_skip():
     return pytest.importorskip("torch")
+
+
+@pytest.fixture(scope="module")
+def model():
+    """The ONNX model the Rust-driving tests use: ``POURIT_MODEL`` or the shipped one."""
+    from pathlib import Path
+
+    from rust_tools import REPO, require
+
+    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
+    require("ONNX model", p)
+    return p

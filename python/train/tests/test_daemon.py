@@ -32,7 +32,8 @@ from pathlib import Path
 
 import pytest
 
-from test_sessions import REPO, SAMPLE, _require, ort_library, run
+from rust_tools import REPO, ort_library, require
+from test_sessions import SAMPLE, run
 
 zenoh = pytest.importorskip("zenoh")
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -60,16 +61,9 @@ def bins() -> dict:
         ok = r.returncode == 0
         d = d or (str(REPO / "target/release/pourit-daemon") if ok else None)
         c = c or (str(REPO / "target/release/pourit-cli") if ok else None)
-    _require("release pourit-daemon binary", Path(d) if d else None)
-    _require("release pourit-cli binary", Path(c) if c else None)
+    require("release pourit-daemon binary", Path(d) if d else None)
+    require("release pourit-cli binary", Path(c) if c else None)
     return {"daemon": Path(d), "cli": Path(c)}
-
-
-@pytest.fixture(scope="module")
-def model() -> Path:
-    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
-    _require("ONNX model", p)
-    return p
 
 
 def free_port() -> int:

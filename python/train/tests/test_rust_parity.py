@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rust_tools import REPO, ort_library, require
 from PIL import Image
 
 from pourit_train.camproc import normalize_cam
@@ -28,16 +29,9 @@ from pourit_train.evaluate import OnnxPredictor, box_for
 from pourit_train.frames import write_example_layout
 from pourit_train.preprocess import crop_resize, normalize_image, paste_back
 
-REPO = Path(__file__).resolve().parents[3]
 SIGMA = 0.7
 
 
-def _require(what: str, path: Path | None):
-    if path is None or not path.exists():
-        msg = f"{what} not found ({path})"
-        if os.environ.get("POURIT_REQUIRE_RUST") == "1":
-            pytest.fail(msg)
-        pytest.skip(msg)
 
 
 @pytest.fixture(scope="module")
@@ -46,24 +40,8 @@ def cli() -> Path:
     cands = [Path(env)] if env else [REPO / "target/release/pourit-cli", REPO / "target/debug/pourit-cli"]
     existing = [c for c in cands if c.exists()]
     found = max(existing, key=lambda c: c.stat().st_mtime) if existing else cands[0]
-    _require("pourit-cli binary", found)
+    require("pourit-cli binary", found)
     return found
-
-
-@pytest.fixture(scope="module")
-def model() -> Path:
-    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
-    _require("ONNX model", p)
-    return p
-
-
-def ort_library() -> str:
-    import onnxruntime
-
-    libs = sorted(glob.glob(os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so*")))
-    libs = [x for x in libs if "providers" not in x]
-    assert libs, "the onnxruntime wheel ships no libonnxruntime.so"
-    return os.environ.get("ORT_DYLIB_PATH") or libs[-1]
 
 
 def run_rust(cli: Path, model: Path, stem: str, dump: Path, flip: bool = False) -> dict:

@@ -27,8 +27,8 @@ import time
 from pathlib import Path
 
 import pytest
+from rust_tools import REPO, ort_library, require
 
-REPO = Path(__file__).resolve().parents[3]
 SAMPLE = REPO / "data/sample"
 
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -54,12 +54,6 @@ FORMAT_TOPICS = {
 }
 
 
-def _require(what: str, path: Path | None):
-    if path is None or not path.exists():
-        msg = f"{what} not found ({path})"
-        if os.environ.get("POURIT_REQUIRE_RUST") == "1":
-            pytest.fail(msg)
-        pytest.skip(msg)
 
 
 @pytest.fixture(scope="module")
@@ -71,23 +65,8 @@ def cli() -> Path:
         r = subprocess.run(["cargo", "build", "--release", "-p", "pourit-cli", "--quiet"], cwd=REPO, capture_output=True, text=True,
                            env=dict(os.environ, CARGO_BUILD_JOBS=os.environ.get("CARGO_BUILD_JOBS", "2")))
         p = REPO / "target/release/pourit-cli" if r.returncode == 0 else None
-    _require("release pourit-cli binary", p)
+    require("release pourit-cli binary", p)
     return p
-
-
-@pytest.fixture(scope="module")
-def model() -> Path:
-    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
-    _require("ONNX model", p)
-    return p
-
-
-def ort_library() -> str:
-    import onnxruntime
-
-    libs = sorted(glob.glob(os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so*")))
-    libs = [x for x in libs if "providers" not in x]
-    return os.environ.get("ORT_DYLIB_PATH") or libs[-1]
 
 
 def run(cli: Path, *args, timeout=300) -> subprocess.CompletedProcess:
