@@ -72,6 +72,8 @@ TEXTURE_BAND_ROWS = 8  # rows that share one texture shift (keeps the copied gra
 TEXTURE_MAX_SHIFT_PX = 120  # furthest horizontal/vertical shift searched for texture
 TEXTURE_GAP_PX = 2  # the texture source band keeps this distance from the hole
 
+LIP_BAND_M = 0.003  # lip = mean of the lifted mask points within this height of the highest
+
 FULLMASK_JSON = "full_stream_masks.json"
 DEFAULT_EXAMPLES = "/work/shared/data/pourit-examples"
 POSE_FILES = ("camK", "Tobj2cam", "Tcam2base")
@@ -191,6 +193,22 @@ def lowest_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2bas
     i = int(np.argmin(p_base[:, 2]))
     return {"pixel_uv": [int(xs[i]), int(ys[i])], "point_cam_m": [round(float(x), 6) for x in p_cam[i]],
             "point_base_m": [round(float(x), 6) for x in p_base[i]]}
+
+
+def lip_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2base: np.ndarray,
+              band_m: float = LIP_BAND_M) -> dict:
+    """Where the stream leaves the container: the mask pixels lifted onto the lifting plane, the
+    mean of those within ``band_m`` of the highest (base z); the stream is highest at the lip."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        raise ValueError("empty mask")
+    p_cam = lift_pixels(np.stack([xs, ys], 1).astype(np.float64), K, Tobj2cam, Tcam2base)
+    p_base = transform(Tcam2base, p_cam)
+    top = p_base[:, 2] >= p_base[:, 2].max() - band_m
+    lip_cam = p_cam[top].mean(0)
+    uv = K @ lip_cam
+    return {"point_cam_m": lip_cam.tolist(), "point_base_m": transform(Tcam2base, lip_cam[None])[0].tolist(),
+            "pixel_uv": (uv[:2] / uv[2]).tolist(), "pixels_averaged": int(top.sum())}
 
 
 def read_pose_files(examples: str, frame: str) -> dict:
@@ -385,8 +403,9 @@ def local_contrast(img: np.ndarray, where: np.ndarray, sigma: float = NOISE_HIGH
 
 
 def backgrounds_from_examples(examples: str, masks: str, out: str, dilate_px: int = DEFAULT_DILATE_PX) -> dict:
-    """Per frame with a full-stream mask in ``masks``: out/<frame>_bg.png plus copies of its pose
-    and calibration files. Returns per-frame residual-contrast measurements."""
+    """Per frame with a full-stream mask in ``masks``: out/<frame>_bg.png, copies of its pose and
+    calibration files, and out/<frame>_stream.json (the real stream's lip and lowest point, lifted;
+    the compositor starts its streams there). Returns per-frame residual-contrast measurements."""
     os.makedirs(out, exist_ok=True)
     frames = sorted(f[: -len("_fullmask.png")] for f in os.listdir(_require(masks, "mask directory"))
                     if f.endswith("_fullmask.png"))
@@ -401,6 +420,12 @@ def backgrounds_from_examples(examples: str, masks: str, out: str, dilate_px: in
         for k in POSE_FILES:
             src = _require(os.path.join(examples, f"{frame}_{k}.txt"), f"{k} file")
             shutil.copyfile(src, os.path.join(out, f"{frame}_{k}.txt"))
+        poses = read_pose_files(examples, frame)
+        stream = {"frame": frame, "source": "full-stream mask lifted onto the lifting plane",
+                  "lip": lip_point(liquid, poses["camK"], poses["Tobj2cam"], poses["Tcam2base"]),
+                  "lowest": lowest_point(liquid, poses["camK"], poses["Tobj2cam"], poses["Tcam2base"])}
+        with open(os.path.join(out, f"{frame}_stream.json"), "w") as f:
+            json.dump(stream, f, indent=1)
         ring = ring_around(hole, NOISE_RING_PX)
         report[frame] = {"removed_pixels": int(hole.sum()), "contrast_removed": round(local_contrast(bg, hole), 3),
                          "contrast_ring": round(local_contrast(bg, ring), 3),
