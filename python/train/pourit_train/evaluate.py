@@ -59,12 +59,12 @@ class TorchPredictor:
     def __init__(self, path: str, threads: int = 1):
         import torch
 
-        from .model import build_model
+        from .model import build_from_args
 
         torch.set_num_threads(threads)
         ck = torch.load(path, map_location="cpu", weights_only=False)
         a = ck["args"]
-        self.net = build_model(a["backbone"], 0.0)
+        self.net = build_from_args(a, 0.0)
         self.net.load_state_dict(ck["model"])
         self.net.eval()
         self.size = int(a["input_size"])

@@ -24,6 +24,7 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
 
     roi = roi_from_args(args_ckpt)
     size = int(args_ckpt["input_size"])
+    cam_stride = 8 if int(args_ckpt.get("fuse_dim", 0)) else int(args_ckpt.get("output_stride", 16))
     md = {
         "pourit.format_version": FORMAT_VERSION,
         "pourit.backbone": args_ckpt["backbone"],
@@ -31,8 +32,8 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.input_layout": "NCHW float32 RGB, (x - mean) / std on 0..255 values",
         "pourit.mean": json.dumps([float(v) for v in MEAN]),
         "pourit.std": json.dumps([float(v) for v in STD]),
-        "pourit.output_stride": "16",
-        "pourit.outputs": "cam: raw CAM (B,1,S/16,S/16) before upsample/ReLU/min-max; logit: (B,1), >0 = liquid",
+        "pourit.output_stride": str(cam_stride),
+        "pourit.outputs": f"cam: raw CAM (B,1,S/{cam_stride},S/{cam_stride}) before upsample/ReLU/min-max; logit: (B,1), >0 = liquid",
         "pourit.preprocessing": args_ckpt["mode"],
         "pourit.roi_lambda": repr(roi["lam"]),
         "pourit.roi_half_extent_m": repr(roi["half_extent"]),
@@ -49,7 +50,12 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.training_iters": str(iter_done),
         "pourit.training_loss": ("cls-only" if args_ckpt.get("cls_only") else
                                  "cls" + ("" if args_ckpt.get("no_pos") else "+pos") + ("" if args_ckpt.get("no_neg") else "+neg")
-                                 + f" (contrast from iteration {args_ckpt.get('contrast_start')}, weight {args_ckpt.get('contrast_weight', 1.0)})"),
+                                 + f" (contrast from iteration {args_ckpt.get('contrast_start')}, weight {args_ckpt.get('contrast_weight', 1.0)})"
+                                 + (f" + pixel-level auxiliary (Dice+BCE) weight {args_ckpt['pixel_weight']} from iteration {args_ckpt.get('pixel_start', 0)}"
+                                    if float(args_ckpt.get("pixel_weight", 0) or 0) > 0 else "")),
+        "pourit.pretrained": str(args_ckpt.get("pretrained") or "none"),
+        "pourit.cam_features": ("stride-8 fusion of the head (stride 16) and stage-3 features" if int(args_ckpt.get("fuse_dim", 0))
+                                else "last backbone features"),
     }
     if eval_report is not None:
         ev = {}
@@ -136,10 +142,10 @@ def pack_int8_initializers(model, min_numel: int = QUANT_MIN_NUMEL) -> int:
 def load_net(ckpt_path: str, quantize: bool):
     import torch
 
-    from .model import build_model
+    from .model import build_from_args
 
     ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-    net = build_model(ck["args"]["backbone"], 0.0)
+    net = build_from_args(ck["args"], 0.0)
     sd = ck["model"]
     net.load_state_dict(quantize_state_dict(sd) if quantize else sd)
     net.eval()

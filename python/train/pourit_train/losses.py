@@ -72,3 +72,31 @@ def poly_lr(it: int, base_lr: float, max_iters: int, warmup_iters: int = 0, warm
         k = (1 - it / warmup_iters) * (1 - warmup_ratio)
         return regular * (1 - k)
     return regular
+
+
+def pixel_losses(cam_raw: torch.Tensor, mask: torch.Tensor, label: torch.Tensor, dice_eps: float = 1.0):
+    """Optional pixel-level auxiliary loss on synthetic frames that come with exact masks (the
+    package trains without it from image-level labels alone, which is what real data has).
+
+    It acts on the CAM exactly as the runtime reads it: the raw CAM is upsampled bilinearly to
+    the input size (align_corners=False), ReLU'd and min-max normalised per image (with gradient
+    through the normalisation); on positive images that map is pulled towards the mask with a
+    soft Dice loss (1 - 2|A.M| / (|A| + |M|), robust to the stream's small area) plus a binary
+    cross-entropy. Negative images are left to the classifier (their CAM is zeroed by the class
+    gate). cam_raw (B,1,h,w), mask (B,S,S) 0/1, label (B,). Returns (dice, bce); zero without a
+    positive image."""
+    B = cam_raw.shape[0]
+    pos = label.reshape(B) > 0.5
+    if not bool(pos.any()):
+        z = cam_raw.sum() * 0.0
+        return z, z
+    S = mask.shape[-2:]
+    up = F.interpolate(cam_raw[pos].float(), size=S, mode="bilinear", align_corners=False)
+    c = F.relu(up).reshape(int(pos.sum()), -1)
+    c = c - c.min(1, keepdim=True)[0]
+    c = c / (c.max(1, keepdim=True)[0] + 1e-5)
+    m = mask[pos].reshape(int(pos.sum()), -1).float()
+    inter = (c * m).sum(1)
+    dice = 1 - (2 * inter + dice_eps) / (c.sum(1) + m.sum(1) + dice_eps)
+    bce = F.binary_cross_entropy(c.clamp(1e-4, 1 - 1e-4), m)
+    return dice.mean(), bce

@@ -179,28 +179,74 @@ class MixVisionTransformer(nn.Module):
         return s
 
 
-class PourItNet(nn.Module):
-    """MiT backbone + GMP + 1x1 no-bias classifier. ``forward`` returns (logit (B,1), F4)."""
+BACKBONES = ("mit_b0", "mit_b1", "efficientnet_lite0")
 
-    def __init__(self, backbone: str = "mit_b0", drop_path_rate: float = 0.1):
+
+class PourItNet(nn.Module):
+    """Backbone + GMP + 1x1 no-bias classifier. ``forward`` returns (logit (B,1), F) where F is the
+    last feature map (MiT: F4; EfficientNet-Lite0: the 1280-channel head features)."""
+
+    def __init__(self, backbone: str = "mit_b0", drop_path_rate: float = 0.1, output_stride: int = 16,
+                 fuse_dim: int = 0):
         super().__init__()
+        if backbone not in BACKBONES:
+            raise ValueError(f"unknown backbone {backbone!r} (one of {BACKBONES})")
         self.backbone_name = backbone
-        self.encoder = MixVisionTransformer(**MIT_CONFIGS[backbone], drop_path_rate=drop_path_rate)
-        self.classifier = nn.Conv2d(self.encoder.embed_dims[-1], 1, kernel_size=1, bias=False)
+        if backbone == "efficientnet_lite0":
+            from .efficientnet import EfficientNetLite0
+            from .preprocess import MEAN, STD
+
+            self.encoder = EfficientNetLite0(output_stride=output_stride)
+            self.encoder.set_input_normalisation(MEAN, STD)
+            feat = self.encoder.out_channels
+        else:
+            if output_stride != 16:
+                raise ValueError("MiT backbones have output stride 16")
+            self.encoder = MixVisionTransformer(**MIT_CONFIGS[backbone], drop_path_rate=drop_path_rate)
+            feat = self.encoder.embed_dims[-1]
+        self.fuse_dim = int(fuse_dim)
+        if self.fuse_dim:
+            # stride-8 fusion: F = ReLU(up2(W_h H16) + W_l L8 + b), H16 the head features at output
+            # stride 16, L8 the stage-3 features (stride 8); W_h is applied before the (linear)
+            # bilinear upsampling, which is the same and 4x cheaper.
+            from .efficientnet import LOW_CHANNELS
+
+            if backbone != "efficientnet_lite0" or output_stride != 16:
+                raise ValueError("stride-8 fusion needs efficientnet_lite0 at output stride 16")
+            self.fuse_high = nn.Conv2d(feat, self.fuse_dim, 1, bias=False)
+            self.fuse_low = nn.Conv2d(LOW_CHANNELS, self.fuse_dim, 1, bias=True)
+            feat = self.fuse_dim
+        self.output_stride = 8 if self.fuse_dim else output_stride
+        self.classifier = nn.Conv2d(feat, 1, kernel_size=1, bias=False)
+
+    def head_parameters(self):
+        """Parameters trained at the classifier's learning rate (new layers)."""
+        ps = list(self.classifier.parameters())
+        if self.fuse_dim:
+            ps += list(self.fuse_high.parameters()) + list(self.fuse_low.parameters())
+        return ps
+
+    def features(self, x):
+        if self.fuse_dim:
+            h, low = self.encoder.forward_with_low(x)
+            hi = F.interpolate(self.fuse_high(h), size=low.shape[-2:], mode="bilinear", align_corners=False)
+            return F.relu(hi + self.fuse_low(low))
+        f = self.encoder(x)
+        return f[-1] if isinstance(f, list) else f
 
     def forward(self, x):
-        f4 = self.encoder(x)[-1]
+        f4 = self.features(x)
         pooled = F.adaptive_max_pool2d(f4, 1)
         logit = self.classifier(pooled).flatten(1)
         return logit, f4
 
     def cam(self, f4):
-        """Raw CAM (no ReLU): conv2d(F4, classifier.weight), shape (B,1,h,w)."""
+        """Raw CAM (no ReLU): conv2d(F, classifier.weight), shape (B,1,h,w)."""
         return F.conv2d(f4, self.classifier.weight)
 
 
 class ExportWrapper(nn.Module):
-    """The exported graph: image (B,3,H,W) normalised -> (cam raw (B,1,H/16,W/16), logit (B,1))."""
+    """The exported graph: image (B,3,H,W) normalised -> (cam raw (B,1,H/os,W/os), logit (B,1))."""
 
     def __init__(self, net: PourItNet):
         super().__init__()
@@ -211,8 +257,15 @@ class ExportWrapper(nn.Module):
         return self.net.cam(f4), logit
 
 
-def build_model(backbone: str = "mit_b0", drop_path_rate: float = 0.1) -> PourItNet:
-    return PourItNet(backbone, drop_path_rate)
+def build_model(backbone: str = "mit_b0", drop_path_rate: float = 0.1, output_stride: int = 16,
+                fuse_dim: int = 0) -> PourItNet:
+    return PourItNet(backbone, drop_path_rate, output_stride, fuse_dim)
+
+
+def build_from_args(a: dict, drop_path_rate: float | None = None) -> PourItNet:
+    """The network a checkpoint's recorded arguments describe (older checkpoints: MiT, stride 16)."""
+    return build_model(a["backbone"], a.get("drop_path", 0.1) if drop_path_rate is None else drop_path_rate,
+                       int(a.get("output_stride", 16)), int(a.get("fuse_dim", 0)))
 
 
 # ----------------------------------------------------------------------------------------------

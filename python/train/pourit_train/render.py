@@ -30,6 +30,7 @@ table textures. Same seed -> byte-identical files.
 from __future__ import annotations
 
 import argparse
+import copy
 import io
 import json
 import math
@@ -54,7 +55,7 @@ from .geometry import (
     write_matrix_txt,
 )
 
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 G = 9.81
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -601,8 +602,14 @@ def composite_liquid(img: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx_map,
 
 
 # ----------------------------------------------------------------------------------------------
-def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, effects: bool = True):
-    """Render one frame. Returns (rgb uint8 (H,W,3), mask uint8 (H,W) 0/255, geometry dict)."""
+def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, effects: bool = True,
+                 distractors: list | None = None, twin: bool = False):
+    """Render one frame. Returns (rgb uint8 (H,W,3), mask uint8 (H,W) 0/255, geometry dict).
+
+    ``distractors`` (from :func:`sample_distractors`) are drawn into the scene before the liquid.
+    With ``twin`` the geometry dict also holds ``twin_rgb``: the same frame (scene, poses,
+    lighting, distractors, blur, noise and JPEG quality) with the stream left out, so that the
+    only difference between the two images is the liquid."""
     H, W = params.height, params.width
     geo = scene_geometry(params)
     bg = render_background(params, style)
@@ -632,6 +639,9 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
     for _, faces, T, cull in sorted(draws, key=lambda d: -d[0]):
         draw_faces(img, faces, T, params.K, light, ss=ss, cull=cull)
     base = np.asarray(img.reduce(ss), dtype=np.float64) / 255.0
+    if distractors:
+        base = draw_distractors(base, distractors)
+    dry = base
     mask = np.zeros((H, W), np.uint8)
     if params.pouring:
         pts = geo["stream_cam"]
@@ -644,24 +654,81 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
         l2 = light[:2] / (np.linalg.norm(light[:2]) + 1e-9)
         base = composite_liquid(base, cov, off, rmap, style["liquid"], fx_rng, l2)
         mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
-    # camera effects
-    if effects:
-        gain = fx_rng.uniform(0.8, 1.15) * np.array([fx_rng.uniform(0.92, 1.08), 1.0, fx_rng.uniform(0.92, 1.08)])
-        base = np.clip(base * gain[None, None], 0, 1)
-        im = Image.fromarray((base * 255 + 0.5).astype(np.uint8))
-        br = fx_rng.uniform(0.0, 1.1)
-        if br > 0.25:
-            im = im.filter(ImageFilter.GaussianBlur(br))
-        arr = np.asarray(im, dtype=np.float64)
-        arr = arr + fx_rng.normal(0, fx_rng.uniform(1.0, 5.0), arr.shape)
-        im = Image.fromarray(np.clip(arr + 0.5, 0, 255).astype(np.uint8))
-        buf = io.BytesIO()
-        im.save(buf, format="JPEG", quality=int(fx_rng.integers(55, 96)))
-        buf.seek(0)
-        rgb = np.asarray(Image.open(buf).convert("RGB"))
-    else:
-        rgb = (np.clip(base, 0, 1) * 255 + 0.5).astype(np.uint8)
+    twin_rng = copy.deepcopy(fx_rng)
+    rgb = camera_effects(base, fx_rng) if effects else (np.clip(base, 0, 1) * 255 + 0.5).astype(np.uint8)
+    if twin:
+        geo["twin_rgb"] = camera_effects(dry, twin_rng) if effects else (np.clip(dry, 0, 1) * 255 + 0.5).astype(np.uint8)
     return rgb, mask, geo
+
+
+def camera_effects(base: np.ndarray, fx_rng: np.random.Generator) -> np.ndarray:
+    """Colour gain, Gaussian blur, sensor noise and a JPEG round trip: float RGB in [0,1] -> uint8."""
+    gain = fx_rng.uniform(0.8, 1.15) * np.array([fx_rng.uniform(0.92, 1.08), 1.0, fx_rng.uniform(0.92, 1.08)])
+    base = np.clip(base * gain[None, None], 0, 1)
+    im = Image.fromarray((base * 255 + 0.5).astype(np.uint8))
+    br = fx_rng.uniform(0.0, 1.1)
+    if br > 0.25:
+        im = im.filter(ImageFilter.GaussianBlur(br))
+    arr = np.asarray(im, dtype=np.float64)
+    arr = arr + fx_rng.normal(0, fx_rng.uniform(1.0, 5.0), arr.shape)
+    im = Image.fromarray(np.clip(arr + 0.5, 0, 255).astype(np.uint8))
+    buf = io.BytesIO()
+    im.save(buf, format="JPEG", quality=int(fx_rng.integers(55, 96)))
+    buf.seek(0)
+    return np.asarray(Image.open(buf).convert("RGB"))
+
+
+# ----------------------------------------------------------------------------------------------
+# Distractors: thin things that look a little like a stream but are not liquid (label unchanged)
+DISTRACTOR_KINDS = ("cable", "specular", "reflection")
+DISTRACTOR_PROB = 0.35  # probability that a dataset frame has distractors
+
+
+def sample_distractors(rng: np.random.Generator, width: int, height: int, prob: float = DISTRACTOR_PROB) -> list:
+    """0-2 distractors in image space: dark or coloured cables (smooth curves 2-5 px wide), thin
+    bright specular lines (1-2.5 px, nearly straight, e.g. a glass edge or a table edge) and soft
+    table reflections (wide, faint, bright streaks)."""
+    if rng.random() >= prob:
+        return []
+    out = []
+    for _ in range(int(rng.integers(1, 3))):
+        kind = str(rng.choice(DISTRACTOR_KINDS))
+        p0 = np.array([rng.uniform(0.1, 0.9) * width, rng.uniform(0.05, 0.95) * height])
+        ang = rng.uniform(0, np.pi) if kind != "specular" else rng.normal(np.pi / 2, 0.5)
+        length = rng.uniform(0.15, 0.6) * max(width, height)
+        bend = rng.normal(0, 0.25 if kind == "cable" else 0.03)
+        t = np.linspace(-0.5, 0.5, 64)
+        d = np.array([math.cos(ang), math.sin(ang)])
+        nrm = np.array([-d[1], d[0]])
+        uv = p0[None] + (t[:, None] * length) * d[None] + (bend * length * (t[:, None] ** 2 - 0.25)) * nrm[None]
+        if kind == "cable":
+            v = rng.uniform(0.03, 0.3)
+            rgb = [v, v, v] if rng.random() < 0.7 else list(_hsv(rng.random(), rng.uniform(0.3, 0.8), rng.uniform(0.3, 0.7)))
+            out.append({"kind": kind, "uv": uv, "radius": rng.uniform(1.0, 2.5), "rgb": rgb, "alpha": 1.0})
+        elif kind == "specular":
+            out.append({"kind": kind, "uv": uv, "radius": rng.uniform(0.5, 1.25), "rgb": [1.0, 1.0, 1.0],
+                        "alpha": rng.uniform(0.35, 0.8)})
+        else:
+            out.append({"kind": kind, "uv": uv, "radius": rng.uniform(3.0, 8.0), "rgb": [1.0, 1.0, 0.97],
+                        "alpha": rng.uniform(0.08, 0.22)})
+    return out
+
+
+def draw_distractors(base: np.ndarray, distractors: list) -> np.ndarray:
+    H, W = base.shape[:2]
+    out = base.copy()
+    for d in distractors:
+        cov, off = rasterize_stream(np.asarray(d["uv"]), np.full(len(d["uv"]), float(d["radius"])), H, W)
+        ys, xs = np.nonzero(cov > 0)
+        if len(ys) == 0:
+            continue
+        q = np.clip(np.linalg.norm(off[ys, xs], axis=1), 0, 1)[:, None]
+        col = np.asarray(d["rgb"])[None]
+        if d["kind"] == "cable":
+            col = col * (0.6 + 0.6 * np.sqrt(np.clip(1 - q**2, 0, 1)))  # round shading
+        a = cov[ys, xs][:, None] * d["alpha"] * (1 - 0.5 * q**2 if d["kind"] != "cable" else 1.0)
+        out[ys, xs] = np.clip(out[ys, xs] * (1 - a) + col * a, 0, 1)
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -827,21 +894,63 @@ def write_frame_files(meta_dir, name, rec, p, geo):
 DEFAULT_COUNTS = {"seen": {"train": 2000, "val": 150, "test": 300}, "unseen": {"train": 0, "val": 150, "test": 300}}
 
 
+def _render_dataset_frame(a) -> list:
+    """Render and write one planned dataset frame (and its twin). -> [(name, label, is_twin)]."""
+    out, domain, split, seed, idx, pair, K, width, height, save_train_masks, distractor_prob = a
+    split_id = {"seen": 1, "unseen": 2}[domain]
+    img_dir = os.path.join(out, domain, "JPEGImages", split)
+    ann_dir = os.path.join(out, domain, "Annotations", split)
+    meta_dir = os.path.join(out, domain, "Meta", split)
+    name = f"{idx:06d}_rgb"
+    p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height)
+    dis = sample_distractors(_rng(seed, split_id, idx, 19), width, height, distractor_prob)
+    rgb, mask, geo = render_frame(p, style, fx_rng, distractors=dis, twin=pair)
+    rec = frame_record(p, style, geo, kind, mask)
+    rec["name"], rec["split"], rec["domain"] = name, split, domain
+    rec["distractors"] = [d["kind"] for d in dis]
+    done = []
+
+    def emit(nm, im, m, r):
+        _save_png(os.path.join(img_dir, nm + ".png"), im)
+        if split != "train" or save_train_masks:
+            _save_png(os.path.join(ann_dir, nm + ".png"), m)
+        write_frame_files(meta_dir, nm, r, p, geo)
+
+    emit(name, rgb, mask, rec)
+    done.append((name, int(rec["label"]), 0))
+    if pair:
+        tname = f"{idx + 1:06d}_rgb"
+        trec = {k: v for k, v in rec.items() if k != "stream"}
+        trec.update({"name": tname, "label": 0, "stream_pixels": 0, "kind": "twin", "twin_of": name,
+                     "pouring": False, "liquid": None})
+        emit(tname, geo["twin_rgb"], np.zeros_like(mask), trec)
+        done.append((tname, 0, 1))
+    return done
+
+
 def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480, height=480, progress=True,
-                   save_train_masks: bool = True):
+                   save_train_masks: bool = True, pair_splits=("train",), distractor_prob: float = DISTRACTOR_PROB,
+                   workers: int = 1):
     """Write the dataset in the PourIt! layout:
     out/{seen,unseen}/JPEGImages/{split}/NNNNNN_rgb.png, Annotations/{val,test}/NNNNNN_rgb.png,
     {split}.txt (names "NNNNNN_rgb"), cls_labels_onehot.npy (pickled dict name -> float32 [0|1]),
     plus Meta/{split}/NNNNNN_rgb_{camK,Tobj2cam,Tcam2base}.txt and NNNNNN_rgb_scene.json.
     Names are unique over the splits of a domain (train, val, test numbered consecutively).
-    ``save_train_masks`` also writes Annotations/train (not in the public layout; unused by training).
+    ``save_train_masks`` also writes Annotations/train (not in the public layout; the trainer's
+    optional pixel loss reads them).
+    Paired renders: in the splits of ``pair_splits`` every positive frame is followed by its
+    negative twin (the next name; same scene, poses, lighting, distractors and camera noise, the
+    stream left out; its scene json has ``twin_of``), so that the labels differ by the liquid only.
+    Distractors (cables, specular lines, reflections) appear in ``distractor_prob`` of the scenes.
+    ``workers`` > 1 renders frames in parallel processes; the files are the same for any count.
     """
     counts = counts or DEFAULT_COUNTS
     try:
         from tqdm import tqdm
     except Exception:  # pragma: no cover
         tqdm = None
-    summary = {"render_version": RENDER_VERSION, "seed": seed, "counts": counts, "domains": {}}
+    summary = {"render_version": RENDER_VERSION, "seed": seed, "counts": counts, "domains": {},
+               "paired_splits": list(pair_splits), "distractor_prob": distractor_prob}
     for domain in ("seen", "unseen"):
         labels = {}
         idx = 0
@@ -854,29 +963,45 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
             for d in (img_dir, meta_dir) + ((ann_dir,) if (split != "train" or save_train_masks) else ()):
                 os.makedirs(d, exist_ok=True)
             names = []
-            it = range(n)
-            if progress and tqdm is not None and n > 0:
-                it = tqdm(it, desc=f"{domain}/{split}", leave=False)
-            npos = 0
-            for i in it:
-                name = f"{idx:06d}_rgb"
-                # the frame's seed key is (seed, domain, global index), independent of the counts of
-                # other splits only through idx, so keep the split order fixed.
+            bar = tqdm(total=n, desc=f"{domain}/{split}", leave=False) if (progress and tqdm is not None and n > 0) else None
+            # plan the frames first (cheap: scene sampling only), then render them in any order
+            jobs = []
+            written = 0
+            while written < n:
                 p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height)
-                rgb, mask, geo = render_frame(p, style, fx_rng)
-                rec = frame_record(p, style, geo, kind, mask)
-                rec["name"], rec["split"], rec["domain"] = name, split, domain
-                _save_png(os.path.join(img_dir, name + ".png"), rgb)
-                if split != "train" or save_train_masks:
-                    _save_png(os.path.join(ann_dir, name + ".png"), mask)
-                write_frame_files(meta_dir, name, rec, p, geo)
-                labels[name] = np.array([float(rec["label"])], dtype=np.float32)
-                npos += rec["label"]
-                names.append(name)
-                idx += 1
+                pair = split in pair_splits and written + 1 < n and kind == "pour"
+                jobs.append((idx, pair))
+                idx += 2 if pair else 1
+                written += 2 if pair else 1
+            args = [(out, domain, split, seed, j, pair, K, width, height, save_train_masks, distractor_prob)
+                    for j, pair in jobs]
+            if workers > 1 and len(args) > 1:
+                import multiprocessing as mp
+
+                with mp.get_context("fork").Pool(workers) as pool:
+                    results = []
+                    for r in pool.imap(_render_dataset_frame, args, chunksize=4):
+                        results.append(r)
+                        if bar is not None:
+                            bar.update(len(r))
+            else:
+                results = []
+                for a_ in args:
+                    results.append(_render_dataset_frame(a_))
+                    if bar is not None:
+                        bar.update(len(results[-1]))
+            npos = ntwin = 0
+            for r in results:
+                for name, label, is_twin in r:
+                    labels[name] = np.array([float(label)], dtype=np.float32)
+                    names.append(name)
+                    npos += label
+                    ntwin += is_twin
+            if bar is not None:
+                bar.close()
             with open(os.path.join(out, domain, f"{split}.txt"), "w") as f:
                 f.write("".join(nm + "\n" for nm in names))
-            dstats[split] = {"frames": n, "positives": npos}
+            dstats[split] = {"frames": n, "positives": npos, "twins": ntwin}
         with open(os.path.join(out, domain, "cls_labels_onehot.npy"), "wb") as f:
             pickle.dump(labels, f, protocol=4)
         summary["domains"][domain] = dstats
@@ -888,12 +1013,45 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
 
 # ----------------------------------------------------------------------------------------------
 # Sequence mode
-def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float = 30.0, target_motion: str = "static",
-                    split: str = "seen", K=DEFAULT_K, width=480, height=480, progress=True):
-    """A pour over time: the container tilts up about its lip (pouring starts past a threshold
-    angle), holds, tilts back down; the target is static, moves linearly, or moves randomly (smooth random walk).
-    Writes out/frames/NNNNNN_{rgb,mask}.png, per-frame camK/Tobj2cam/Tcam2base txt and
-    NNNNNN_scene.json (with "timestamp" in seconds), and out/sequence.json."""
+def sequence_frame_params(plan: dict, ts: float):
+    """The scene of a pour sequence at time ``ts`` (s): (SceneParams, tilt)."""
+    base, tilt_max, tilt_pour = plan["base"], plan["tilt_max"], plan["tilt_pour"]
+    duration, t_up, t_hold = plan["duration"], plan["t_up"], plan["t_hold"]
+    if ts < t_up:
+        tilt = tilt_max * 0.5 * (1 - math.cos(math.pi * ts / t_up))
+    elif ts < t_up + t_hold:
+        tilt = tilt_max
+    else:
+        f = min(1.0, (ts - t_up - t_hold) / max(duration - t_up - t_hold, 1e-6))
+        tilt = tilt_max * 0.5 * (1 + math.cos(math.pi * f))
+    if plan["target_motion"] == "static":
+        dxy = np.zeros(2)
+    elif plan["target_motion"] == "linear":
+        dxy = plan["v_lin"] * ts
+    else:
+        amps, freqs, phases = plan["amps"], plan["freqs"], plan["phases"]
+        dxy = (amps * np.sin(2 * np.pi * freqs * ts + phases)).sum(0) - (amps * np.sin(phases)).sum(0)
+    p = SceneParams(**{**base.__dict__})
+    p.tilt = tilt
+    # the robot rotates the container about its pouring lip, as in a real pour: one fixed
+    # point of the rim (the lowest one at full tilt). Taking the lowest rim point of each
+    # frame instead is ill-defined when upright (every rim point is equally low) and made
+    # the first frame jump by the mouth's diameter.
+    Rt = source_rotation_base(p.pour_dir, tilt, p.roll, p.z_sign)
+    p.source_t_base = plan["lip_world"] - Rt @ plan["lip_obj"]
+    # ... approaching from above (no offset once tilted past the pouring angle)
+    p.source_t_base = p.source_t_base + UP * p.source.height * max(0.0, 1.0 - tilt / tilt_pour)
+    p.target_xy = base.target_xy + dxy
+    p.pouring = tilt > tilt_pour
+    p.v0 = base.v0 * math.sqrt(max(tilt - tilt_pour, 0.0) / max(tilt_max - tilt_pour, 1e-6)) if p.pouring else base.v0
+    p.v0 = max(p.v0, 0.05)
+    p.w0 = base.w0 * (0.5 + 0.5 * math.sqrt(max(tilt - tilt_pour, 0.0) / max(tilt_max - tilt_pour, 1e-6)))
+    return p, tilt
+
+
+def sequence_plan(seed: int = 1, duration: float = 8.0, target_motion: str = "static", split: str = "seen",
+                  K=DEFAULT_K, width=480, height=480):
+    """The time-independent part of a pour sequence: (plan for :func:`sequence_frame_params`, style)."""
     assert target_motion in ("static", "linear", "random")
     rng = _rng(seed, 3, {"static": 0, "linear": 1, "random": 2}[target_motion], 5)
     style = sample_style(rng, split)
@@ -903,15 +1061,31 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
             break
     tilt_max = base.tilt
     R_max = source_rotation_base(base.pour_dir, tilt_max, base.roll, base.z_sign)
-    lip_world = base.source_t_base + R_max @ lip_point_obj(base.source, R_max)
+    lip_obj = lip_point_obj(base.source, R_max)
+    lip_world = base.source_t_base + R_max @ lip_obj
     tilt_pour = math.radians(rng.uniform(45, 60))
     tilt_pour = min(tilt_pour, tilt_max - math.radians(8))
-    n = int(round(duration * rate))
     t_up, t_hold = 0.3 * duration, 0.4 * duration
     v_lin = np.array([0.0, rng.uniform(0.01, 0.03) * (1 if rng.random() < 0.5 else -1)])
     freqs = rng.uniform(0.1, 0.5, (3, 2))
     phases = rng.uniform(0, 2 * np.pi, (3, 2))
     amps = rng.uniform(0.005, 0.015, (3, 2))
+    plan = {"base": base, "tilt_max": tilt_max, "tilt_pour": tilt_pour, "lip_obj": lip_obj, "lip_world": lip_world,
+            "duration": duration, "t_up": t_up, "t_hold": t_hold, "target_motion": target_motion, "v_lin": v_lin,
+            "freqs": freqs, "phases": phases, "amps": amps}
+    return plan, style
+
+
+def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float = 30.0, target_motion: str = "static",
+                    split: str = "seen", K=DEFAULT_K, width=480, height=480, progress=True):
+    """A pour over time: the container tilts up about its lip (pouring starts past a threshold
+    angle), holds, tilts back down; the target is static, moves linearly, or moves randomly (smooth random walk).
+    Writes out/frames/NNNNNN_{rgb,mask}.png, per-frame camK/Tobj2cam/Tcam2base txt and
+    NNNNNN_scene.json (with "timestamp" in seconds), and out/sequence.json."""
+    assert target_motion in ("static", "linear", "random")
+    plan, style = sequence_plan(seed, duration, target_motion, split, K, width, height)
+    tilt_max, tilt_pour = plan["tilt_max"], plan["tilt_pour"]
+    n = int(round(duration * rate))
     frames_dir = os.path.join(out, "frames")
     os.makedirs(frames_dir, exist_ok=True)
     stamps, labels = [], []
@@ -924,31 +1098,7 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
         pass
     for i in it:
         ts = i / rate
-        if ts < t_up:
-            tilt = tilt_max * 0.5 * (1 - math.cos(math.pi * ts / t_up))
-        elif ts < t_up + t_hold:
-            tilt = tilt_max
-        else:
-            f = min(1.0, (ts - t_up - t_hold) / max(duration - t_up - t_hold, 1e-6))
-            tilt = tilt_max * 0.5 * (1 + math.cos(math.pi * f))
-        if target_motion == "static":
-            dxy = np.zeros(2)
-        elif target_motion == "linear":
-            dxy = v_lin * ts
-        else:
-            dxy = (amps * np.sin(2 * np.pi * freqs * ts + phases)).sum(0) - (amps * np.sin(phases)).sum(0)
-        p = SceneParams(**{**base.__dict__})
-        p.tilt = tilt
-        # the robot rotates the container about its (lowest) lip point, as in a real pour
-        Rt = source_rotation_base(p.pour_dir, tilt, p.roll, p.z_sign)
-        p.source_t_base = lip_world - Rt @ lip_point_obj(p.source, Rt)
-        # ... approaching from above (no offset once tilted past the pouring angle)
-        p.source_t_base = p.source_t_base + UP * p.source.height * max(0.0, 1.0 - tilt / tilt_pour)
-        p.target_xy = base.target_xy + dxy
-        p.pouring = tilt > tilt_pour
-        p.v0 = base.v0 * math.sqrt(max(tilt - tilt_pour, 0.0) / max(tilt_max - tilt_pour, 1e-6)) if p.pouring else base.v0
-        p.v0 = max(p.v0, 0.05)
-        p.w0 = base.w0 * (0.5 + 0.5 * math.sqrt(max(tilt - tilt_pour, 0.0) / max(tilt_max - tilt_pour, 1e-6)))
+        p, tilt = sequence_frame_params(plan, ts)
         fx_rng = _rng(seed, 3, i, 13)
         rgb, mask, geo = render_frame(p, style, fx_rng)
         kind = "pour" if p.pouring else ("no_pour" if tilt > math.radians(40) else "upright")
@@ -998,6 +1148,10 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=8.0, help="sequence duration (s)")
     ap.add_argument("--target-motion", default="static", choices=["static", "linear", "random"])
     ap.add_argument("--split", default="seen", choices=["seen", "unseen"], help="sequence appearance vocabulary")
+    ap.add_argument("--workers", type=int, default=1, help="parallel rendering processes (same files for any count)")
+    ap.add_argument("--no-pairs", action="store_true", help="no negative twins in the training split")
+    ap.add_argument("--distractor-prob", type=float, default=DISTRACTOR_PROB,
+                    help="fraction of scenes with distractors (cables, specular lines, reflections)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     K = np.loadtxt(a.camK) if a.camK else DEFAULT_K
@@ -1008,7 +1162,9 @@ def main(argv=None):
         return 0
     counts = _parse_counts(a.counts) if a.counts else {
         d: {s: int(round(v * a.scale)) for s, v in c.items()} for d, c in DEFAULT_COUNTS.items()}
-    summ = render_dataset(a.out, a.seed, counts, K, a.width, a.height, progress=not a.no_progress)
+    summ = render_dataset(a.out, a.seed, counts, K, a.width, a.height, progress=not a.no_progress,
+                          pair_splits=() if a.no_pairs else ("train",), distractor_prob=a.distractor_prob,
+                          workers=a.workers)
     print(json.dumps(summ["domains"]))
     return 0
 

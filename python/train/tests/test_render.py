@@ -7,7 +7,7 @@ import numpy as np
 from PIL import Image
 
 from pourit_train.geometry import lift_pixels, lifting_plane, project, read_matrix_txt
-from pourit_train.render import render_dataset, render_frame, render_sequence, sample_frame
+from pourit_train.render import source_rotation_base, render_dataset, render_frame, render_sequence, sample_frame
 
 
 def _tree_hash(root):
@@ -100,3 +100,56 @@ def test_sequence_mode(tmp_path):
     xs = np.array([r["target"]["mouth_centre_base"] for r in recs])
     d = np.diff(xs, axis=0)
     assert np.allclose(d, d[0], atol=1e-12) and np.linalg.norm(d[0]) > 0
+
+
+def test_sequence_source_moves_smoothly_from_the_first_frame():
+    """The container turns about one fixed lip point: no jump between frames 0 and 1 (the
+    upright first frame used to pick an arbitrary rim point and jump by the mouth diameter)."""
+    from pourit_train.render import sequence_frame_params, sequence_plan
+
+    for seed in (1, 2, 3):
+        plan, _ = sequence_plan(seed, duration=3.0)
+        ts = np.array([sequence_frame_params(plan, i / 30.0)[0].source_t_base for i in range(30)])
+        steps = np.linalg.norm(np.diff(ts, axis=0), axis=1)
+        # the 30 Hz tilt-up is smooth (raised cosine): consecutive steps change slowly
+        assert steps[0] <= 2.5 * steps[1] + 1e-4, steps[:4]
+        assert steps.max() < 0.012, steps.max()
+        # the lip stays where it was at full tilt (the pivot of the rotation)
+        for i in (0, 10, 29):
+            p, tilt = sequence_frame_params(plan, i / 30.0)
+            R = source_rotation_base(p.pour_dir, tilt, p.roll, p.z_sign)
+            lift = max(0.0, 1.0 - tilt / plan["tilt_pour"]) * p.source.height
+            lip = p.source_t_base + R @ plan["lip_obj"] - np.array([0, 0, lift])
+            assert np.allclose(lip, plan["lip_world"], atol=1e-12)
+
+
+def test_negative_twin_differs_only_by_the_liquid():
+    from pourit_train.render import sample_distractors, _rng
+
+    for i in range(6):
+        p, style, fx, kind = sample_frame(7, "seen", i, kind="pour")
+        dis = sample_distractors(_rng(7, 1, i, 19), 480, 480, prob=1.0)
+        rgb, mask, geo = render_frame(p, style, fx, distractors=dis, twin=True)
+        twin = geo["twin_rgb"]
+        assert mask.any() and twin.shape == rgb.shape
+        d = np.abs(rgb.astype(int) - twin.astype(int)).sum(-1)
+        # where the stream is, the images differ clearly ...
+        assert d[mask > 0].mean() > 20
+        # ... and away from it (beyond the JPEG blocks and blur it touches) they are the same
+        far = np.ones_like(mask, bool)
+        ys, xs = np.nonzero(mask)
+        for y, x in zip(ys[::3], xs[::3]):
+            far[max(0, y - 24):y + 25, max(0, x - 24):x + 25] = False
+        assert np.abs(d[far]).max() <= 2, np.abs(d[far]).max()
+
+
+def test_distractors_do_not_change_the_label():
+    from pourit_train.render import sample_distractors, _rng
+
+    p, style, fx, kind = sample_frame(3, "seen", 0, kind="no_pour")
+    dis = sample_distractors(_rng(3, 1, 0, 19), 480, 480, prob=1.0)
+    assert dis and all(d["kind"] in ("cable", "specular", "reflection") for d in dis)
+    rgb0, m0, _ = render_frame(p, style, np.random.default_rng(0))
+    rgb1, m1, _ = render_frame(p, style, np.random.default_rng(0), distractors=dis)
+    assert not m1.any() and not m0.any()
+    assert np.abs(rgb0.astype(int) - rgb1.astype(int)).sum(-1).max() > 30  # they are drawn
