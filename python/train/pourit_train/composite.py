@@ -32,14 +32,13 @@ byte-identical files.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import os
 import pickle
 
 import numpy as np
-from PIL import Image, ImageFilter
+from PIL import Image
 
 from .geometry import (
     DEFAULT_K,
@@ -55,7 +54,8 @@ from .geometry import (
     transform,
     write_matrix_txt,
 )
-from .render import G, LIQUID_SPLIT, LIQUIDS, UP, composite_liquid, rasterize_stream
+from .render import (G, LIQUID_SPLIT, LIQUIDS, UP, camera_effects, composite_liquid, draw_distractors,
+                     rasterize_stream, sample_distractors)
 
 COMPOSITE_VERSION = 1
 IMAGE_SIZE = 480  # generic backgrounds are centre-cropped to a square and resized to this
@@ -87,11 +87,7 @@ GENERIC_TILT_DEG = (80.0, 110.0)  # neck from up
 GENERIC_YAW_DEG = 30.0  # pour direction about the camera's sideways direction (+-)
 GENERIC_LIP_ALONG_NECK_M = (0.06, 0.12)
 
-# distractors (pixels)
-SPECULAR_RADIUS_PX = (0.5, 1.2)
-SPECULAR_ALPHA = (0.35, 0.8)
-CABLE_RADIUS_PX = (1.0, 2.5)
-CABLE_VALUE = (0.03, 0.25)
+# distractors: render.sample_distractors / draw_distractors (the renderer's, all kinds)
 
 # scikit-image's bundled images that are textures or scenes (not portraits or objects)
 GENERIC_BACKGROUNDS = {
@@ -219,57 +215,6 @@ def ballistic_stream(lip: np.ndarray, direction: np.ndarray, v0: float, end_z: f
 
 # ----------------------------------------------------------------------------------------------
 # Appearance
-def camera_effects(base: np.ndarray, rng) -> np.ndarray:
-    """As the renderer: colour gain, Gaussian blur, sensor noise, JPEG round trip (float -> uint8)."""
-    gain = rng.uniform(0.8, 1.15) * np.array([rng.uniform(0.92, 1.08), 1.0, rng.uniform(0.92, 1.08)])
-    base = np.clip(base * gain[None, None], 0, 1)
-    im = Image.fromarray((base * 255 + 0.5).astype(np.uint8))
-    br = rng.uniform(0.0, 1.1)
-    if br > 0.25:
-        im = im.filter(ImageFilter.GaussianBlur(br))
-    arr = np.asarray(im, dtype=np.float64)
-    arr = arr + rng.normal(0, rng.uniform(1.0, 5.0), arr.shape)
-    im = Image.fromarray(np.clip(arr + 0.5, 0, 255).astype(np.uint8))
-    buf = io.BytesIO()
-    im.save(buf, format="JPEG", quality=int(rng.integers(55, 96)))
-    buf.seek(0)
-    return np.asarray(Image.open(buf).convert("RGB"))
-
-
-def smooth_curve(rng, W: int, H: int, bend_sigma: float) -> np.ndarray:
-    p0 = np.array([rng.uniform(0.1, 0.9) * W, rng.uniform(0.05, 0.95) * H])
-    ang = rng.uniform(0, np.pi)
-    length = rng.uniform(0.15, 0.6) * max(W, H)
-    bend = rng.normal(0, bend_sigma)
-    t = np.linspace(-0.5, 0.5, 64)
-    d = np.array([math.cos(ang), math.sin(ang)])
-    nrm = np.array([-d[1], d[0]])
-    return p0[None] + (t[:, None] * length) * d[None] + (bend * length * (t[:, None] ** 2 - 0.25)) * nrm[None]
-
-
-def draw_distractors(base: np.ndarray, rng) -> tuple:
-    """1-2 thin things that are not liquid: bright specular lines or dark cables."""
-    H, W = base.shape[:2]
-    out = base.copy()
-    drawn = []
-    for _ in range(int(rng.integers(1, 3))):
-        kind = "specular" if rng.random() < 0.5 else "cable"
-        uv = smooth_curve(rng, W, H, 0.03 if kind == "specular" else 0.25)
-        if kind == "specular":
-            r, a, col = rng.uniform(*SPECULAR_RADIUS_PX), rng.uniform(*SPECULAR_ALPHA), np.ones(3)
-        else:
-            v = rng.uniform(*CABLE_VALUE)
-            r, a, col = rng.uniform(*CABLE_RADIUS_PX), 1.0, np.array([v, v, v])
-        cov, off = rasterize_stream(uv, np.full(len(uv), r), H, W)
-        ys, xs = np.nonzero(cov > 0)
-        q = np.clip(np.linalg.norm(off[ys, xs], axis=1), 0, 1)[:, None]
-        c = col[None] * (0.6 + 0.6 * np.sqrt(np.clip(1 - q**2, 0, 1))) if kind == "cable" else col[None]
-        al = cov[ys, xs][:, None] * a * (1.0 if kind == "cable" else (1 - 0.5 * q**2))
-        out[ys, xs] = np.clip(out[ys, xs] * (1 - al) + c * al, 0, 1)
-        drawn.append({"kind": kind, "radius_px": float(r), "uv_ends": [uv[0].tolist(), uv[-1].tolist()]})
-    return out, drawn
-
-
 # ----------------------------------------------------------------------------------------------
 def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
     """One frame on background ``bg``; kind in pour | clean | distractor."""
@@ -324,7 +269,10 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
                          "direction_base": direction.tolist(), "end_kind": end_kind, "end_z_base": end_z,
                          "points_base": pts.tolist(), "points_cam": pcam.tolist(), "radius_m": radius.tolist()}
     elif kind == "distractor":
-        img, rec["distractors"] = draw_distractors(img, rng)
+        dis = sample_distractors(rng, W, H, prob=1.0)
+        img = draw_distractors(img, dis)
+        rec["distractors"] = [{"kind": d["kind"], "radius_px": float(d["radius"]),
+                               "uv_ends": [np.asarray(d["uv"])[0].tolist(), np.asarray(d["uv"])[-1].tolist()]} for d in dis]
     rgb = camera_effects(img, rng)
     rec["label"] = int(mask.any())
     rec["stream_pixels"] = int((mask > 0).sum())
