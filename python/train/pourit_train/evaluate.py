@@ -212,7 +212,28 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
     }, samples, res
 
 
-def evaluate_real(pred, real_dir: str, sigma=0.7):
+def lowest_point_base(mask: np.ndarray, K, Tobj2cam, Tcam2base):
+    """The liquid point with the lowest base-frame z, lifted onto the source container's plane
+    (the reference's published point), or None for an empty mask."""
+    from .geometry import lift_pixels, transform
+    from .postprocess import mask_pixels_uv
+
+    uv = mask_pixels_uv(mask)
+    if len(uv) == 0:
+        return None
+    P = lift_pixels(uv.astype(np.float64), K, Tobj2cam, Tcam2base)
+    Pb = transform(Tcam2base, P)
+    ok = np.isfinite(Pb).all(1) & (P[:, 2] > 0)
+    if not ok.any():
+        return None
+    Pb = Pb[ok]
+    return Pb[int(np.argmin(Pb[:, 2]))]
+
+
+def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = None):
+    """Real frames: IoU against the reference model's mask and, with ``full_masks_dir``, against
+    the hand-labelled full-stream masks (``<frame>_fullmask.png``), and the distance (mm) between
+    the lowest liquid point lifted from the model's mask and from the full-stream mask."""
     out = {}
     for rgbp in sorted(glob.glob(os.path.join(real_dir, "*_rgb.png"))):
         stem = rgbp[: -len("_rgb.png")]
@@ -225,12 +246,30 @@ def evaluate_real(pred, real_dir: str, sigma=0.7):
             s["Tcam2base"] = np.loadtxt(stem + "_Tcam2base.txt")
         ref = np.asarray(Image.open(stem + "_mask.png").convert("L")) > 127
         cam, logit, bx, cu = infer(pred, [s])[0]
-        out[os.path.basename(stem)] = {"iou_vs_reference": iou(cam > sigma, ref), "logit": logit,
-                                       "iou_vs_reference_ungated": iou(cu > sigma, ref),
-                                       "mask_pixels": int((cam > sigma).sum()), "reference_pixels": int(ref.sum()),
-                                       "box": [float(b) for b in bx]}
+        name = os.path.basename(stem)
+        m = cam > sigma
+        r = {"iou_vs_reference": iou(m, ref), "logit": logit, "iou_vs_reference_ungated": iou(cu > sigma, ref),
+             "mask_pixels": int(m.sum()), "reference_pixels": int(ref.sum()), "box": [float(b) for b in bx]}
+        full_p = os.path.join(full_masks_dir, name + "_fullmask.png") if full_masks_dir else None
+        if full_p and os.path.exists(full_p):
+            full = np.asarray(Image.open(full_p).convert("L")) > 127
+            r["iou_vs_full"] = iou(m, full)
+            r["iou_vs_full_ungated"] = iou(cu > sigma, full)
+            r["iou_vs_full_sigma_0.5"] = iou(cam > 0.5, full)
+            r["full_pixels"] = int(full.sum())
+            if "K" in s:
+                lo_full = lowest_point_base(full, s["K"], s["Tobj2cam"], s["Tcam2base"])
+                lo_model = lowest_point_base(m, s["K"], s["Tobj2cam"], s["Tcam2base"])
+                lo_ref = lowest_point_base(ref, s["K"], s["Tobj2cam"], s["Tcam2base"])
+                r["lowest_full_base"] = None if lo_full is None else lo_full.tolist()
+                r["lowest_model_base"] = None if lo_model is None else lo_model.tolist()
+                if lo_full is not None and lo_model is not None:
+                    r["lowest_error_mm"] = float(1000 * np.linalg.norm(lo_model - lo_full))
+                if lo_full is not None and lo_ref is not None:
+                    r["reference_mask_lowest_error_mm"] = float(1000 * np.linalg.norm(lo_ref - lo_full))
+        out[name] = r
         s["mask"] = ref.astype(np.uint8)
-        out[os.path.basename(stem)]["_sample"] = (s, (cam, logit, bx, cu))
+        out[name]["_sample"] = (s, (cam, logit, bx, cu))
     return out
 
 
@@ -240,6 +279,11 @@ def main(argv=None):
     ap.add_argument("--data", default=None, help="dataset root with seen/ and unseen/ (or a domain dir)")
     ap.add_argument("--splits", default="seen/test,unseen/test", help="comma separated domain/split")
     ap.add_argument("--real", default=None, help="directory with real *_rgb.png + *_mask.png (+ pose txt)")
+    ap.add_argument("--full-masks", default=None,
+                    help="directory with hand-labelled full-stream masks <frame>_fullmask.png (data/real)")
+    ap.add_argument("--composites", default=None,
+                    help="a composite domain directory (pourit-render --backgrounds): its test split is scored "
+                         "as composites/test")
     ap.add_argument("--out", default=None, help="JSON report path (default: print)")
     ap.add_argument("--grid", default=None, help="picture grid PNG path")
     ap.add_argument("--flip", action="store_true", help="flip test-time augmentation")
@@ -269,12 +313,23 @@ def main(argv=None):
             neg = [i for i, s in enumerate(samples) if not s["mask"].any()][:2]
             pick = pos + neg
             rows += grid_rows([samples[i] for i in pick], [res[i] for i in pick], n=len(pick))
+    if a.composites:
+        root = a.composites
+        val = (root, "val") if os.path.exists(os.path.join(root, "val.txt")) and open(os.path.join(root, "val.txt")).read().strip() else None
+        r, samples, res = evaluate_split(pred, root, "test", a.flip, a.limit, val)
+        report["splits"]["composites/test"] = r
+        m = r["model"]
+        print(f"composites/test: mIoU(0.5/0.7 mean) {100 * m['miou_mean_0.5_0.7']:.1f} | cls F1 {r['classifier']['f1']:.3f}")
+        pos = [i for i, s in enumerate(samples) if s["mask"].any()][:3]
+        rows += grid_rows([samples[i] for i in pos], [res[i] for i in pos], n=len(pos))
     if a.real:
-        rr = evaluate_real(pred, a.real)
+        rr = evaluate_real(pred, a.real, full_masks_dir=a.full_masks)
         for k, v in rr.items():
             s, r = v.pop("_sample")
             rows += grid_rows([s], [r], n=1)
-            print(f"real {k}: IoU vs reference mask {100 * v['iou_vs_reference']:.1f} (logit {v['logit']:.2f})")
+            extra = (f", vs full-stream mask {100 * v['iou_vs_full']:.1f}, lowest point error "
+                     f"{v.get('lowest_error_mm', float('nan')):.1f} mm" if "iou_vs_full" in v else "")
+            print(f"real {k}: IoU vs reference mask {100 * v['iou_vs_reference']:.1f}{extra} (logit {v['logit']:.2f})")
         report["real_frames"] = rr
         if rr:
             report["real_frames_mean_iou"] = float(np.mean([v["iou_vs_reference"] for v in rr.values()]))

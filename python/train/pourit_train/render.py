@@ -1148,12 +1148,27 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=8.0, help="sequence duration (s)")
     ap.add_argument("--target-motion", default="static", choices=["static", "linear", "random"])
     ap.add_argument("--split", default="seen", choices=["seen", "unseen"], help="sequence appearance vocabulary")
+    ap.add_argument("--backgrounds", default=None,
+                    help="composite the stream onto real photographs instead: a directory of <frame>_bg.png with "
+                         "their _camK/_Tobj2cam/_Tcam2base.txt (see pourit_train.backgrounds from-examples); the "
+                         "composite options below apply (pourit_train.composite)")
+    ap.add_argument("--generic", default=None, help="with --backgrounds: scikit-image backgrounds to add, or 'none'")
+    ap.add_argument("--domain", default=None, help="with --backgrounds: domain directory name (default realbg)")
+    ap.add_argument("--composite-counts", default=None, help='with --backgrounds: e.g. "train=400,val=50,test=50"')
     ap.add_argument("--workers", type=int, default=1, help="parallel rendering processes (same files for any count)")
     ap.add_argument("--no-pairs", action="store_true", help="no negative twins in the training split")
     ap.add_argument("--distractor-prob", type=float, default=DISTRACTOR_PROB,
                     help="fraction of scenes with distractors (cables, specular lines, reflections)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if a.backgrounds:
+        from . import composite
+
+        cargs = ["--backgrounds", a.backgrounds, "--out", a.out, "--seed", str(a.seed)]
+        for flag, v in (("--generic", a.generic), ("--domain", a.domain), ("--counts", a.composite_counts)):
+            if v is not None:
+                cargs += [flag, v]
+        return composite.main(cargs + (["--no-progress"] if a.no_progress else []))
     K = np.loadtxt(a.camK) if a.camK else DEFAULT_K
     if a.sequence:
         seq = render_sequence(a.out, a.seed, a.duration, a.rate, a.target_motion, a.split, K, a.width, a.height,

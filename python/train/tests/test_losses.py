@@ -70,3 +70,32 @@ def test_poly_schedule():
     assert poly_lr(5, 1.0, 100, 10, 1e-6) == pytest.approx(0.95 * (1 - 0.5 * (1 - 1e-6)))
     assert poly_lr(10, 1.0, 100, 10) == pytest.approx(0.9)
     assert poly_lr(50, 2.0, 100, 0, power=2.0) == pytest.approx(0.5)
+
+
+def test_pixel_losses_against_hand_computed_values():
+    import torch
+
+    from pourit_train.losses import pixel_losses
+
+    S = 16
+    mask = torch.zeros(2, S, S)
+    mask[0, 4:12, 6:10] = 1  # 32 px
+    # a raw CAM that is constant per 2x2 cell reproduces itself under bilinear x2 upsampling only
+    # inside; use a 1x1-per-pixel CAM (no upsampling) for exact values
+    cam = torch.full((2, 1, S, S), -3.0)
+    cam[0, 0, 4:12, 6:10] = 5.0
+    label = torch.tensor([1.0, 0.0])
+    dice, bce = pixel_losses(cam, mask, label)
+    # normalised CAM = mask exactly: Dice 1 - (2*32 + 1) / (32 + 32 + 1) = 0, BCE = -log(1 - 1e-4)
+    assert abs(float(dice)) < 1e-5  # (max + 1e-5) in the normalisation
+    assert abs(float(bce) - (-np.log(1 - 1e-4))) < 1e-5
+    # a CAM that covers twice the stream (the blob): Dice = 1 - (64 + 1) / (64 + 32 + 1)
+    cam2 = torch.full((2, 1, S, S), -3.0)
+    cam2[0, 0, 4:12, 4:12] = 5.0
+    d2, _ = pixel_losses(cam2, mask, label)
+    assert abs(float(d2) - (1 - 65 / 97)) < 1e-5
+    # no positive image: zero, with a graph
+    cam3 = torch.randn(2, 1, S, S, requires_grad=True)
+    d3, b3 = pixel_losses(cam3, mask, torch.zeros(2))
+    assert float(d3) == 0 and float(b3) == 0
+    (d3 + b3).backward()
