@@ -134,13 +134,20 @@ def gemm_rate(threads: int) -> float:
     return 2.0 * n ** 3 / best / 1e9
 
 
-def flops(backbone: str, size: int) -> float:
+def architecture(meta: dict) -> dict:
+    """The network the ONNX metadata describes (older files: MiT at output stride 16)."""
+    arch = json.loads(meta.get("pourit.architecture", "null") or "null")
+    return arch or {"backbone": meta.get("pourit.backbone", "mit_b0"), "output_stride": 16, "fuse_dim": 0}
+
+
+def flops(arch, size: int) -> float:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from pourit_train.model import ExportWrapper, build_model
+    from pourit_train.model import ExportWrapper, build_from_args
 
-    net = ExportWrapper(build_model(backbone, 0.0).eval()).eval()
+    arch = {"backbone": arch, "output_stride": 16, "fuse_dim": 0} if isinstance(arch, str) else arch
+    net = ExportWrapper(build_from_args(arch, 0.0).eval()).eval()
     with torch.no_grad(), FlopCounterMode(display=False) as fc:
         net(torch.zeros(1, 3, size, size))
     return fc.get_total_flops() / 1e9
@@ -171,6 +178,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--b1", action="store_true", help="also time an untrained MiT-B1 at 480x480")
+    ap.add_argument("--compare", default=None,
+                    help="another ONNX model (e.g. the previous shipped one) timed through Rust in the same run")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
 
@@ -179,7 +188,7 @@ def main() -> int:
     import torch
 
     from pourit_train.frames import write_example_layout
-    from pourit_train.model import ExportWrapper, build_model
+    from pourit_train.model import ExportWrapper, build_from_args
 
     tmp = tempfile.mkdtemp(prefix="pourit-bench-")
     dirs = [a.examples] if os.path.isdir(a.examples) else []
@@ -201,12 +210,13 @@ def main() -> int:
     roi = {"half_extent": float(meta.get("pourit.roi_half_extent_m", 0.08)), "lam": float(meta.get("pourit.roi_lambda", 1.4)),
            "forward": float(meta.get("pourit.roi_forward_m", 0.06)), "drop": float(meta.get("pourit.roi_drop_m", 0.06))}
     backbone = meta.get("pourit.backbone", "mit_b0")
+    arch = architecture(meta)
 
     report = {"model": a.model, "backbone": backbone, "input_size": size, "threads": a.threads, "frames": len(frames), "repeats": a.repeats}
     report["rust"] = rust_bench(Path(a.cli), Path(a.model), dirs, a.threads, a.repeats)
     report["python_onnxruntime"] = python_bench(frames, lambda x: sess.run(["cam", "logit"], {"image": x}), size, mode, roi, a.repeats)
     torch.set_num_threads(a.threads)
-    net = build_model(backbone, 0.0)
+    net = build_from_args(arch, 0.0)
     if a.checkpoint:
         net.load_state_dict(torch.load(a.checkpoint, map_location="cpu", weights_only=False)["model"])
     wrap = ExportWrapper(net.eval()).eval()
@@ -218,7 +228,14 @@ def main() -> int:
 
     report["python_torch_eager"] = python_bench(frames, eager, size, mode, roi, a.repeats)
     g = gemm_rate(a.threads)
-    f = flops(backbone, size)
+    f = flops(arch, size)
+    if a.compare:
+        cs, cmeta = session(a.compare)
+        rc = rust_bench(Path(a.cli), Path(a.compare), dirs, a.threads, a.repeats)
+        cf = flops(architecture(cmeta), int(cmeta["pourit.input_size"].split("x")[0]))
+        report["compare"] = {"model": a.compare, "architecture": architecture(cmeta), "gflop": cf,
+                             "rust": rc, "inference_median_ratio_model_over_compare":
+                             report["rust"]["stages"]["inference"]["median_ms"] / rc["stages"]["inference"]["median_ms"]}
     roofline_ms = f / g * 1e3
     rust_inf = report["rust"]["stages"]["inference"]["median_ms"]
     rust_total = report["rust"]["stages"]["total"]["median_ms"]
@@ -273,6 +290,13 @@ def markdown(r: dict) -> str:
         rows.append(f"MiT-B1 at 480x480 (untrained fp32): {b['gflop']:.1f} GFLOP, Rust inference median {b['rust_inference']['median_ms']:.0f} ms "
                     f"(p99 {b['rust_inference']['p99_ms']:.0f}), onnxruntime-Python {b['python_onnxruntime_inference_median_ms']:.0f} ms, "
                     f"roofline {b['roofline_ms']:.0f} ms -> {100 * b['rust_fraction_of_roofline']:.0f}% of the roofline.")
+    if "compare" in r:
+        c = r["compare"]
+        ci, mi = c["rust"]["stages"]["inference"], r["rust"]["stages"]["inference"]
+        rows.append(f"Same run, Rust inference: this model median {mi['median_ms']:.2f} ms (p99 {mi['p99_ms']:.2f}, "
+                    f"{r['roofline']['gflop']:.2f} GFLOP) vs {os.path.basename(c['model'])} median {ci['median_ms']:.2f} ms "
+                    f"(p99 {ci['p99_ms']:.2f}, {c['gflop']:.2f} GFLOP): ratio {c['inference_median_ratio_model_over_compare']:.2f}; "
+                    f"whole frame {r['rust']['stages']['total']['median_ms']:.2f} vs {c['rust']['stages']['total']['median_ms']:.2f} ms.")
     return "\n".join(rows)
 
 

@@ -108,3 +108,45 @@ def threshold_baseline_score(rgb: np.ndarray, r: int = 7) -> np.ndarray:
     surroundings. The mask is score > threshold (threshold tuned on a validation split)."""
     a = np.asarray(rgb, dtype=np.float64)
     return np.abs(a - box_blur(a, r)).sum(-1) / 255.0
+
+
+# Pixel-adaptive refinement (PAR, from AFA: "Learning Affinity from Attention", CVPR 2022): the CAM
+# is repeatedly replaced by a weighted mean of its neighbours at several dilations, the weights
+# being a softmax over the neighbours of the (negative, squared, standardised) colour difference,
+# plus a small weight on the neighbours' distance. Evaluated as an option; see the README for the
+# measurement that decides whether the runtime uses it.
+PAR_DILATIONS = (1, 2, 4, 8, 12, 24)
+PAR_ITERS = 10
+PAR_W_COLOUR = 0.3
+PAR_W_POS = 0.01
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def _shifted(a: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """a[y + dy, x + dx] with edge replication (the last two axes)."""
+    H, W = a.shape[-2:]
+    ys = np.clip(np.arange(H) + dy, 0, H - 1)
+    xs = np.clip(np.arange(W) + dx, 0, W - 1)
+    return a[..., ys[:, None], xs[None, :]]
+
+
+def par_refine(cam: np.ndarray, image: np.ndarray, dilations=PAR_DILATIONS, iters: int = PAR_ITERS,
+               w_colour: float = PAR_W_COLOUR, w_pos: float = PAR_W_POS) -> np.ndarray:
+    """cam (H,W) float in [0,1]; image (3,H,W) normalised network input of the same crop."""
+    img = np.asarray(image, dtype=np.float32)
+    offs = [(dy * d, dx * d, d) for d in dilations for dy, dx in _NEIGHBOURS]
+    nb = np.stack([_shifted(img, dy, dx) for dy, dx, _ in offs], 1)  # (3, K, H, W)
+    diff = np.abs(nb - img[:, None])
+    std = nb.std(1, keepdims=True)
+    aff = (-(diff / (std + 1e-8) / w_colour) ** 2).mean(0)  # (K, H, W)
+    aff = np.exp(aff - aff.max(0, keepdims=True))
+    aff /= aff.sum(0, keepdims=True)
+    pos = np.array([d for _, _, d in offs], dtype=np.float32)
+    pa = -(pos / (pos.std() + 1e-8) / w_colour) ** 2
+    pa = np.exp(pa - pa.max())
+    pa /= pa.sum()
+    aff = aff + w_pos * pa[:, None, None]
+    c = np.asarray(cam, dtype=np.float32)
+    for _ in range(iters):
+        c = sum(aff[k] * _shifted(c, dy, dx) for k, (dy, dx, _) in enumerate(offs))
+    return c.astype(np.float32)

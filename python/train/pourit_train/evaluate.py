@@ -23,7 +23,7 @@ import time
 import numpy as np
 from PIL import Image
 
-from .camproc import Confusion, cls_metrics, iou, normalize_cam, threshold_baseline_score
+from .camproc import Confusion, cls_metrics, iou, normalize_cam, par_refine, threshold_baseline_score
 from .data import PourItSplit
 from .preprocess import MEAN, STD, crop_resize, letterbox_box, normalize_image, paste_back, roi_box, roi_from_args
 
@@ -93,9 +93,10 @@ def box_for(pred, sample):
     return box if box is not None else letterbox_box(W, H)
 
 
-def infer(pred, samples, flip: bool = False, batch: int = 8):
+def infer(pred, samples, flip: bool = False, batch: int = 8, par: bool = False):
     """-> list of (cam in source image coords (H,W) float32 in [0,1], logit, box, cam without the
-    class gate)."""
+    class gate). ``par``: pixel-adaptive refinement of the normalised CAM on the crop before it is
+    pasted back (evaluation option)."""
     out = []
     for b0 in range(0, len(samples), batch):
         chunk = samples[b0:b0 + batch]
@@ -105,9 +106,13 @@ def infer(pred, samples, flip: bool = False, batch: int = 8):
         if flip:
             cam_f, logit_f = pred(np.ascontiguousarray(xs[..., ::-1]))
             cam = np.maximum(cam, cam_f[..., ::-1])
-        for s, bx, c, lg in zip(chunk, boxes, cam, logit):
+        for s, bx, c, lg, x in zip(chunk, boxes, cam, logit, xs):
             H, W = s["rgb"].shape[:2]
-            cu = paste_back(normalize_cam(c[0], pred.size, pred.size, None), bx, W, H)
+            cn = normalize_cam(c[0], pred.size, pred.size, None)
+            if par:
+                cn = par_refine(cn, x)
+                cn = cn / (cn.max() + 1e-5)
+            cu = paste_back(cn, bx, W, H)
             out.append((cu if float(lg[0]) > 0 else np.zeros_like(cu), float(lg[0]), bx, cu))
     return out
 
@@ -158,14 +163,14 @@ def grid_rows(samples, results, sigma=0.7, tile=160, n=8):
     return rows
 
 
-def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_split=None, progress=True):
+def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_split=None, progress=True, par=False):
     sp = PourItSplit(root, split)
     n = len(sp) if not limit else min(limit, len(sp))
     samples = [sp.load(i) for i in range(n)]
     if any("mask" not in s for s in samples):
         raise ValueError(f"{root}/{split} has no Annotations")
     t0 = time.time()
-    res = infer(pred, samples, flip=flip)
+    res = infer(pred, samples, flip=flip, par=par)
     dt = time.time() - t0
     confs = {s: Confusion() for s in SIGMAS}
     ung = {s: Confusion() for s in SIGMAS}
@@ -230,7 +235,8 @@ def lowest_point_base(mask: np.ndarray, K, Tobj2cam, Tcam2base):
     return Pb[int(np.argmin(Pb[:, 2]))]
 
 
-def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = None):
+def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = None, flip: bool = False,
+                  par: bool = False):
     """Real frames: IoU against the reference model's mask and, with ``full_masks_dir``, against
     the hand-labelled full-stream masks (``<frame>_fullmask.png``), and the distance (mm) between
     the lowest liquid point lifted from the model's mask and from the full-stream mask."""
@@ -245,7 +251,7 @@ def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = N
             s["Tobj2cam"] = np.loadtxt(stem + "_Tobj2cam.txt")
             s["Tcam2base"] = np.loadtxt(stem + "_Tcam2base.txt")
         ref = np.asarray(Image.open(stem + "_mask.png").convert("L")) > 127
-        cam, logit, bx, cu = infer(pred, [s])[0]
+        cam, logit, bx, cu = infer(pred, [s], flip=flip, par=par)[0]
         name = os.path.basename(stem)
         m = cam > sigma
         r = {"iou_vs_reference": iou(m, ref), "logit": logit, "iou_vs_reference_ungated": iou(cu > sigma, ref),
@@ -287,12 +293,13 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="JSON report path (default: print)")
     ap.add_argument("--grid", default=None, help="picture grid PNG path")
     ap.add_argument("--flip", action="store_true", help="flip test-time augmentation")
+    ap.add_argument("--par", action="store_true", help="pixel-adaptive refinement (PAR) of the CAM on the crop")
     ap.add_argument("--limit", type=int, default=0, help="frames per split (0 = all)")
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
     pred = load_predictor(a.model, a.threads)
     report = {"model": os.path.abspath(a.model), "input_size": pred.size, "preprocessing": pred.mode,
-              "roi": pred.roi, "flip_tta": a.flip,
+              "roi": pred.roi, "flip_tta": a.flip, "par": a.par,
               "sigmas": list(SIGMAS), "splits": {}}
     rows = []
     if a.data:
@@ -300,7 +307,7 @@ def main(argv=None):
             dom, split = ds.split("/")
             root = os.path.join(a.data, dom) if os.path.isdir(os.path.join(a.data, dom)) else a.data
             val = (root, "val") if split != "val" and os.path.exists(os.path.join(root, "val.txt")) else None
-            r, samples, res = evaluate_split(pred, root, split, a.flip, a.limit, val)
+            r, samples, res = evaluate_split(pred, root, split, a.flip, a.limit, val, par=a.par)
             report["splits"][ds] = r
             m = r["model"]
             print(f"{ds}: mIoU(0.5/0.7 mean) {100 * m['miou_mean_0.5_0.7']:.1f}  "
@@ -316,14 +323,14 @@ def main(argv=None):
     if a.composites:
         root = a.composites
         val = (root, "val") if os.path.exists(os.path.join(root, "val.txt")) and open(os.path.join(root, "val.txt")).read().strip() else None
-        r, samples, res = evaluate_split(pred, root, "test", a.flip, a.limit, val)
+        r, samples, res = evaluate_split(pred, root, "test", a.flip, a.limit, val, par=a.par)
         report["splits"]["composites/test"] = r
         m = r["model"]
         print(f"composites/test: mIoU(0.5/0.7 mean) {100 * m['miou_mean_0.5_0.7']:.1f} | cls F1 {r['classifier']['f1']:.3f}")
         pos = [i for i, s in enumerate(samples) if s["mask"].any()][:3]
         rows += grid_rows([samples[i] for i in pos], [res[i] for i in pos], n=len(pos))
     if a.real:
-        rr = evaluate_real(pred, a.real, full_masks_dir=a.full_masks)
+        rr = evaluate_real(pred, a.real, full_masks_dir=a.full_masks, flip=a.flip, par=a.par)
         for k, v in rr.items():
             s, r = v.pop("_sample")
             rows += grid_rows([s], [r], n=1)

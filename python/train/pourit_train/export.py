@@ -54,6 +54,9 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
                                  + (f" + pixel-level auxiliary (Dice+BCE) weight {args_ckpt['pixel_weight']} from iteration {args_ckpt.get('pixel_start', 0)}"
                                     if float(args_ckpt.get("pixel_weight", 0) or 0) > 0 else "")),
         "pourit.pretrained": str(args_ckpt.get("pretrained") or "none"),
+        "pourit.architecture": json.dumps({"backbone": args_ckpt["backbone"],
+                                           "output_stride": int(args_ckpt.get("output_stride", 16)),
+                                           "fuse_dim": int(args_ckpt.get("fuse_dim", 0))}, sort_keys=True),
         "pourit.cam_features": ("stride-8 fusion of the head (stride 16) and stage-3 features" if int(args_ckpt.get("fuse_dim", 0))
                                 else "last backbone features"),
     }
