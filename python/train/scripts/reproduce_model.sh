@@ -12,7 +12,7 @@
 #   ITERS_MAIN=2000 ITERS_ABL=1200 ITERS_ADAPT=400 WARM=300   iteration budgets
 #   STAGES="render bg train ablate adapt eval export"          a subset to run
 set -euo pipefail
-cd "$(dirname "$0")/../../.."
+cd "${POURIT_REPO:-$(dirname "$0")/../../..}"  # POURIT_REPO: when running a copy of this script
 REPO=$PWD
 PY="$REPO/.venv/bin/python"
 OUT="${OUT:-out/repro}"
@@ -63,10 +63,10 @@ if has bg; then
     for s in scene1_000248 scene2_000246; do
       mkdir -p "$BG/$s"; cp "$BG/${s}"_*.* "$BG/$s/"
     done
-    # adaptation sets: one real background each (leave-one-out) or both, plus the generic ones
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene1_000248" --out "$COMP/s1" --seed 11 --composite-counts "train=800")
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene2_000246" --out "$COMP/s2" --seed 12 --composite-counts "train=800")
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG" --out "$COMP/both" --seed 13 --composite-counts "train=800")
+    # adaptation sets: the cell's own real background(s) only: one each (leave-one-out) or both
+    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene1_000248" --out "$COMP/s1" --seed 11 --generic none --composite-counts "train=800")
+    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene2_000246" --out "$COMP/s2" --seed 12 --generic none --composite-counts "train=800")
+    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG" --out "$COMP/both" --seed 13 --generic none --composite-counts "train=800")
     # the composite test split (both real backgrounds and the generic ones, its own seed)
     (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG" --out "$COMP/test" --seed 21 --composite-counts "val=100,test=200")
   fi
