@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_RUN="${1:-60}"
-MODEL="${POURIT_MODEL:-models/pourit-b0.onnx}"
+MODEL="${POURIT_MODEL:-models/pourit-lite0.onnx}"
 [ -f "$MODEL" ] || { echo "model $MODEL not found (set POURIT_MODEL)" >&2; exit 2; }
 if [ -z "${ORT_DYLIB_PATH:-}" ]; then
   ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"

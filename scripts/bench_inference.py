@@ -15,7 +15,7 @@ with the same model and the same thread count:
   inference is also a fraction of ``FLOPs / GEMM rate``;
 * optionally MiT-B1 at 480x480 (untrained fp32 export) through Rust and onnxruntime.
 
-Usage: .venv/bin/python scripts/bench_inference.py [--model models/pourit-b0.onnx] [--threads 2]
+Usage: .venv/bin/python scripts/bench_inference.py [--model models/pourit-lite0.onnx] [--threads 2]
        [--synthetic 6] [--repeats 20] [--b1] [--json out/bench_inference.json]
 """
 
@@ -170,7 +170,7 @@ def export_random(backbone: str, size: int, out: str) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default=str(REPO / "models/pourit-b0.onnx"))
+    ap.add_argument("--model", default=str(REPO / "models/pourit-lite0.onnx"))
     ap.add_argument("--checkpoint", default=None, help="PyTorch checkpoint of the model (default: random weights)")
     ap.add_argument("--cli", default=str(REPO / "target/release/pourit-cli"))
     ap.add_argument("--examples", default=os.environ.get("POURIT_EXAMPLES", str(REPO.parent / "shared/data/pourit-examples")))

@@ -66,7 +66,7 @@ mouth_center_m = [0.0, 0.0, {tgt["height"] / 2!r}]
 mouth_radius_m = {tgt["mouth_radius"]!r}
 
 [model]
-path = "../../models/pourit-b0.onnx"
+path = "../../models/pourit-lite0.onnx"
 """
 
 
@@ -109,7 +109,7 @@ def model_identity(path: pathlib.Path) -> dict:
 
 
 def write_golden(exe: str, out: pathlib.Path):
-    model = pathlib.Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
+    model = pathlib.Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-lite0.onnx"))
     subprocess.run([exe, "replay", str(out / "session.mcap"), "--config", str(out / "robot.toml"), "--model", str(model),
                     "--threads", "1", "--jsonl", str(out / "golden_feedback.jsonl")], check=True)
     (out / "golden_model.json").write_text(json.dumps(model_identity(model), indent=1, sort_keys=True) + "\n")

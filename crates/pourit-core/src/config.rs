@@ -85,7 +85,7 @@ pub struct ModelConfig {
 impl Default for ModelConfig {
     fn default() -> Self {
         Self {
-            path: "models/pourit-b0.onnx".into(),
+            path: "models/pourit-lite0.onnx".into(),
             onnxruntime_lib: String::new(),
             intra_threads: 2,
             execution_provider: "cpu".into(),
@@ -442,7 +442,7 @@ mod example_file_tests {
         let c = RobotConfig::from_toml_str(&text).unwrap();
         assert_eq!(c.stage_params(), StageParams::default());
         let ModelConfig { path: model_path, .. } = &c.model;
-        assert_eq!(model_path, "../models/pourit-b0.onnx");
+        assert_eq!(model_path, "../models/pourit-lite0.onnx");
         assert_eq!(ModelConfig { path: ModelConfig::default().path, ..c.model.clone() }, ModelConfig::default());
         assert_eq!(c.zenoh, ZenohConfig::default());
         assert_eq!(c.topics, TopicsConfig::default());

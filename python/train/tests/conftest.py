@@ -36,6 +36,6 @@ def model():
 
     from rust_tools import REPO, require
 
-    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-b0.onnx"))
+    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-lite0.onnx"))
     require("ONNX model", p)
     return p

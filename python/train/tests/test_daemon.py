@@ -14,7 +14,7 @@ by a Python Zenoh subscriber (this file) and by the example subscriber python/ex
 6. SIGTERM: exit 0, the --record session is a valid MCAP (independent reader) and replays.
 
 Binaries: POURIT_DAEMON_RELEASE / POURIT_CLI_RELEASE, else `cargo build --release`. Model:
-POURIT_MODEL, else models/pourit-b0.onnx.
+POURIT_MODEL, else models/pourit-lite0.onnx.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ onnxruntime-from-Python, on the real example frames and on synthetic frames:
 * masks equal except where the CAM lies within 1e-4 of sigma.
 
 Needs the Rust binary (``POURIT_CLI``, default the newer of ``target/{release,debug}/pourit-cli``) and the model
-(``POURIT_MODEL``, default the shipped ``models/pourit-b0.onnx``). ``scripts/test.sh`` builds the
+(``POURIT_MODEL``, default the shipped ``models/pourit-lite0.onnx``). ``scripts/test.sh`` builds the
 binary first and sets ``POURIT_REQUIRE_RUST=1`` so that a missing binary or model fails instead of
 skipping.
 """

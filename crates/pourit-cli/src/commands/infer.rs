@@ -16,11 +16,11 @@ use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 
 /// The shipped model, relative to the repository root.
-pub const SHIPPED_MODEL: &str = "models/pourit-b0.onnx";
+pub const SHIPPED_MODEL: &str = "models/pourit-lite0.onnx";
 
 #[derive(Debug, Args)]
 pub struct ModelArgs {
-    /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-b0.onnx).
+    /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.onnx).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// ONNX Runtime shared library (default: robot.toml's model.onnxruntime_lib, else ORT_DYLIB_PATH).
