@@ -9,7 +9,7 @@
 #   OUT=out/repro        working directory (datasets, runs, reports)
 #   POURIT_EXAMPLES=...  the real example frames (default ../shared/data/pourit-examples)
 #   THREADS=2            torch / onnxruntime threads
-#   ITERS_MAIN=2000 ITERS_ABL=1200 ITERS_ADAPT=400 WARM=300   iteration budgets
+#   ITERS_MAIN=2000 ITERS_ABL=800 ITERS_ADAPT=250 WARM=300    iteration budgets
 #   STAGES="render bg train ablate adapt eval export"          a subset to run
 set -euo pipefail
 cd "${POURIT_REPO:-$(dirname "$0")/../../..}"  # POURIT_REPO: when running a copy of this script
@@ -19,10 +19,10 @@ OUT="${OUT:-out/repro}"
 EX="${POURIT_EXAMPLES:-$(cd .. && pwd)/shared/data/pourit-examples}"
 THREADS="${THREADS:-2}"
 ITERS_MAIN="${ITERS_MAIN:-2000}"
-ITERS_ABL="${ITERS_ABL:-1200}"
-ITERS_ADAPT="${ITERS_ADAPT:-400}"
+ITERS_ABL="${ITERS_ABL:-800}"
+ITERS_ADAPT="${ITERS_ADAPT:-250}"
 WARM="${WARM:-300}"
-STAGES="${STAGES:-render bg train ablate adapt eval export}"
+STAGES="${STAGES:-render bg train adapt ablate export eval}"
 mkdir -p "$OUT"
 OUT="$(cd "$OUT" && pwd)"
 export OMP_NUM_THREADS="$THREADS"

@@ -1,3 +1,4 @@
+import hashlib
 import os
 
 import pytest
@@ -39,3 +40,13 @@ def model():
     p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-lite0.onnx"))
     require("ONNX model", p)
     return p
+
+
+def tree_hash(root):
+    """sha256 of every file below ``root`` (relative path -> hex digest): byte-identity of outputs."""
+    h = {}
+    for dp, _, fs in os.walk(root):
+        for f in fs:
+            p = os.path.join(dp, f)
+            h[os.path.relpath(p, root)] = hashlib.sha256(open(p, "rb").read()).hexdigest()
+    return h

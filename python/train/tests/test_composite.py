@@ -1,6 +1,5 @@
 """Streams composited onto real backgrounds (composite.py)."""
 
-import hashlib
 import json
 import os
 import pickle
@@ -13,6 +12,7 @@ from PIL import Image
 from pourit_train import backgrounds as bgm
 from pourit_train import composite as cm
 from pourit_train.data import PourItSplit
+from conftest import tree_hash
 
 REPO = Path(__file__).resolve().parents[3]
 REAL = REPO / "data" / "real"
@@ -34,13 +34,6 @@ def comp(posed_dir, tmp_path_factory):
     return str(out)
 
 
-def _tree_hash(root):
-    h = {}
-    for dp, _, fs in os.walk(root):
-        for f in fs:
-            p = os.path.join(dp, f)
-            h[os.path.relpath(p, root)] = hashlib.sha256(open(p, "rb").read()).hexdigest()
-    return h
 
 
 def _records(comp):
@@ -54,7 +47,7 @@ def _records(comp):
 def test_layout_labels_and_determinism(comp, posed_dir, tmp_path):
     again = tmp_path / "again"
     cm.render_composite_dataset(str(again), posed_dir, seed=4, counts=COUNTS, progress=False)
-    a, b = _tree_hash(comp), _tree_hash(str(again))
+    a, b = tree_hash(comp), tree_hash(str(again))
     assert a == b and len(a) == 1 + 3 + 1 + 16 * 6  # dataset.json, split lists, labels, 6 files a frame
     root = os.path.join(comp, "realbg")
     labels = pickle.load(open(os.path.join(root, "cls_labels_onehot.npy"), "rb"))

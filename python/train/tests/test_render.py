@@ -1,4 +1,3 @@
-import hashlib
 import json
 import os
 import pickle
@@ -8,21 +7,15 @@ from PIL import Image
 
 from pourit_train.geometry import lift_pixels, lifting_plane, project, read_matrix_txt
 from pourit_train.render import source_rotation_base, render_dataset, render_frame, render_sequence, sample_frame
+from conftest import tree_hash
 
 
-def _tree_hash(root):
-    h = {}
-    for dp, _, fs in os.walk(root):
-        for f in fs:
-            p = os.path.join(dp, f)
-            h[os.path.relpath(p, root)] = hashlib.sha256(open(p, "rb").read()).hexdigest()
-    return h
 
 
 def test_dataset_layout_and_determinism(tmp_path, tiny_synth):
     again = tmp_path / "again"
     render_dataset(str(again), seed=5, counts={"seen": {"train": 6, "val": 4}, "unseen": {"val": 3}}, progress=False)
-    a, b = _tree_hash(tiny_synth), _tree_hash(str(again))
+    a, b = tree_hash(tiny_synth), tree_hash(str(again))
     assert a == b and len(a) > 50
     seen = os.path.join(tiny_synth, "seen")
     names = open(os.path.join(seen, "val.txt")).read().split()
@@ -43,7 +36,7 @@ def test_dataset_layout_and_determinism(tmp_path, tiny_synth):
     # a different seed gives different images
     other = tmp_path / "other"
     render_dataset(str(other), seed=6, counts={"seen": {"val": 1}}, progress=False)
-    assert _tree_hash(str(other))["seen/JPEGImages/val/000000_rgb.png"] != a["seen/JPEGImages/train/000000_rgb.png"]
+    assert tree_hash(str(other))["seen/JPEGImages/val/000000_rgb.png"] != a["seen/JPEGImages/train/000000_rgb.png"]
 
 
 def test_example_matrix_format(tiny_synth):
