@@ -239,20 +239,23 @@ def landing_errors(lines, gt):
 def test_feedback_against_ground_truth(sample_replay):
     """Replayed landing points against the renderer's true stream crossing of the mouth height.
 
-    Measured with the shipped model (data/sample/golden_model.json): 11 of 59 pouring frames give
-    valid feedback (the weak CAM often misses the stream or its component near the neck), and on
-    those the landing error is median 9.7 mm, p90 15.3 mm (mouth radius of the sample target:
-    33 mm). Bounds: at least 9 valid frames and a median of at most 13 mm (the measurement plus
-    about 30 %). A better model must raise the count and may tighten the bound."""
+    Measured with the shipped model (data/sample/golden_model.json, EfficientNet-Lite0): 57 of 59
+    pouring frames give valid feedback, with a landing error of median 0.9 mm, p90 2.9 mm (mouth
+    radius of the sample target: 33 mm), and none of the 31 frames without liquid does. Bounds:
+    the issue's goals, >= 90 % of the pouring frames valid, median <= 5 mm, and valid feedback on
+    at most 5 % of the frames without liquid."""
     tmp, _, _, jl = sample_replay
     lines = jsonl(jl)
     gt = jsonl(SAMPLE / "ground_truth.jsonl")
     errs = landing_errors(lines, gt)
     pouring = sum(g["pouring"] for g in gt)
-    assert len(errs) >= 9, (len(errs), pouring)
+    assert len(errs) >= 0.9 * pouring, (len(errs), pouring)
     median = errs[len(errs) // 2]
     print(f"landing error vs ground truth: n={len(errs)}/{pouring}, median {median * 1e3:.1f} mm")
-    assert median <= 0.013
+    assert median <= 0.005
+    by_stamp = {g["stamp_ns"]: g for g in gt}
+    dry = [l for l in lines if not by_stamp[l["stamp_ns"]]["pouring"]]
+    assert sum(l["feedback"]["valid"] for l in dry) <= 0.05 * len(dry)
     # Frames without liquid never produce a valid landing point far from where liquid would fall:
     # every frame before the pour starts holds or reports the stream as missing.
     first_pour = min(g["stamp_ns"] for g in gt if g["pouring"])
