@@ -3,7 +3,8 @@
 //! * The runtime library is loaded dynamically from a path (robot.toml `model.onnxruntime_lib` or
 //!   `ORT_DYLIB_PATH`): nothing is downloaded at build or run time.
 //! * A model must match pourit's ONNX contract (`pourit_train.export`): input `image` float32
-//!   `(B, 3, S, S)`, outputs `cam` `(B, 1, S/16, S/16)` and `logit` `(B, 1)`, and metadata
+//!   `(B, 3, S, S)`, outputs `cam` `(B, 1, S/os, S/os)` (os = `pourit.output_stride`: 8 for the
+//!   shipped EfficientNet-Lite0, 16 for MiT) and `logit` `(B, 1)`, and metadata
 //!   properties `pourit.*` (format version, input size, mean/std, output stride, preprocessing).
 //!   Any mismatch is a [`ModelError`] naming the path and what differs.
 //! * Preprocessing parameters come from the model's metadata, not from configuration.

@@ -279,7 +279,46 @@ def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = N
     return out
 
 
+def summarise(report: dict) -> dict:
+    """The headline numbers of a report: per split mIoU (mean, 0.5, 0.7), classifier F1, and per
+    real frame the IoUs and the lowest-point error."""
+    out = {"model": report.get("model"), "flip_tta": report.get("flip_tta"), "par": report.get("par"), "splits": {}}
+    for k, v in report.get("splits", {}).items():
+        m = v["model"]
+        out["splits"][k] = {"frames": v["frames"], "miou_mean_0.5_0.7": round(m["miou_mean_0.5_0.7"], 4),
+                            "miou_0.5": round(m["sigma_0.5"]["miou"], 4), "miou_0.7": round(m["sigma_0.7"]["miou"], 4),
+                            "cls_f1": round(v["classifier"]["f1"], 4)}
+    out["real_frames"] = {k: {kk: v[kk] for kk in ("iou_vs_full", "iou_vs_reference", "lowest_error_mm") if kk in v}
+                          for k, v in report.get("real_frames", {}).items()}
+    return out
+
+
+def combine(argv) -> int:
+    """``pourit-eval combine MAIN.json NAME=REPORT.json ... --out OUT.json``: MAIN's report with the
+    summaries of the others under ``comparisons`` (the shipped model's report with every row)."""
+    ap = argparse.ArgumentParser(prog="pourit-eval combine")
+    ap.add_argument("main")
+    ap.add_argument("others", nargs="*", help="NAME=REPORT.json")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    rep = json.load(open(a.main))
+    rep["comparisons"] = {}
+    for o in a.others:
+        name, _, path = o.partition("=")
+        if not path:
+            raise SystemExit(f"pourit-eval combine: expected NAME=REPORT.json, got {o!r}")
+        rep["comparisons"][name] = summarise(json.load(open(path)))
+    with open(a.out, "w") as f:
+        f.write(json.dumps(rep, indent=1, sort_keys=True, default=float) + "\n")
+    return 0
+
+
 def main(argv=None):
+    import sys
+
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "combine":
+        return combine(argv[1:])
     ap = argparse.ArgumentParser(prog="pourit-eval", description=__doc__.split("\n")[0])
     ap.add_argument("model", help="checkpoint .pt (torch) or exported .onnx (onnxruntime only)")
     ap.add_argument("--data", default=None, help="dataset root with seen/ and unseen/ (or a domain dir)")

@@ -125,4 +125,26 @@ if has eval; then
       --out "$OUT/reports/$n.json" --grid "$OUT/reports/$n.grid.png")
   done
 fi
+if has eval; then
+  R="$OUT/reports"
+  # test-time options on the shipped model: flip (the runtime's model.flip_tta) and PAR (100 frames a split)
+  [ -f "$R/lite0-pix.flip.json" ] || (cd python/train && "$PY" -m pourit_train.evaluate "$OUT/onnx/lite0-pix.onnx" \
+    --data "$SYN" --splits seen/test,unseen/test --real "$EX" --full-masks "$REPO/data/real" --threads "$THREADS" --flip \
+    --out "$R/lite0-pix.flip.json")
+  for par in "" --par; do
+    [ -f "$R/lite0-pix.limit100$par.json" ] || (cd python/train && "$PY" -m pourit_train.evaluate "$OUT/onnx/lite0-pix.onnx" \
+      --data "$SYN" --splits seen/test,unseen/test --limit 100 --real "$EX" --full-masks "$REPO/data/real" \
+      --threads "$THREADS" $par --out "$R/lite0-pix.limit100$par.json")
+  done
+  # the previous shipped model on the same splits
+  [ -f "$R/previous-b0.json" ] || (cd python/train && "$PY" -m pourit_train.evaluate "$REPO/models/pourit-b0.onnx" \
+    --data "$SYN" --splits seen/test,unseen/test --composites "$COMP/test/realbg" --real "$EX" \
+    --full-masks "$REPO/data/real" --threads "$THREADS" --out "$R/previous-b0.json")
+  others=()
+  for f in "$R"/*.json; do
+    n=$(basename "$f" .json); [ "$n" = lite0-pix ] || [ "$n" = combined ] || others+=("$n=$f")
+  done
+  (cd python/train && "$PY" -m pourit_train.evaluate combine "$R/lite0-pix.json" "${others[@]}" --out "$R/combined.json")
+  log "shipped model report: $R/combined.json (copy to models/pourit-lite0.eval.json; export with --eval-json)"
+fi
 log "reproduce done: $OUT"
