@@ -261,6 +261,9 @@ def test_feedback_against_ground_truth(sample_replay):
     first_pour = min(g["stamp_ns"] for g in gt if g["pouring"])
     early = [l for l in lines if l["stamp_ns"] < first_pour - 200_000_000]
     assert all(l["command"]["mode"] == "hold" for l in early)
+    # The sequence renderer turns the container about one fixed lip point from the first frame on,
+    # so the pose-health gate (DeepIM's loss-of-track rule) never fires on the sample.
+    assert not [l["stamp_ns"] for l in lines if l["feedback"].get("invalid_reason") == "unhealthy_pose"]
 
 
 def test_golden_feedback(sample_replay, model):
