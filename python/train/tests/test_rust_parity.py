@@ -87,6 +87,19 @@ def frames_under_test(real_dir: str | None, tmp: Path) -> list[str]:
 
 @pytest.mark.parametrize("flip", [False, True])
 def test_rust_matches_python(cli, model, tmp_path, flip):
+    check_parity(cli, model, tmp_path, flip)
+
+
+def test_rust_matches_python_with_the_previous_mit_model(cli, tmp_path):
+    """The runtime runs either backbone: the previous shipped MiT-B0 (output stride 16) too."""
+    from rust_tools import REPO, require
+
+    mit = REPO / "models/pourit-b0.onnx"
+    require("previous ONNX model", mit)
+    check_parity(cli, mit, tmp_path, False)
+
+
+def check_parity(cli, model, tmp_path, flip):
     real_dir = os.environ.get("POURIT_EXAMPLES")
     if not (real_dir and os.path.isdir(real_dir)):
         if os.environ.get("POURIT_REQUIRE_RUST") == "1":
