@@ -36,6 +36,7 @@ import json
 import math
 import os
 import pickle
+import sys
 
 import numpy as np
 from PIL import Image
@@ -378,9 +379,13 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     generic = [] if a.generic.strip().lower() in ("", "none") else [g.strip() for g in a.generic.split(",")]
-    summ = render_composite_dataset(a.out, a.backgrounds, a.seed, _parse_counts(a.counts) if a.counts else None,
-                                    a.domain, generic, [x.strip() for x in a.liquids.split(",")],
-                                    progress=not a.no_progress)
+    try:
+        summ = render_composite_dataset(a.out, a.backgrounds, a.seed, _parse_counts(a.counts) if a.counts else None,
+                                        a.domain, generic, [x.strip() for x in a.liquids.split(",")],
+                                        progress=not a.no_progress)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"{ap.prog}: {e}", file=sys.stderr)
+        return 2
     print(json.dumps(summ["splits"]))
     return 0
 

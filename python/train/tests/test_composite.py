@@ -158,3 +158,11 @@ def test_missing_pose_file_is_named(tmp_path):
     Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(tmp_path / "x_bg.png")
     with pytest.raises(FileNotFoundError, match="x_camK.txt"):
         cm.load_posed_backgrounds(str(tmp_path))
+
+
+def test_bad_backgrounds_directory_is_a_named_error(tmp_path, capsys):
+    assert cm.main(["--backgrounds", str(tmp_path / "nope"), "--out", str(tmp_path / "o"), "--generic", "none"]) == 2
+    assert "nope" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert cm.main(["--backgrounds", str(tmp_path / "empty"), "--out", str(tmp_path / "o"), "--generic", "none"]) == 2
+    assert "no backgrounds" in capsys.readouterr().err
