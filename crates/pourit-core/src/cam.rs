@@ -1,7 +1,7 @@
 //! The model's output: a low-resolution Class Activation Map plus the classifier's logit, and the
 //! mapping of the CAM back onto image pixels.
 //!
-//! Reference semantics (METHOD.md section 1): bilinear upsampling to the network input size with
+//! Reference semantics (docs/method.md section 1): bilinear upsampling to the network input size with
 //! PyTorch's `align_corners=False` convention, ReLU, then per-image min-max normalisation
 //! `(cam - min) / (max + 1e-5)` after subtracting the min. When the network saw a crop of the
 //! image (letterbox or region of interest), the normalised CAM is then resampled back onto the

@@ -102,7 +102,7 @@ pub struct Calibration {
 
 impl Calibration {
     /// Gravity's axis in the camera frame: the robot base's +z axis seen from the camera,
-    /// `g_cam = R_camera_from_base * [0, 0, 1]^T` (METHOD.md section 2; its sign does not matter
+    /// `g_cam = R_camera_from_base * [0, 0, 1]^T` (docs/method.md section 2; its sign does not matter
     /// for the plane). Unit length by construction.
     pub fn up_in_camera(&self) -> Vector3<f64> {
         self.base_from_camera.rotation.inverse() * Vector3::z()

@@ -78,7 +78,7 @@ impl Default for RoiParams {
     }
 }
 
-/// DeepIM's aspect-preserving crop (METHOD.md section 4) around where the stream is expected:
+/// DeepIM's aspect-preserving crop (docs/method.md section 4) around where the stream is expected:
 /// `c = t + forward * a - drop * g`, with t the source container origin, `a` its neck axis (the
 /// object's y column) made horizontal, g the base's up axis in the camera frame; the projections of
 /// the cube `c ± half_extent` give x_dist / y_dist; `w = 2 lambda max(x_dist, y_dist r)`,

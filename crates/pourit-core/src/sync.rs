@@ -3,7 +3,7 @@
 //! Both the live daemon and replay keep a short history of each pose stream and pick, for every
 //! image, the pose nearest in capture time within `sync.max_pose_skew_ms`; farther than that the
 //! pose is stale and the controller holds. The health gate is DeepIM's loss-of-track rule
-//! (METHOD.md section 4): over the last `window_frames` poses, a mean per-frame motion above
+//! (docs/method.md section 4): over the last `window_frames` poses, a mean per-frame motion above
 //! `max_mean_rotation_deg` or `max_mean_translation_m` means the tracker lost the container.
 
 use std::collections::VecDeque;

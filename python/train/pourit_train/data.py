@@ -1,6 +1,6 @@
 """Dataset reading (public PourIt! layout and the synthetic one) and training augmentation.
 
-Layout (METHOD.md section 1), rooted at a domain directory such as ``PourIt/seen``:
+Layout (docs/method.md section 1), rooted at a domain directory such as ``PourIt/seen``:
     JPEGImages/{split}/NAME.png (or .jpg), Annotations/{split}/NAME.png (val/test, 0/255 or 0/1),
     {split}.txt (one name a line, with or without the extension), cls_labels_onehot.npy (a pickled
     dict name -> float32 array [0.] or [1.]; keys are tried as NAME, NAME without ``_rgb``, and

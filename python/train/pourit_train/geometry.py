@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# The real frames' intrinsics (../shared/data/pourit-examples/*_camK.txt), 480x480 crops.
+# The real example frames' intrinsics (their *_camK.txt files), 480x480 crops.
 DEFAULT_K = np.array(
     [
         [6.060253295898437500e02, 0.0, 2.376029663085937500e02],
@@ -84,7 +84,7 @@ def gravity_up_cam(Tcam2base: np.ndarray) -> np.ndarray:
 
 
 def lifting_plane(Tobj2cam: np.ndarray, Tcam2base: np.ndarray, normal_axis: int = 2):
-    """The runtime's lifting plane (METHOD.md section 2, paper eq. 5).
+    """The runtime's lifting plane (docs/method.md section 2, paper eq. 5).
 
     Returns (point, unit normal) in the camera frame: the plane goes through the container origin
     t and its normal is the object's ``normal_axis`` column (default z) with the gravity component

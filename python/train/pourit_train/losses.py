@@ -26,7 +26,7 @@ def normalized_cam(cam_raw: torch.Tensor) -> torch.Tensor:
 
 def contrast_losses(f4: torch.Tensor, cam_norm: torch.Tensor, label: torch.Tensor, eps: float = 0.7,
                     clamp=CLAMP):
-    """Feature contrast of the paper (METHOD.md section 1).
+    """Feature contrast of the paper (docs/method.md section 1).
 
     f4 (B,C,h,w); cam_norm (B,1,h',w') in [0,1] (no gradient is taken through it; it is resized to
     F4's size bilinearly when needed); label (B,) 0/1.

@@ -1,6 +1,6 @@
 """MiT (SegFormer's Mix Transformer) backbones B0/B1 and the PourIt! CAM classifier (torch).
 
-Facts followed (METHOD.md section 1): overlapping patch embeddings (7x7 stride 4, then 3x3 stride
+Facts followed (docs/method.md section 1): overlapping patch embeddings (7x7 stride 4, then 3x3 stride
 2, padding k//2) with the LAST stage's stride set to 1 (stage strides [4, 2, 2, 1], output stride
 16), efficient self-attention with spatial reduction (sr_ratios [8, 4, 2, 1]), Mix-FFN with a 3x3
 depthwise conv, LayerNorm eps 1e-6, mlp_ratio 4, qkv bias, stochastic depth. Classifier: global

@@ -2,7 +2,7 @@
 
 This module is the executable specification that the Rust runtime is benchmarked and
 parity-tested against. It follows the public PourIt! reference implementation (see
-``METHOD.md`` sections 2-3 in the shared reference folder):
+``docs/method.md`` sections 1-2):
 
 1. ``resize_bilinear``: upsample the low-resolution CAM to the image size with PyTorch's
    ``F.interpolate(mode="bilinear", align_corners=False)`` semantics.
@@ -326,7 +326,7 @@ def lift(
     T_cam2base: np.ndarray,
     normal_axis: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Lift image pixels onto the container's vertical plane (METHOD.md section 2).
+    """Lift image pixels onto the container's vertical plane (docs/method.md section 2).
 
     For every pixel ``(u, v)`` (column, row; integer pixel coordinates):
 

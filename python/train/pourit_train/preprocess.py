@@ -19,7 +19,7 @@ letterbox_box(W, H): the square box of side L = max(W, H) centred on the image:
     (x0, y0, w, h) = ((W - L) / 2, (H - L) / 2, L, L)  -> aspect kept, zero padding, centred.
 
 roi_box(K, Tobj2cam, Tcam2base, out_w, out_h, half_extent=0.08, lam=1.4, forward=0.06, drop=0.06):
-    DeepIM's crop (METHOD.md section 4) around a point where the stream is expected:
+    DeepIM's crop (docs/method.md section 4) around a point where the stream is expected:
     t = Tobj2cam[:3, 3] (container origin, camera frame), y = Tobj2cam[:3, 1] (neck axis),
     g = Tcam2base[:3, :3]^T [0, 0, 1] (robot-base up in the camera frame),
     y_h = y - (y . g) g, a = y_h / |y_h| if |y_h| > 1e-6 else 0 (horizontal pour direction),
