@@ -184,14 +184,17 @@ def fullmask_from_polygon(rgb: np.ndarray, polygon, threshold_sigmas: float = FU
 
 def lowest_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2base: np.ndarray) -> dict:
     """Lift every mask pixel onto the lifting plane; the one with the smallest base-frame z."""
-    ys, xs = np.nonzero(mask)
-    if len(ys) == 0:
+    from .postprocess import lift, lowest_lifted_point, mask_pixels_uv
+
+    uv = mask_pixels_uv(mask)
+    if len(uv) == 0:
         raise ValueError("empty mask")
-    uv = np.stack([xs, ys], 1).astype(np.float64)
-    p_cam = lift_pixels(uv, K, Tobj2cam, Tcam2base)
-    p_base = transform(Tcam2base, p_cam)
-    i = int(np.argmin(p_base[:, 2]))
-    return {"pixel_uv": [int(xs[i]), int(ys[i])], "point_cam_m": [round(float(x), 6) for x in p_cam[i]],
+    p_cam, p_base = lift(uv, K, Tobj2cam, Tcam2base)
+    low, low_uv = lowest_lifted_point(p_cam, p_base, uv)
+    if low is None:
+        raise ValueError("no mask pixel lifts onto the plane in front of the camera")
+    i = int(np.flatnonzero((uv[:, 0] == low_uv[0]) & (uv[:, 1] == low_uv[1]))[0])
+    return {"pixel_uv": [int(low_uv[0]), int(low_uv[1])], "point_cam_m": [round(float(x), 6) for x in p_cam[i]],
             "point_base_m": [round(float(x), 6) for x in p_base[i]]}
 
 

@@ -220,19 +220,14 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
 def lowest_point_base(mask: np.ndarray, K, Tobj2cam, Tcam2base):
     """The liquid point with the lowest base-frame z, lifted onto the source container's plane
     (the reference's published point), or None for an empty mask."""
-    from .geometry import lift_pixels, transform
-    from .postprocess import mask_pixels_uv
+    from .postprocess import lift, lowest_lifted_point, mask_pixels_uv
 
     uv = mask_pixels_uv(mask)
     if len(uv) == 0:
         return None
-    P = lift_pixels(uv.astype(np.float64), K, Tobj2cam, Tcam2base)
-    Pb = transform(Tcam2base, P)
-    ok = np.isfinite(Pb).all(1) & (P[:, 2] > 0)
-    if not ok.any():
-        return None
-    Pb = Pb[ok]
-    return Pb[int(np.argmin(Pb[:, 2]))]
+    P_cam, P_base = lift(uv, K, Tobj2cam, Tcam2base)
+    low, _ = lowest_lifted_point(P_cam, P_base, uv)
+    return None if low is None else np.asarray(low)
 
 
 def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = None, flip: bool = False,

@@ -92,9 +92,7 @@ def pixel_losses(cam_raw: torch.Tensor, mask: torch.Tensor, label: torch.Tensor,
         return z, z
     S = mask.shape[-2:]
     up = F.interpolate(cam_raw[pos].float(), size=S, mode="bilinear", align_corners=False)
-    c = F.relu(up).reshape(int(pos.sum()), -1)
-    c = c - c.min(1, keepdim=True)[0]
-    c = c / (c.max(1, keepdim=True)[0] + 1e-5)
+    c = normalized_cam(up).reshape(int(pos.sum()), -1)
     m = mask[pos].reshape(int(pos.sum()), -1).float()
     inter = (c * m).sum(1)
     dice = 1 - (2 * inter + dice_eps) / (c.sum(1) + m.sum(1) + dice_eps)

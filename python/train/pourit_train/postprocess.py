@@ -432,7 +432,7 @@ def lift_summary(
 # --------------------------------------------------------------------------------------------
 
 
-def _lowest(P_cam: np.ndarray, P_base: np.ndarray, uv: np.ndarray) -> tuple[list[float] | None, list[int] | None]:
+def lowest_lifted_point(P_cam: np.ndarray, P_base: np.ndarray, uv: np.ndarray) -> tuple[list[float] | None, list[int] | None]:
     """Lowest base-z point among valid lifts (finite and in front of the camera)."""
     if len(uv) == 0:
         return None, None
@@ -494,8 +494,8 @@ def postprocess_frame(
     uv_skel = mask_pixels_uv(skel)
     Pc_m, Pb_m = lift(uv_mask, K, T_obj2cam, T_cam2base, normal_axis)
     Pc_s, Pb_s = lift(uv_skel, K, T_obj2cam, T_cam2base, normal_axis)
-    low_m, low_m_uv = _lowest(Pc_m, Pb_m, uv_mask)
-    low_s, low_s_uv = _lowest(Pc_s, Pb_s, uv_skel)
+    low_m, low_m_uv = lowest_lifted_point(Pc_m, Pb_m, uv_mask)
+    low_s, low_s_uv = lowest_lifted_point(Pc_s, Pb_s, uv_skel)
     return {
         "mask": mask,
         "skeleton": skel,
