@@ -238,7 +238,7 @@ def train(args) -> dict:
         x, y = b[0].to(dev), b[1].to(dev)
         if args.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        with torch.autocast(dev, dtype=torch.bfloat16, enabled=bool(args.bf16)):
+        with torch.autocast(torch.device(dev).type, dtype=torch.bfloat16, enabled=bool(args.bf16)):
             logit, f4 = net(x)
             cam_raw = net.cam(f4)
         logit, f4, cam_raw = logit.float(), f4.float(), cam_raw.float()
