@@ -8,7 +8,7 @@ or, with --json, the daemon's JSON mirror `<prefix>/<robot_id>/feedback/json` (n
 
     python python/examples/subscriber.py --connect tcp/127.0.0.1:7447 --count 100
 
-A robot controller does the same: act on `command` (mode TRACK: velocity_xy in the base frame,
+A robot controller does the same: act on `command` (mode TRACK: velocity_base_xy in the base frame,
 m/s; mode HOLD: stop correcting), and treat silence longer than the timeout as HOLD too.
 """
 from __future__ import annotations

@@ -78,9 +78,9 @@ fn make_session_from_a_sequence_is_complete_and_deterministic() {
     assert!((sources[2] - 0.02).abs() < 1e-12);
     let gts: Vec<_> = msgs.iter().filter_map(|m| if let Input::GroundTruth(g) = m { Some(g.clone()) } else { None }).collect();
     assert_eq!(gts.len(), 3);
-    assert!(gts[0].landing_point.is_none() && gts[1].pouring);
+    assert!(gts[0].landing_point_base.is_none() && gts[1].pouring);
     // The stream crosses the mouth height 0.5 halfway between (0.25, 0.6) and (0.3, 0.4).
-    let l = gts[1].landing_point.unwrap();
+    let l = gts[1].landing_point_base.unwrap();
     assert!((l.x - 0.275).abs() < 1e-12 && l.z == 0.5);
     assert_eq!(msgs.iter().filter(|m| matches!(m, Input::TargetPose { .. })).count(), 3);
 

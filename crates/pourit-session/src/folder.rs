@@ -134,8 +134,8 @@ pub fn read_frame(stem: &str, image_path: &Path, index: usize, rate_hz: f64) -> 
                 stamp_ns,
                 frame_id: BASE_FRAME.into(),
                 pouring,
-                landing_point: landing.map(v),
-                mouth_center: Some(v(mouth)),
+                landing_point_base: landing.map(v),
+                mouth_center_base: Some(v(mouth)),
                 mouth_radius_m: target.and_then(|t| t.get("mouth_radius")).and_then(|r| r.as_f64()).unwrap_or(0.0),
             });
         }

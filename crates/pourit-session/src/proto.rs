@@ -86,15 +86,15 @@ pub struct Feedback {
     #[prost(uint32, tag = "6")]
     pub mask_pixels: u32,
     #[prost(message, optional, tag = "7")]
-    pub lowest_point: Option<Vector3>,
+    pub lowest_point_base: Option<Vector3>,
     #[prost(message, optional, tag = "8")]
-    pub landing_point: Option<Vector3>,
+    pub landing_point_base: Option<Vector3>,
     #[prost(enumeration = "LandingModel", tag = "9")]
     pub landing_model: i32,
     #[prost(message, optional, tag = "10")]
-    pub mouth_center: Option<Vector3>,
+    pub mouth_center_base: Option<Vector3>,
     #[prost(message, optional, tag = "11")]
-    pub offset_xy: Option<Vector2>,
+    pub offset_base_xy: Option<Vector2>,
     #[prost(double, optional, tag = "12")]
     pub distance_m: Option<f64>,
     #[prost(bool, optional, tag = "13")]
@@ -122,9 +122,9 @@ pub struct Command {
     #[prost(enumeration = "InvalidReason", tag = "6")]
     pub invalid_feedback_reason: i32,
     #[prost(message, optional, tag = "7")]
-    pub velocity_xy: Option<Vector2>,
+    pub velocity_base_xy: Option<Vector2>,
     #[prost(message, optional, tag = "8")]
-    pub error_xy: Option<Vector2>,
+    pub error_base_xy: Option<Vector2>,
 }
 
 #[derive(Clone, PartialEq, ::prost::Message)]
@@ -136,9 +136,9 @@ pub struct GroundTruth {
     #[prost(bool, tag = "3")]
     pub pouring: bool,
     #[prost(message, optional, tag = "4")]
-    pub landing_point: Option<Vector3>,
+    pub landing_point_base: Option<Vector3>,
     #[prost(message, optional, tag = "5")]
-    pub mouth_center: Option<Vector3>,
+    pub mouth_center_base: Option<Vector3>,
     #[prost(double, tag = "6")]
     pub mouth_radius_m: f64,
 }
@@ -177,16 +177,16 @@ impl Feedback {
             invalid_reason: f.invalid_reason.map_or(InvalidReason::Unspecified, InvalidReason::from) as i32,
             liquid_probability: f.liquid_probability,
             mask_pixels: u32::try_from(f.mask_pixels).unwrap_or(u32::MAX),
-            lowest_point: f.lowest_point_base.map(v3),
-            landing_point: f.landing_point_base.map(v3),
+            lowest_point_base: f.lowest_point_base.map(v3),
+            landing_point_base: f.landing_point_base.map(v3),
             landing_model: match f.landing_model {
                 None => LandingModel::Unspecified,
                 Some(CoreLanding::Observed) => LandingModel::Observed,
                 Some(CoreLanding::Parabola) => LandingModel::Parabola,
                 Some(CoreLanding::Linear) => LandingModel::Linear,
             } as i32,
-            mouth_center: f.mouth_center_base.map(v3),
-            offset_xy: f.offset_base_xy.map(v2),
+            mouth_center_base: f.mouth_center_base.map(v3),
+            offset_base_xy: f.offset_base_xy.map(v2),
             distance_m: f.distance_m,
             inside_mouth: f.inside_mouth,
             stream_length_m: f.stream_length_m,
@@ -216,8 +216,8 @@ impl Command {
             } as i32,
             hold_reason: hold as i32,
             invalid_feedback_reason: invalid as i32,
-            velocity_xy: Some(v2(c.velocity_base_xy)),
-            error_xy: c.error_base_xy.map(v2),
+            velocity_base_xy: Some(v2(c.velocity_base_xy)),
+            error_base_xy: c.error_base_xy.map(v2),
         }
     }
 }
@@ -232,7 +232,7 @@ mod tests {
     #[test]
     fn descriptor_lists_the_struct_fields() {
         let text = String::from_utf8_lossy(FILE_DESCRIPTOR_SET);
-        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME"] {
+        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point_base", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME"] {
             assert!(text.contains(name), "{name} missing from pourit.fds");
         }
     }
@@ -244,7 +244,7 @@ mod tests {
         let back = Feedback::decode(f.encode_to_vec().as_slice()).unwrap();
         assert_eq!(back, f);
         assert_eq!(back.invalid_reason, InvalidReason::StalePose as i32);
-        assert!(back.distance_m.is_none() && back.landing_point.is_none() && back.target_pose_skew_ns.is_none());
+        assert!(back.distance_m.is_none() && back.landing_point_base.is_none() && back.target_pose_skew_ns.is_none());
         assert_eq!(back.source_pose_skew_ns, Some(3));
     }
 }

@@ -124,7 +124,7 @@ impl RunStats {
             if fb.valid {
                 self.gt_pouring_valid += 1;
             }
-            if let (Some(l), Some(t)) = (fb.landing_point_base, gt.landing_point) {
+            if let (Some(l), Some(t)) = (fb.landing_point_base, gt.landing_point_base) {
                 self.landing_errors.push((l[0] - t.x).hypot(l[1] - t.y));
             }
         }

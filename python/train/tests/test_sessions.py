@@ -154,9 +154,9 @@ def test_every_output_message_decodes(sample_replay):
         assert pb.stamp_ns == f["stamp_ns"] and pb.valid == f["valid"] and pb.frame_id == "base"
         assert pb.mask_pixels == f["mask_pixels"]
         if f["landing_point_base"] is None:
-            assert not pb.HasField("landing_point")
+            assert not pb.HasField("landing_point_base")
         else:
-            assert [pb.landing_point.x, pb.landing_point.y, pb.landing_point.z] == f["landing_point_base"]
+            assert [pb.landing_point_base.x, pb.landing_point_base.y, pb.landing_point_base.z] == f["landing_point_base"]
         if f["distance_m"] is None:
             assert not pb.HasField("distance_m")
         else:
@@ -165,7 +165,7 @@ def test_every_output_message_decodes(sample_replay):
     for pb, line in zip(cmds, lines):
         c = line["command"]
         assert (pb.mode == 2) == (c["mode"] == "hold")
-        assert [pb.velocity_xy.x, pb.velocity_xy.y] == c["velocity_base_xy"]
+        assert [pb.velocity_base_xy.x, pb.velocity_base_xy.y] == c["velocity_base_xy"]
     _, meta = read_raw(out)
     assert meta["pourit"]["producer"] == "pourit-cli replay" and meta["pourit.model"]["pourit.format_version"] == "1"
     # Mask pictures are the mask pixel counts of the feedback.
