@@ -66,7 +66,8 @@ def load_frames(dirs: list[str]):
             if not os.path.exists(stem + "_Tobj2cam.txt"):
                 continue
             frames.append({"png": Path(rgbp).read_bytes(), "K": np.loadtxt(stem + "_camK.txt"),
-                           "Tobj2cam": np.loadtxt(stem + "_Tobj2cam.txt"), "Tcam2base": np.loadtxt(stem + "_Tcam2base.txt")})
+                           "camera_from_source": np.loadtxt(stem + "_Tobj2cam.txt"),
+                           "base_from_camera": np.loadtxt(stem + "_Tcam2base.txt")})
     return frames
 
 
@@ -91,7 +92,7 @@ def python_bench(frames, run_net, size: int, mode: str, roi: dict, repeats: int)
             rgb = np.asarray(Image.open(io.BytesIO(f["png"])).convert("RGB"))
             t1 = time.perf_counter()
             H, W = rgb.shape[:2]
-            box = roi_box(f["K"], f["Tobj2cam"], f["Tcam2base"], size, size, **roi) if mode == "roi" else None
+            box = roi_box(f["K"], f["camera_from_source"], f["base_from_camera"], size, size, **roi) if mode == "roi" else None
             box = box or letterbox_box(W, H)
             x = normalize_image(crop_resize(rgb, box, size, size))[None]
             t2 = time.perf_counter()
@@ -99,15 +100,15 @@ def python_bench(frames, run_net, size: int, mode: str, roi: dict, repeats: int)
             t3 = time.perf_counter()
             c = paste_back(normalize_cam(cam[0, 0], size, size, float(logit[0, 0])), box, W, H)
             m = pp.components(c >= 0.7, 20)
-            q = f["Tobj2cam"][:3, :3] @ neck + f["Tobj2cam"][:3, 3]
+            q = f["camera_from_source"][:3, :3] @ neck + f["camera_from_source"][:3, 3]
             uv = f["K"] @ q
             if m.any():
                 m = pp.keep_near(m, (uv[0] / uv[2], uv[1] / uv[2]), 60.0)
             sk = pp.skeleton(m)
             t4 = time.perf_counter()
             if m.any():
-                P_cam, P_base = pp.lift(pp.mask_pixels_uv(m), f["K"], f["Tobj2cam"], f["Tcam2base"])
-                pp.lift(pp.mask_pixels_uv(sk), f["K"], f["Tobj2cam"], f["Tcam2base"])
+                P_cam, P_base = pp.lift(pp.mask_pixels_uv(m), f["K"], f["camera_from_source"], f["base_from_camera"])
+                pp.lift(pp.mask_pixels_uv(sk), f["K"], f["camera_from_source"], f["base_from_camera"])
                 _ = P_base[np.argmin(P_base[:, 2])]
             t5 = time.perf_counter()
             if rep == 0:

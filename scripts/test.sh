@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Sets up and runs every test: Rust (cargo test), Python (pytest), and the check that the committed
-# skeleton fixtures are scikit-image's output. The real example frames are found through
-# POURIT_EXAMPLES (default ../shared/data/pourit-examples); with POURIT_REQUIRE_EXAMPLES=1 their
-# absence is an error instead of a skip (CI sets it).
+# Sets up and runs every test: Rust (cargo test), the Python package's unit tests
+# (python/train/tests), the end-to-end tests that drive the built binaries (tests/), and the check
+# that the committed skeleton fixtures are scikit-image's output. The real example frames are found
+# through POURIT_EXAMPLES (default ../shared/data/pourit-examples); with POURIT_REQUIRE_EXAMPLES=1
+# their absence is an error instead of a skip (CI sets it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
@@ -26,8 +27,12 @@ echo "== cargo build --release -p pourit-cli -p pourit-daemon (replay and daemon
 cargo build --release -p pourit-cli -p pourit-daemon --quiet
 export POURIT_CLI_RELEASE="$PWD/target/release/pourit-cli" POURIT_DAEMON_RELEASE="$PWD/target/release/pourit-daemon"
 
-echo "== pytest (includes Rust/Python parity through target/debug/pourit-cli)"
 ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
 export ORT_DYLIB_PATH
 export POURIT_CLI="$PWD/target/debug/pourit-cli" POURIT_REQUIRE_RUST=1
+
+echo "== pytest python/train/tests (unit tests of the Python package)"
 "$VPY" -m pytest python/train/tests -q
+
+echo "== pytest tests (end-to-end on the binaries above: sessions, daemon, parity through target/debug/pourit-cli)"
+"$VPY" -m pytest tests -q

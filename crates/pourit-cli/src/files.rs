@@ -44,10 +44,10 @@ pub fn read_transform(path: &Path) -> Result<Isometry3<f64>> {
     isometry_from_text(&read_text(path)?, &path.display().to_string()).map_err(|e| input_err(path, e))
 }
 
-/// Reads and validates robot.toml.
+/// Reads and validates robot.toml (every section, each by its owner).
 pub fn read_config(path: &Path) -> Result<RobotConfig> {
     let text = read_text(path)?;
-    RobotConfig::from_toml_str(&text).map_err(|e| input_err(path, e))
+    pourit_runtime::config::parse(&text).map_err(|e| input_err(path, e))
 }
 
 /// Writes a file, creating its folder, naming the path on error.

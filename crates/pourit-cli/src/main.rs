@@ -1,4 +1,7 @@
-//! `pourit-cli`: thin shell over pourit-core. Each subcommand lives in `commands/`.
+//! `pourit-cli`: a thin shell over the pourit crates. Each subcommand lives in `commands/`;
+//! `replay`, `infer` and `bench` run the runtime's frame processor (the daemon's frame path),
+//! `lift` runs core's pipeline on a given mask, the session tools use pourit-session and the
+//! network tools pourit-transport.
 
 mod commands;
 mod files;
@@ -8,7 +11,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "pourit-cli", version, about = "PourIt! tools: run the CAM model, lift masks to 3D, check configurations")]
+#[command(name = "pourit-cli", version, about = "PourIt! tools: replay sessions, run the CAM model, lift masks to 3D, benchmark, sessions and Zenoh tools")]
 struct Cli {
     #[command(subcommand)]
     command: Command,

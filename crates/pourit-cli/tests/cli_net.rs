@@ -27,8 +27,8 @@ fn inputs(path: &Path) -> BTreeMap<&'static str, Vec<(u64, Vec<u8>)>> {
     assert!(s.read_error.is_none(), "{:?}", s.read_error);
     let mut out: BTreeMap<&'static str, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
     for m in &s.messages {
-        if let Some(t) = topics::INPUTS.iter().find(|t| **t == m.channel.topic) {
-            out.entry(t).or_default().push((m.log_time, m.data.clone()));
+        if let Some(t) = topics::Topic::INPUTS.iter().find(|t| t.name() == m.channel.topic) {
+            out.entry(t.name()).or_default().push((m.log_time, m.data.clone()));
         }
     }
     out

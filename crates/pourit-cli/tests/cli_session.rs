@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use pourit_session::inputs::{decode, Input};
-use pourit_session::reader::read_session;
+use pourit_session::inputs::Input;
+use pourit_session::reader::{decode_record, read_session};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pourit-cli"))
@@ -50,7 +50,7 @@ fn write_sequence(dir: &Path, stamps: &[f64]) {
 fn inputs(path: &Path) -> Vec<Input> {
     let s = read_session(&std::fs::read(path).unwrap());
     assert!(s.read_error.is_none(), "{:?}", s.read_error);
-    s.messages.iter().filter_map(|m| decode(m).unwrap()).collect()
+    s.messages.iter().filter_map(|m| decode_record(m).unwrap()).collect()
 }
 
 #[test]

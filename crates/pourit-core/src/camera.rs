@@ -7,7 +7,7 @@
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, IntrinsicsError, Result};
 
 /// Pinhole intrinsics without distortion (the images are rectified upstream).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -34,7 +34,7 @@ impl Intrinsics {
     /// Skew must be zero and the last row must be `[0, 0, 1]`.
     pub fn from_matrix(k: &Matrix3<f64>, width: u32, height: u32) -> Result<Self> {
         if k.iter().any(|x| !x.is_finite()) {
-            return Err(Error::Intrinsics("camera matrix has non-finite entries".into()));
+            return Err(Error::Intrinsics(IntrinsicsError::NonFiniteMatrix));
         }
         let tol = 1e-9;
         if k[(1, 0)].abs() > tol
@@ -42,13 +42,10 @@ impl Intrinsics {
             || k[(2, 1)].abs() > tol
             || (k[(2, 2)] - 1.0).abs() > tol
         {
-            return Err(Error::Intrinsics(format!(
-                "camera matrix must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]], got last rows {:?}",
-                [k[(1, 0)], k[(2, 0)], k[(2, 1)], k[(2, 2)]]
-            )));
+            return Err(Error::Intrinsics(IntrinsicsError::NotPinhole { last_rows: [k[(1, 0)], k[(2, 0)], k[(2, 1)], k[(2, 2)]] }));
         }
         if k[(0, 1)].abs() > tol {
-            return Err(Error::Intrinsics(format!("skew {} is not supported", k[(0, 1)])));
+            return Err(Error::Intrinsics(IntrinsicsError::Skew(k[(0, 1)])));
         }
         Self::new(k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)], width, height)
     }
@@ -57,20 +54,14 @@ impl Intrinsics {
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [("fx", self.fx), ("fy", self.fy), ("cx", self.cx), ("cy", self.cy)] {
             if !v.is_finite() {
-                return Err(Error::Intrinsics(format!("{name} is not finite ({v})")));
+                return Err(Error::Intrinsics(IntrinsicsError::NonFinite { name, value: v }));
             }
         }
         if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(Error::Intrinsics(format!(
-                "focal lengths must be positive, got fx={} fy={}",
-                self.fx, self.fy
-            )));
+            return Err(Error::Intrinsics(IntrinsicsError::NonPositiveFocal { fx: self.fx, fy: self.fy }));
         }
         if self.width == 0 || self.height == 0 {
-            return Err(Error::Intrinsics(format!(
-                "image size must be non-zero, got {}x{}",
-                self.width, self.height
-            )));
+            return Err(Error::Intrinsics(IntrinsicsError::EmptyImage { width: self.width, height: self.height }));
         }
         Ok(())
     }

@@ -66,7 +66,7 @@ impl Default for SyncParams {
     }
 }
 
-/// `[model]`: the exported ONNX CAM model and its runtime.
+/// `[model]`: the exported ONNX CAM model and its runtime. Read and validated by pourit-model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelConfig {
@@ -94,7 +94,7 @@ impl Default for ModelConfig {
     }
 }
 
-/// `[zenoh]`: transport settings for the daemon.
+/// `[zenoh]`: transport settings for the daemon. Read and validated by pourit-transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohConfig {
@@ -114,7 +114,7 @@ impl Default for ZenohConfig {
     }
 }
 
-/// `[topics]`: key expressions are `<prefix>/<robot_id>/...`.
+/// `[topics]`: key expressions are `<prefix>/<robot_id>/...`. Validated by pourit-transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TopicsConfig {
@@ -306,27 +306,12 @@ impl RobotConfig {
         Ok(Calibration { intrinsics: self.intrinsics()?, base_from_camera: self.base_from_camera()? })
     }
 
-    /// Full validation: calibration, stage parameters and adapter settings.
+    /// Validation of what core reads: calibration and stage parameters. The adapters' sections
+    /// (`[model]`, `[zenoh]`, `[topics]`) are validated by their adapters (pourit-model,
+    /// pourit-transport); `pourit_runtime::config` runs every check at load.
     pub fn validate(&self) -> Result<()> {
         self.calibration()?;
         self.stage_params().validate()?;
-        if self.model.intra_threads == 0 {
-            return Err(bad("model.intra_threads", "must be >= 1"));
-        }
-        if !matches!(self.model.execution_provider.as_str(), "cpu" | "cuda") {
-            return Err(bad("model.execution_provider", format!("must be \"cpu\" or \"cuda\", got {:?}", self.model.execution_provider)));
-        }
-        if !matches!(self.zenoh.mode.as_str(), "peer" | "client" | "router") {
-            return Err(bad("zenoh.mode", format!("must be \"peer\", \"client\" or \"router\", got {:?}", self.zenoh.mode)));
-        }
-        for (key, v) in [("topics.prefix", &self.topics.prefix), ("topics.robot_id", &self.topics.robot_id)] {
-            if v.is_empty() || v.contains(['*', '$', '?', '#']) || v.starts_with('/') || v.ends_with('/') {
-                return Err(bad(key, format!("must be a non-empty key expression chunk without wildcards or edge slashes, got {v:?}")));
-            }
-        }
-        if self.topics.robot_id.contains('/') {
-            return Err(bad("topics.robot_id", "must be a single key chunk (no '/')"));
-        }
         Ok(())
     }
 }
@@ -394,11 +379,6 @@ base_from_camera = [
             ("[sync]\nmax_pose_skew_ms = 0", "sync.max_pose_skew_ms"),
             ("[pose_health]\nwindow_frames = 0", "pose_health.window_frames"),
             ("[pose_health]\nmax_mean_translation_m = -0.01", "pose_health.max_mean_translation_m"),
-            ("[model]\nintra_threads = 0", "model.intra_threads"),
-            ("[model]\nexecution_provider = \"tpu\"", "model.execution_provider"),
-            ("[zenoh]\nmode = \"server\"", "zenoh.mode"),
-            ("[topics]\nrobot_id = \"a/b\"", "topics.robot_id"),
-            ("[topics]\nprefix = \"pourit/*\"", "topics.prefix"),
         ];
         for (extra, key) in cases {
             let e = err_for(extra);

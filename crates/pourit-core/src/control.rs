@@ -68,6 +68,29 @@ pub enum HoldReason {
     NonMonotonicTime,
 }
 
+impl HoldReason {
+    /// The snake_case name used in summaries, the daemon's status and logs
+    /// (`invalid_feedback:<reason>` for invalid feedback).
+    pub fn name(self) -> String {
+        match self {
+            HoldReason::NoFeedback => "no_feedback".into(),
+            HoldReason::StaleFeedback => "stale_feedback".into(),
+            HoldReason::InvalidFeedback(i) => format!("invalid_feedback:{}", i.name()),
+            HoldReason::NonMonotonicTime => "non_monotonic_time".into(),
+        }
+    }
+}
+
+/// The feedback-timeout rule, the one place that decides a watchdog HOLD: `None` while the last
+/// valid feedback (capture time) is at most `timeout_ns` older than `now_ns`, else why to hold.
+pub fn overdue(last_valid_feedback_ns: Option<u64>, now_ns: u64, timeout_ns: u64) -> Option<HoldReason> {
+    match last_valid_feedback_ns {
+        Some(t) if now_ns.saturating_sub(t) <= timeout_ns => None,
+        Some(_) => Some(HoldReason::StaleFeedback),
+        None => Some(HoldReason::NoFeedback),
+    }
+}
+
 /// Controller mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -93,6 +116,13 @@ pub struct Command {
     pub error_base_xy: Option<[f64; 2]>,
 }
 
+impl Command {
+    /// A HOLD (zero velocity) at `stamp_ns` for `reason`, after the feedback of `feedback_stamp_ns`.
+    pub fn hold(stamp_ns: u64, reason: HoldReason, feedback_stamp_ns: Option<u64>) -> Self {
+        Self { stamp_ns, feedback_stamp_ns, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None }
+    }
+}
+
 /// PI pour controller with anti-windup, deadband, speed and acceleration limits.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -115,7 +145,7 @@ impl Controller {
     fn hold(&mut self, now_ns: u64, reason: HoldReason, feedback_ns: Option<u64>) -> Command {
         self.integral = Vector2::zeros();
         self.last_output = Vector2::zeros();
-        Command { stamp_ns: now_ns, feedback_stamp_ns: feedback_ns, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None }
+        Command::hold(now_ns, reason, feedback_ns)
     }
 
     /// One control step at time `now_ns` with the latest feedback (`None`: nothing new).
@@ -187,15 +217,10 @@ impl Controller {
     /// Watchdog check at `now_ns` without new feedback: HOLD when the last valid feedback is older
     /// than the timeout (or there never was one), `None` while the controller is still fresh.
     pub fn watchdog(&mut self, now_ns: u64) -> Option<Command> {
-        let fresh = matches!(self.last_feedback_ns, Some(t) if now_ns.saturating_sub(t) <= self.params.feedback_timeout_ms * 1_000_000);
-        if fresh {
-            None
-        } else {
-            let reason = if self.last_feedback_ns.is_some() { HoldReason::StaleFeedback } else { HoldReason::NoFeedback };
-            let t = self.last_feedback_ns;
-            self.last_time_ns = Some(self.last_time_ns.map_or(now_ns, |l| l.max(now_ns)));
-            Some(self.hold(now_ns, reason, t))
-        }
+        let reason = overdue(self.last_feedback_ns, now_ns, self.params.feedback_timeout_ms * 1_000_000)?;
+        let t = self.last_feedback_ns;
+        self.last_time_ns = Some(self.last_time_ns.map_or(now_ns, |l| l.max(now_ns)));
+        Some(self.hold(now_ns, reason, t))
     }
 }
 

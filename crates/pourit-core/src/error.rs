@@ -8,7 +8,7 @@ use thiserror::Error;
 pub enum Error {
     /// Camera intrinsics are unusable (zero/negative focal length, non-finite values, empty image).
     #[error("invalid intrinsics: {0}")]
-    Intrinsics(String),
+    Intrinsics(IntrinsicsError),
 
     /// A rigid transform is not a proper rotation + translation.
     #[error("invalid transform {name}: {reason}")]
@@ -29,6 +29,23 @@ pub enum Error {
     /// The configuration text could not be parsed.
     #[error("config: {0}")]
     ConfigParse(String),
+}
+
+/// What is wrong with camera intrinsics.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum IntrinsicsError {
+    #[error("camera matrix has non-finite entries")]
+    NonFiniteMatrix,
+    #[error("camera matrix must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]], got last rows {last_rows:?}")]
+    NotPinhole { last_rows: [f64; 4] },
+    #[error("skew {0} is not supported")]
+    Skew(f64),
+    #[error("{name} is not finite ({value})")]
+    NonFinite { name: &'static str, value: f64 },
+    #[error("focal lengths must be positive, got fx={fx} fy={fy}")]
+    NonPositiveFocal { fx: f64, fy: f64 },
+    #[error("image size must be non-zero, got {width}x{height}")]
+    EmptyImage { width: u32, height: u32 },
 }
 
 /// Result alias of pourit-core.

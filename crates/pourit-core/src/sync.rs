@@ -27,6 +27,16 @@ pub enum PoseRejection {
     NonFinite,
 }
 
+impl PoseRejection {
+    /// The snake_case name used in summaries and the daemon's status.
+    pub fn kind(self) -> &'static str {
+        match self {
+            PoseRejection::NonMonotonic => "non_monotonic_pose",
+            PoseRejection::NonFinite => "non_finite_pose",
+        }
+    }
+}
+
 /// A time-ordered history of one pose stream.
 #[derive(Debug, Clone, Default)]
 pub struct PoseHistory {

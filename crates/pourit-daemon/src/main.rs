@@ -12,23 +12,23 @@ mod recorder;
 mod status;
 mod worker;
 
-use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use pourit_core::config::RobotConfig;
-use pourit_core::control::{Command, CommandMode, HoldReason};
-use pourit_core::pipeline::Pipeline;
-use pourit_model::{CamModel, ModelOptions, Provider};
-use pourit_session::inputs::{decode, Input};
+use pourit_core::pipeline::{Pipeline, Stopwatch};
+use pourit_model::CamModel;
+use pourit_runtime::channels::Channel;
+use pourit_runtime::clock::{wall_ns, Monotonic};
+use pourit_runtime::model_source::{load_model, relative_to, ModelOverrides};
+use pourit_runtime::processor::FrameProcessor;
+use pourit_runtime::watchdog::{reason_name, Watchdog};
+use pourit_session::inputs::{decode, Input, InputIssue};
 use pourit_session::outputs::{command_message, OutputOptions};
-use pourit_session::processor::FrameProcessor;
-use pourit_session::reader::{ChannelInfo, RawMessage};
-use pourit_session::topics::SchemaDef;
 use pourit_transport::keys::{self, Keys};
 use pourit_transport::{Payload, SessionOptions, Traffic, Transport};
 use serde_json::json;
@@ -36,7 +36,7 @@ use tokio::sync::watch;
 
 use crate::recorder::{RecordTx, Recorder};
 use crate::status::Status;
-use crate::worker::{Outputs, Slot};
+use crate::worker::{lock, Outputs, Shared, Slot};
 
 /// How often the watchdog checks.
 const WATCHDOG_TICK: Duration = Duration::from_millis(10);
@@ -97,20 +97,13 @@ impl std::fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 fn load_config(path: &Path) -> Result<(RobotConfig, String)> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError(format!("{}: cannot read: {e}", path.display())))?;
-    let cfg = RobotConfig::from_toml_str(&text).map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
+    let (cfg, text) = pourit_runtime::config::read(path).map_err(|e| match e {
+        e @ pourit_runtime::config::ConfigError::Read { .. } => ConfigError(e.to_string()),
+        e => ConfigError(format!("{}: {e}", path.display())),
+    })?;
     let cal = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
     Pipeline::new(cal, cfg.stage_params()).map_err(|e| ConfigError(format!("{}: building the pipeline: {e}", path.display())))?;
     Ok((cfg, text))
-}
-
-fn relative_to(config: &Path, p: &str) -> PathBuf {
-    let p = Path::new(p);
-    if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        config.parent().unwrap_or(Path::new(".")).join(p)
-    }
 }
 
 fn session_options(args: &Args, cfg: &RobotConfig) -> SessionOptions {
@@ -125,105 +118,94 @@ fn session_options(args: &Args, cfg: &RobotConfig) -> SessionOptions {
     }
 }
 
-fn load_model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
-    let path = args.model.clone().unwrap_or_else(|| relative_to(&args.config, &cfg.model.path));
-    let lib = args.onnxruntime_lib.clone().or_else(|| (!cfg.model.onnxruntime_lib.is_empty()).then(|| relative_to(&args.config, &cfg.model.onnxruntime_lib)));
-    let provider: Provider = cfg.model.execution_provider.parse().map_err(|e: String| ConfigError(format!("model.execution_provider: {e}")))?;
-    let opts = ModelOptions { onnxruntime_lib: lib, intra_threads: args.threads.unwrap_or(cfg.model.intra_threads), provider, flip_tta: cfg.model.flip_tta };
-    CamModel::load(&path, &opts).map_err(|e| ConfigError(format!("{}: {e}", path.display())).into())
+fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
+    let o = ModelOverrides { model: args.model.clone(), onnxruntime_lib: args.onnxruntime_lib.clone(), threads: args.threads, ..ModelOverrides::default() };
+    load_model(&o, Some((&args.config, cfg))).map_err(|e| ConfigError(e.to_string()).into())
 }
 
-fn wall_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+/// What the Zenoh callback needs.
+struct Intake {
+    keys: Keys,
+    slot: Arc<Slot>,
+    status: Arc<Status>,
+    watchdog: Arc<Mutex<Watchdog>>,
+    record: Option<RecordTx>,
+    clock: Monotonic,
+    /// The latest capture stamp seen: the stamp of messages that carry none (calibration).
+    last_stamp: Mutex<u64>,
 }
 
-/// Decodes one received sample and hands it to the slot (images) or the input queue.
-fn on_input(r: pourit_transport::Received, keys: &Keys, slot: &Slot, status: &Status, record: Option<&RecordTx>, last_stamp: &mut u64) {
-    let Some(def) = keys.def_of(&r.key) else {
-        if !r.key.ends_with(keys::ALIVE) && !r.key.ends_with(keys::STATUS) {
-            status.bad_message("unknown_key", &r.key);
-        }
-        return;
-    };
-    // Our own outputs come back through the wildcard subscriber.
-    let (true, Some(topic)) = (def.input, def.topic) else { return };
-    let received = Instant::now();
-    let message_encoding = if r.encoding == "application/protobuf" { "protobuf".to_string() } else { r.encoding.clone() };
-    let channel = ChannelInfo { topic: topic.to_string(), message_encoding, schema: Some(SchemaDef { name: r.schema.clone(), encoding: "protobuf".into(), data: Cow::Borrowed(&[]) }) };
-    let copy = record.map(|_| r.payload.clone());
-    let raw = RawMessage { channel: Arc::new(channel), log_time: *last_stamp, data: r.payload };
-    let input = match decode(&raw) {
-        Ok(Some(i)) => i,
-        Ok(None) => return,
-        Err(issue) => {
-            status.bad_message(issue.kind(), &issue);
+impl Intake {
+    /// Decodes one received sample (by its key's channel, its schema and its bytes) and hands it
+    /// to the slot (images) or the input queue.
+    fn on_sample(&self, r: pourit_transport::Received) {
+        let Some(def) = self.keys.def_of(&r.key) else {
+            if !self.keys.is_service(&r.key) {
+                self.status.bad_message("unknown_key", &r.key);
+            }
             return;
-        }
-    };
-    // Counted once decoded: bad messages are counted by kind instead.
-    status.received(def.suffix);
-    let stamp = match &input {
-        Input::Image(i) => Some(i.stamp_ns),
-        Input::SourcePose { stamp_ns, .. } | Input::TargetPose { stamp_ns, .. } | Input::HandEye { stamp_ns, .. } => Some(*stamp_ns),
-        _ => None,
-    };
-    if let Some(s) = stamp {
-        *last_stamp = (*last_stamp).max(s);
-    }
-    if let (Some(rec), Some(data)) = (record, copy) {
-        rec.send(topic, stamp.unwrap_or(*last_stamp), data);
-    }
-    match input {
-        Input::Image(img) => {
-            status.image_stamp(img.stamp_ns);
-            if slot.put_image(img, received) {
-                status.frame_dropped();
+        };
+        // Our own outputs come back through the wildcard subscriber.
+        let Some(topic) = Channel::of_key(def).filter(|_| def.input).and_then(|c| c.topic) else { return };
+        let received = self.clock.now_ns();
+        let mut last_stamp = lock(&self.last_stamp);
+        let decoded = if r.encoding == "application/protobuf" {
+            decode(topic, &r.schema, &r.payload, *last_stamp)
+        } else {
+            Err(InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{} ({})", r.schema, r.encoding) })
+        };
+        let input = match decoded {
+            Ok(Some(i)) => i,
+            Ok(None) => return,
+            Err(issue) => {
+                self.status.bad_message(issue.kind(), &issue);
+                return;
             }
+        };
+        // Counted once decoded: bad messages are counted by kind instead.
+        self.status.received(def.suffix);
+        let stamp = input.stamp_ns();
+        if let Some(s) = stamp {
+            *last_stamp = (*last_stamp).max(s);
         }
-        other => {
-            if !slot.put_input(other) {
-                status.bad_message("input_queue_full", &"oldest pending pose/calibration dropped");
+        if let Some(rec) = &self.record {
+            rec.send(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload });
+        }
+        drop(last_stamp);
+        match input {
+            Input::Image(img) => {
+                lock(&self.watchdog).image(img.stamp_ns, received);
+                if self.slot.put_image(img, received) {
+                    self.status.frame_dropped();
+                }
+            }
+            other => {
+                if !self.slot.put_input(other) {
+                    self.status.bad_message("input_queue_full", &"oldest pending pose/calibration dropped");
+                }
             }
         }
     }
 }
 
-async fn watchdog(outputs: Arc<Outputs>, status: Arc<Status>, timeout: Duration, record: Option<RecordTx>, mut stop: watch::Receiver<bool>) {
+/// Polls the runtime's watchdog every tick and publishes the HOLDs it decides.
+async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: Arc<Status>, clock: Monotonic, record: Option<RecordTx>, mut stop: watch::Receiver<bool>) {
     let mut tick = tokio::time::interval(WATCHDOG_TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    // The next HOLD is due at this instant while feedback is not fresh (a fixed 20 Hz schedule).
-    let mut next_hold: Option<Instant> = None;
     loop {
         tokio::select! {
             _ = tick.tick() => {}
             _ = stop.changed() => break,
         }
-        // Fresh means from an image received within the timeout less one tick, so the HOLD is out
-        // within the timeout of the last valid frame's arrival.
-        let (fresh, last_valid) = status.feedback_fresh(timeout.saturating_sub(WATCHDOG_TICK));
-        if fresh {
-            next_hold = None;
-            continue;
-        }
-        let now = Instant::now();
-        if next_hold.is_some_and(|t| now < t) {
-            continue;
-        }
-        next_hold = Some(match next_hold {
-            Some(t) if now.duration_since(t) < HOLD_PERIOD => t + HOLD_PERIOD,
-            _ => now + HOLD_PERIOD,
-        });
-        let reason = if last_valid.is_some() { HoldReason::StaleFeedback } else { HoldReason::NoFeedback };
-        let stamp_ns = status.capture_now_ns().unwrap_or_else(wall_ns);
-        let c = Command { stamp_ns, feedback_stamp_ns: last_valid, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None };
+        let Some(c) = lock(&shared).poll(clock.now_ns(), wall_ns()) else { continue };
         let m = command_message(&c);
         if let Err(e) = outputs.command.put(m.data.clone()).await {
             status.bad_message("publish_error", &e);
         }
         if let Some(r) = &record {
-            r.send(m.topic, m.log_time, m.data);
+            r.send(m);
         }
-        status.watchdog_hold(if last_valid.is_some() { "stale_feedback" } else { "no_feedback" });
+        status.watchdog_hold(&reason_name(&c));
     }
 }
 
@@ -238,19 +220,20 @@ async fn shutdown_signal() -> Result<&'static str> {
 }
 
 async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
+    let clock = Monotonic::start();
     let robot_id = args.robot_id.clone().unwrap_or_else(|| cfg.topics.robot_id.clone());
     let keys = Keys::new(&cfg.topics.prefix, &robot_id);
-    let model = load_model(&args, &cfg)?;
+    let model = model(&args, &cfg)?;
     let model_file = model.path().display().to_string();
     let mut model_meta = model.spec().metadata.clone();
     model_meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
     let model_json = json!({ "path": model_file, "backbone": model.spec().backbone, "input": [model.spec().input_width, model.spec().input_height], "metadata": model_meta });
     let calibration = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
-    let processor = FrameProcessor::new(model, cfg.stage_params(), Some(calibration), OutputOptions { images: false, annotations: true, ..OutputOptions::default() });
+    let processor = FrameProcessor::new(model, cfg.stage_params(), Some(calibration), OutputOptions::live());
 
     let opts = session_options(&args, &cfg);
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
-    let status = Arc::new(Status::new(robot_id.clone(), model_json, transport.id()));
+    let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
     let (recorder, record) = match &args.record {
         Some(p) => {
             let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone())?;
@@ -258,29 +241,34 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
         }
         None => (None, None),
     };
+    let publisher = |def: keys::KeyDef, traffic: Traffic| {
+        let payload = Channel::of_key(def).and_then(|c| c.schema()).map_or(Payload::Json, Payload::Protobuf);
+        let key = keys.key(&def);
+        let transport = &transport;
+        async move { transport.publisher(&key, payload, traffic).await }
+    };
     let outputs = Arc::new(Outputs {
-        feedback: transport.publisher(&keys.key(&keys::FEEDBACK), Payload::Protobuf("pourit.v1.Feedback"), Traffic::Control).await?,
-        feedback_json: if cfg.topics.json_mirror { Some(transport.publisher(&keys.key(&keys::FEEDBACK_JSON), Payload::Json, Traffic::Control).await?) } else { None },
-        command: transport.publisher(&keys.key(&keys::COMMAND), Payload::Protobuf("pourit.v1.Command"), Traffic::Control).await?,
-        overlay: transport.publisher(&keys.key(&keys::OVERLAY), Payload::Protobuf("foxglove.ImageAnnotations"), Traffic::Bulk).await?,
+        feedback: publisher(keys::FEEDBACK, Traffic::Control).await?,
+        feedback_json: if cfg.topics.json_mirror { Some(publisher(keys::FEEDBACK_JSON, Traffic::Control).await?) } else { None },
+        command: publisher(keys::COMMAND, Traffic::Control).await?,
+        overlay: publisher(keys::OVERLAY, Traffic::Bulk).await?,
     });
     let slot = Arc::new(Slot::default());
+    // Valid feedback older than the timeout less one tick is stale, so the HOLD is out within the
+    // timeout of the last valid frame.
+    let timeout = Duration::from_millis(cfg.control.feedback_timeout_ms).saturating_sub(WATCHDOG_TICK);
+    let dog = Arc::new(Mutex::new(Watchdog::new(timeout.as_nanos() as u64, HOLD_PERIOD.as_nanos() as u64)));
     // Inputs are decoded on Zenoh's receiving thread (cheap: images are decompressed by the
     // pipeline thread) and handed to the slot, without a queue or a task wake-up in between.
     let stopped = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = {
-        let (keys, slot, status, record, stopped) = (keys.clone(), slot.clone(), status.clone(), record.clone(), stopped.clone());
-        let last_stamp = std::sync::Mutex::new(0u64);
+        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock, last_stamp: Mutex::new(0) };
+        let stopped = stopped.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {
-                if stopped.load(std::sync::atomic::Ordering::SeqCst) {
-                    return;
+                if !stopped.load(std::sync::atomic::Ordering::SeqCst) {
+                    intake.on_sample(r);
                 }
-                let mut last = match last_stamp.lock() {
-                    Ok(g) => g,
-                    Err(p) => p.into_inner(),
-                };
-                on_input(r, &keys, &slot, &status, record.as_ref(), &mut last);
             })
             .await?
     };
@@ -289,12 +277,11 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
     let alive = transport.liveliness(&keys.alive()).await?;
 
     let worker = {
-        let (slot, outputs, status, record) = (slot.clone(), outputs.clone(), status.clone(), record.clone());
-        std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(slot, processor, outputs, status, record)).context("starting the pipeline thread")?
+        let shared = Shared { slot: slot.clone(), outputs: outputs.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock };
+        std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(shared, processor)).context("starting the pipeline thread")?
     };
     let (stop_tx, stop_rx) = watch::channel(false);
-    let timeout = Duration::from_millis(cfg.control.feedback_timeout_ms);
-    let dog = tokio::spawn(watchdog(outputs.clone(), status.clone(), timeout, record.clone(), stop_rx));
+    let dog_task = tokio::spawn(watchdog(dog, outputs.clone(), status.clone(), clock, record.clone(), stop_rx));
     tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
 
     let sig = shutdown_signal().await?;
@@ -304,7 +291,7 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
     stopped.store(true, std::sync::atomic::Ordering::SeqCst);
     drop(sub);
     slot.stop();
-    let _ = dog.await;
+    let _ = dog_task.await;
     let joined = tokio::task::spawn_blocking(move || worker.join()).await;
     if !matches!(joined, Ok(Ok(()))) {
         tracing::error!("the pipeline thread panicked");

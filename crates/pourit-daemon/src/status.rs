@@ -1,20 +1,22 @@
-//! The daemon's shared state for the status queryable and the watchdog: counters, bad messages by
-//! kind (logged once, then at most every [`BAD_LOG_PERIOD`]), ages and last latencies.
+//! The daemon's shared state for the status queryable: counters, bad messages by kind (logged
+//! once, then at most every [`BAD_LOG_PERIOD_NS`]), ages and last latencies. Times are the
+//! daemon's monotonic clock (ns), injected.
 
 use std::collections::BTreeMap;
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
 
+use pourit_core::pipeline::Stopwatch;
+use pourit_runtime::clock::Monotonic;
 use serde_json::{json, Value};
 
-/// A bad-message kind is logged on its first occurrence and then at most this often.
-pub const BAD_LOG_PERIOD: Duration = Duration::from_secs(5);
+/// A bad-message kind is logged on its first occurrence and then at most this often (5 s).
+pub const BAD_LOG_PERIOD_NS: u64 = 5_000_000_000;
 
 #[derive(Debug, Default)]
 struct BadKind {
     count: u64,
     logged_count: u64,
-    last_log: Option<Instant>,
+    last_log: Option<u64>,
 }
 
 /// Latencies of the last processed frame (ns).
@@ -43,22 +45,20 @@ struct Inner {
     bad: BTreeMap<String, BadKind>,
     holds_published: u64,
     commands_published: u64,
-    last_source_pose: Option<Instant>,
-    last_target_pose: Option<Instant>,
-    last_image: Option<Instant>,
-    last_valid_feedback: Option<Instant>,
-    last_valid_feedback_stamp_ns: Option<u64>,
+    last_source_pose: Option<u64>,
+    last_target_pose: Option<u64>,
+    last_image: Option<u64>,
+    last_valid_feedback: Option<u64>,
     last_latency: Option<LastLatency>,
     hold_reason: Option<String>,
     record_dropped: u64,
-    /// The latest image's capture stamp and when it arrived: the capture clock for watchdog HOLDs.
-    image_clock: Option<(u64, Instant)>,
 }
 
 /// Shared status (one mutex; every critical section is a few assignments).
 #[derive(Debug)]
 pub struct Status {
-    started: Instant,
+    clock: Monotonic,
+    started: u64,
     robot: String,
     model: Value,
     zenoh_id: String,
@@ -66,8 +66,8 @@ pub struct Status {
 }
 
 impl Status {
-    pub fn new(robot: String, model: Value, zenoh_id: String) -> Self {
-        Self { started: Instant::now(), robot, model, zenoh_id, inner: Mutex::new(Inner { state: "waiting_for_inputs", ..Inner::default() }) }
+    pub fn new(clock: Monotonic, robot: String, model: Value, zenoh_id: String) -> Self {
+        Self { clock, started: clock.now_ns(), robot, model, zenoh_id, inner: Mutex::new(Inner { state: "waiting_for_inputs", ..Inner::default() }) }
     }
 
     fn with<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
@@ -84,7 +84,7 @@ impl Status {
 
     /// A valid message arrived on an input key.
     pub fn received(&self, suffix: &'static str) {
-        let now = Instant::now();
+        let now = self.clock.now_ns();
         self.with(|s| {
             *s.received.entry(suffix).or_default() += 1;
             match suffix {
@@ -99,18 +99,6 @@ impl Status {
         });
     }
 
-    /// Notes the latest image's capture stamp (for [`Self::capture_now_ns`]).
-    pub fn image_stamp(&self, stamp_ns: u64) {
-        let now = Instant::now();
-        self.with(|s| s.image_clock = Some((stamp_ns, now)));
-    }
-
-    /// Now on the camera's capture clock: the latest image's stamp plus the time since it arrived
-    /// (`None` before the first image).
-    pub fn capture_now_ns(&self) -> Option<u64> {
-        self.with(|s| s.image_clock.map(|(stamp, at)| stamp.saturating_add(at.elapsed().as_nanos() as u64)))
-    }
-
     pub fn frame_dropped(&self) {
         self.with(|s| s.frames_dropped += 1);
     }
@@ -123,13 +111,13 @@ impl Status {
         self.with(|s| s.record_dropped += 1);
     }
 
-    /// Counts a bad message; logs the first of its kind and then at most every [`BAD_LOG_PERIOD`].
+    /// Counts a bad message; logs the first of its kind and then at most every [`BAD_LOG_PERIOD_NS`].
     pub fn bad_message(&self, kind: &str, detail: &dyn std::fmt::Display) {
-        let now = Instant::now();
+        let now = self.clock.now_ns();
         let log = self.with(|s| {
             let k = s.bad.entry(kind.to_string()).or_default();
             k.count += 1;
-            let due = k.last_log.is_none_or(|t| now.duration_since(t) >= BAD_LOG_PERIOD);
+            let due = k.last_log.is_none_or(|t| now.saturating_sub(t) >= BAD_LOG_PERIOD_NS);
             if due {
                 let since = k.count - k.logged_count;
                 k.logged_count = k.count;
@@ -149,15 +137,15 @@ impl Status {
         self.with(|s| s.bad.get(kind).map_or(0, |k| k.count))
     }
 
-    /// A frame was processed; `valid`: its feedback was valid and the command tracks.
-    pub fn processed(&self, received_at: Instant, valid: bool, feedback_stamp_ns: u64, hold_reason: Option<String>, latency: LastLatency) {
+    /// A frame was processed; `valid`: its feedback was valid and the command tracks;
+    /// `received_at`: its image's arrival (monotonic ns).
+    pub fn processed(&self, received_at: u64, valid: bool, hold_reason: Option<String>, latency: LastLatency) {
         self.with(|s| {
             s.frames_processed += 1;
             s.commands_published += 1;
             s.last_latency = Some(latency);
             if valid {
                 s.last_valid_feedback = Some(received_at);
-                s.last_valid_feedback_stamp_ns = Some(feedback_stamp_ns);
                 s.state = "running";
                 s.hold_reason = None;
             } else {
@@ -166,13 +154,6 @@ impl Status {
                 s.hold_reason = hold_reason;
             }
         });
-    }
-
-    /// The watchdog's view: is there valid feedback from an image received within `timeout`?
-    /// Returns the last valid feedback's capture stamp when it is stale.
-    pub fn feedback_fresh(&self, timeout: Duration) -> (bool, Option<u64>) {
-        let now = Instant::now();
-        self.with(|s| (s.last_valid_feedback.is_some_and(|t| now.duration_since(t) <= timeout), s.last_valid_feedback_stamp_ns))
     }
 
     pub fn watchdog_hold(&self, reason: &str) {
@@ -191,8 +172,8 @@ impl Status {
 
     /// The status document.
     pub fn to_json(&self) -> Value {
-        let now = Instant::now();
-        let age_ms = |t: Option<Instant>| t.map(|t| now.duration_since(t).as_secs_f64() * 1e3);
+        let now = self.clock.now_ns();
+        let age_ms = |t: Option<u64>| t.map(|t| now.saturating_sub(t) as f64 / 1e6);
         self.with(|s| {
             let bad: BTreeMap<&str, u64> = s.bad.iter().map(|(k, v)| (k.as_str(), v.count)).collect();
             let ms = |ns: u64| ns as f64 / 1e6;
@@ -211,7 +192,7 @@ impl Status {
             json!({
                 "robot_id": self.robot,
                 "state": s.state,
-                "uptime_s": now.duration_since(self.started).as_secs_f64(),
+                "uptime_s": now.saturating_sub(self.started) as f64 / 1e9,
                 "zenoh_id": self.zenoh_id,
                 "model": self.model,
                 "frames": {
@@ -241,7 +222,7 @@ mod tests {
 
     #[test]
     fn bad_messages_are_counted_and_logged_rate_limited() {
-        let s = Status::new("r".into(), json!(null), "z".into());
+        let s = Status::new(Monotonic::start(), "r".into(), json!(null), "z".into());
         for _ in 0..1000 {
             s.bad_message("undecodable", &"x");
         }
@@ -256,13 +237,15 @@ mod tests {
     }
 
     #[test]
-    fn freshness_follows_valid_feedback() {
-        let s = Status::new("r".into(), json!(null), "z".into());
-        assert_eq!(s.feedback_fresh(Duration::from_millis(200)), (false, None));
-        s.processed(Instant::now(), true, 42, None, LastLatency::default());
-        assert_eq!(s.feedback_fresh(Duration::from_millis(200)), (true, Some(42)));
-        std::thread::sleep(Duration::from_millis(30));
-        assert_eq!(s.feedback_fresh(Duration::from_millis(10)), (false, Some(42)));
+    fn state_follows_processed_frames_and_holds() {
+        let s = Status::new(Monotonic::start(), "r".into(), json!(null), "z".into());
+        s.processed(0, true, None, LastLatency::default());
         assert_eq!(s.to_json()["state"], "running");
+        assert!(s.to_json()["valid_feedback_age_ms"].as_f64().is_some());
+        s.processed(0, false, Some("invalid_feedback:no_liquid".into()), LastLatency::default());
+        let j = s.to_json();
+        assert_eq!((j["state"].as_str(), j["hold_reason"].as_str(), j["holds_published"].as_u64()), (Some("holding"), Some("invalid_feedback:no_liquid"), Some(1)));
+        s.watchdog_hold("stale_feedback");
+        assert_eq!(s.to_json()["hold_reason"], "stale_feedback");
     }
 }

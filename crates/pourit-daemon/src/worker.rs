@@ -3,18 +3,22 @@
 //! Inputs arrive on the async side and go into [`Slot`]: images into a single slot (a newer image
 //! replaces a waiting one, which is counted as dropped), poses and calibration into a bounded queue
 //! in arrival order. The processing thread takes the waiting image together with the inputs that
-//! arrived before it, so poses are paired exactly as replay pairs them, runs the shared
-//! [`FrameProcessor`] (decode -> pair -> infer -> pipeline) and publishes the outputs.
+//! arrived before it, so poses are paired exactly as replay pairs them, runs the runtime's
+//! [`FrameProcessor`] (decode -> pair -> infer -> pipeline) and routes its typed outputs to the
+//! publishers and the recorder.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
-use std::time::Instant;
 
 use pourit_core::control::CommandMode;
+use pourit_core::pipeline::Stopwatch;
 use pourit_model::CamModel;
+use pourit_runtime::clock::Monotonic;
+use pourit_runtime::processor::{FrameProcessor, FrameSkip};
+use pourit_runtime::watchdog::Watchdog;
 use pourit_session::inputs::{ImageMsg, Input};
-use pourit_session::processor::{FrameProcessor, FrameSkip, Monotonic, PoseDrop};
-use pourit_session::topics;
+use pourit_session::topics::Topic;
+use pourit_session::writer::OutMessage;
 use pourit_transport::Publisher;
 use serde_json::json;
 
@@ -28,7 +32,8 @@ const MAX_PENDING_INPUTS: usize = 4096;
 pub struct PendingImage {
     seq: u64,
     pub image: ImageMsg,
-    pub received: Instant,
+    /// Arrival (monotonic ns).
+    pub received: u64,
 }
 
 #[derive(Default)]
@@ -64,7 +69,7 @@ impl Slot {
     }
 
     /// Puts an image; `true` when it replaced (dropped) a waiting one.
-    pub fn put_image(&self, image: ImageMsg, received: Instant) -> bool {
+    pub fn put_image(&self, image: ImageMsg, received: u64) -> bool {
         self.with(|q| {
             q.seq += 1;
             q.image.replace(PendingImage { seq: q.seq, image, received }).is_some()
@@ -134,51 +139,77 @@ impl Outputs {
             status.bad_message("publish_error", &e);
         }
     }
+
+    /// The publisher of a typed output (`None`: not published live, e.g. pictures and the scene).
+    fn publisher(&self, topic: Topic) -> Option<&Publisher> {
+        match topic {
+            Topic::Feedback => Some(&self.feedback),
+            Topic::Command => Some(&self.command),
+            Topic::Overlay => Some(&self.overlay),
+            _ => None,
+        }
+    }
+
+    /// Publishes a typed output on its key.
+    pub fn route(&self, m: &OutMessage, status: &Status) {
+        if let Some(p) = self.publisher(m.topic) {
+            self.put(p, m.data.clone(), status);
+        }
+    }
+}
+
+/// Locks a mutex, also after a panic elsewhere (the state is a few plain values).
+pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    match m.lock() {
+        Ok(g) => g,
+        Err(p) => p.into_inner(),
+    }
+}
+
+/// What the processing thread shares.
+pub struct Shared {
+    pub slot: Arc<Slot>,
+    pub outputs: Arc<Outputs>,
+    pub status: Arc<Status>,
+    pub watchdog: Arc<Mutex<Watchdog>>,
+    pub record: Option<RecordTx>,
+    pub clock: Monotonic,
 }
 
 /// The processing loop; returns when the slot is stopped.
-pub fn run(slot: Arc<Slot>, mut processor: FrameProcessor<CamModel>, outputs: Arc<Outputs>, status: Arc<Status>, record: Option<RecordTx>) {
-    let clock = Monotonic::start();
+pub fn run(shared: Shared, mut processor: FrameProcessor<CamModel>) {
+    let Shared { slot, outputs, status, watchdog, record, clock } = shared;
     while let Some(batch) = slot.take() {
         for input in batch.before {
             if let Err(d) = processor.handle(input) {
-                let kind = match d {
-                    PoseDrop::NonMonotonic => "non_monotonic_pose",
-                    PoseDrop::NonFinite => "non_finite_pose",
-                };
-                status.bad_message(kind, &"pose dropped");
+                status.bad_message(d.kind(), &"pose dropped");
             }
         }
         let Some(pending) = batch.image else { continue };
-        let taken = Instant::now();
+        let taken = clock.now_ns();
         let img = &pending.image;
         match processor.process_image(img, &clock) {
             Ok(p) => {
-                let t_pub = Instant::now();
-                let received_to_published_ns = t_pub.duration_since(pending.received).as_nanos() as u64;
+                let t_pub = clock.now_ns();
+                let received_to_published_ns = t_pub.saturating_sub(pending.received);
                 for m in &p.messages {
-                    match m.topic {
-                        topics::FEEDBACK => outputs.put(&outputs.feedback, m.data.clone(), &status),
-                        topics::COMMAND => outputs.put(&outputs.command, m.data.clone(), &status),
-                        topics::OVERLAY => outputs.put(&outputs.overlay, m.data.clone(), &status),
-                        _ => {}
-                    }
+                    outputs.route(m, &status);
                 }
                 if let Some(j) = &outputs.feedback_json {
                     let mut line = p.feedback_json();
                     line["daemon_latency_ns"] = json!(received_to_published_ns);
                     outputs.put(j, line.to_string().into_bytes(), &status);
                 }
-                let publish_ns = t_pub.elapsed().as_nanos() as u64;
+                let publish_ns = clock.now_ns().saturating_sub(t_pub);
                 if let Some(r) = &record {
                     for m in &p.messages {
-                        r.send(m.topic, m.log_time, m.data.clone());
+                        r.send(m.clone());
                     }
                 }
                 let t = p.timings;
                 let latency = LastLatency {
                     received_to_published_ns,
-                    slot_wait_ns: taken.duration_since(pending.received).as_nanos() as u64,
+                    slot_wait_ns: taken.saturating_sub(pending.received),
                     decode_ns: t.decode_ns,
                     preprocess_ns: t.preprocess_ns,
                     inference_ns: t.inference_ns,
@@ -188,8 +219,8 @@ pub fn run(slot: Arc<Slot>, mut processor: FrameProcessor<CamModel>, outputs: Ar
                 };
                 let cmd = &p.output.command;
                 let valid = p.output.feedback.valid && cmd.mode == CommandMode::Track;
-                let reason = cmd.hold_reason.and_then(|r| serde_json::to_value(r).ok()).map(|v| v.to_string().trim_matches('"').to_string());
-                status.processed(pending.received, valid, p.output.stamp_ns, reason, latency);
+                lock(&watchdog).frame(p.output.stamp_ns, valid);
+                status.processed(pending.received, valid, cmd.hold_reason.map(|r| r.name()), latency);
             }
             Err(skip) => {
                 match &skip {
@@ -201,9 +232,9 @@ pub fn run(slot: Arc<Slot>, mut processor: FrameProcessor<CamModel>, outputs: Ar
                 }
                 if let Some(c) = processor.watchdog(img.stamp_ns) {
                     let m = pourit_session::outputs::command_message(&c);
-                    outputs.put(&outputs.command, m.data.clone(), &status);
+                    outputs.route(&m, &status);
                     if let Some(r) = &record {
-                        r.send(m.topic, m.log_time, m.data);
+                        r.send(m);
                     }
                     status.watchdog_hold("frame_skipped");
                 }
@@ -228,7 +259,7 @@ mod tests {
     #[test]
     fn latest_image_wins_and_inputs_keep_arrival_order() {
         let slot = Slot::default();
-        let t = Instant::now();
+        let t = 0;
         assert!(slot.put_input(pose(1)));
         assert!(!slot.put_image(image(10), t));
         assert!(slot.put_input(pose(2)));

@@ -16,6 +16,8 @@ use std::sync::OnceLock;
 use ort::session::Session;
 use ort::value::TensorRef;
 use pourit_core::cam::{Cam, CamGeometry, CamOutput};
+use pourit_core::config::ModelConfig;
+use pourit_core::pipeline::Stopwatch;
 use pourit_core::frames::Calibration;
 use pourit_core::preprocess::{letterbox_box, network_input, roi_box, CropBox, RgbView, RoiParams};
 use serde::Serialize;
@@ -43,15 +45,38 @@ pub enum Provider {
     Cuda,
 }
 
+/// An execution provider name that is neither `cpu` nor `cuda`.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown execution provider {0:?} (cpu | cuda)")]
+pub struct UnknownProvider(pub String);
+
 impl std::str::FromStr for Provider {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownProvider;
+    fn from_str(s: &str) -> Result<Self, UnknownProvider> {
         match s {
             "cpu" => Ok(Provider::Cpu),
             "cuda" => Ok(Provider::Cuda),
-            other => Err(format!("unknown execution provider {other:?} (cpu | cuda)")),
+            other => Err(UnknownProvider(other.to_string())),
         }
     }
+}
+
+/// A bad value in robot.toml's `[model]` section; `key` is the dotted path.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("config key `{key}`: {reason}")]
+pub struct SectionError {
+    pub key: &'static str,
+    pub reason: String,
+}
+
+/// Validates robot.toml's `[model]` section (the adapter's own settings): the load options it
+/// gives, without the library path (resolved against the config file by the caller).
+pub fn options_from_section(section: &ModelConfig) -> Result<ModelOptions, SectionError> {
+    if section.intra_threads == 0 {
+        return Err(SectionError { key: "model.intra_threads", reason: "must be >= 1".into() });
+    }
+    let provider = section.execution_provider.parse().map_err(|e: UnknownProvider| SectionError { key: "model.execution_provider", reason: e.to_string() })?;
+    Ok(ModelOptions { onnxruntime_lib: None, intra_threads: section.intra_threads, provider, flip_tta: section.flip_tta })
 }
 
 /// How the model wants its input cropped.
@@ -339,14 +364,14 @@ impl CamModel {
         rgb: &RgbView<'_>,
         calibration: &Calibration,
         camera_from_source: Option<&pourit_core::nalgebra::Isometry3<f64>>,
-        now_ns: &dyn Fn() -> u64,
+        clock: &dyn Stopwatch,
     ) -> Result<Inference, ModelError> {
-        let t0 = now_ns();
+        let t0 = clock.now_ns();
         let crop = self.crop_for(calibration, camera_from_source);
         let chw = self.input_tensor(rgb, &crop)?;
-        let t1 = now_ns();
+        let t1 = clock.now_ns();
         let (cam, logit) = self.run(&chw)?;
-        let t2 = now_ns();
+        let t2 = clock.now_ns();
         let geometry = CamGeometry { input_width: self.spec.input_width, input_height: self.spec.input_height, crop };
         Ok(Inference { output: CamOutput { cam, logit, geometry }, preprocess_ns: t1 - t0, inference_ns: t2 - t1 })
     }
@@ -379,6 +404,18 @@ fn check_io(path: &Path, session: &Session, spec: &ModelSpec) -> Result<(), Mode
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_model_section_is_validated_here() {
+        let ok = options_from_section(&ModelConfig::default()).unwrap();
+        assert_eq!((ok.intra_threads, ok.provider, ok.flip_tta), (2, Provider::Cpu, false));
+        let cuda = options_from_section(&ModelConfig { execution_provider: "cuda".into(), ..ModelConfig::default() }).unwrap();
+        assert_eq!(cuda.provider, Provider::Cuda);
+        let e = options_from_section(&ModelConfig { execution_provider: "tpu".into(), ..ModelConfig::default() }).unwrap_err();
+        assert_eq!(e.key, "model.execution_provider");
+        assert!(e.to_string().contains("\"tpu\""), "{e}");
+        assert_eq!(options_from_section(&ModelConfig { intra_threads: 0, ..ModelConfig::default() }).unwrap_err().key, "model.intra_threads");
+    }
 
     fn props(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
         pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()

@@ -181,7 +181,7 @@ pub struct MakeReport {
 /// when the folder has it).
 pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts: &MakeOptions) -> Result<(W, MakeReport), SessionError> {
     use crate::outputs::{calibration, compressed_image, frame_transform, jpeg, png};
-    use crate::topics::{self, BASE_FRAME as BASE, CAMERA_FRAME, SOURCE_FRAME, TARGET_FRAME};
+    use crate::topics::{Topic, BASE_FRAME as BASE, CAMERA_FRAME, SOURCE_FRAME, TARGET_FRAME};
     use crate::writer::{OutMessage, SessionWriter};
     use pourit_core::camera::Intrinsics;
 
@@ -190,13 +190,9 @@ pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts:
     }
     let frames = list_frames(dir)?;
     let mut w = SessionWriter::new(out)?;
-    let mut meta = std::collections::BTreeMap::new();
-    meta.insert("session_format".to_string(), crate::SESSION_FORMAT.to_string());
-    meta.insert("pourit_version".to_string(), crate::POURIT_VERSION.to_string());
-    meta.insert("producer".to_string(), "pourit-cli make-session".to_string());
-    w.metadata("pourit", meta)?;
+    w.session_header("pourit-cli make-session", &[])?;
     if let Some(text) = &opts.config_text {
-        w.metadata("pourit.config", [("robot.toml".to_string(), text.clone())].into())?;
+        w.config_text(text)?;
     }
     let mut report = MakeReport::default();
     let mut last_k: Option<Intrinsics> = None;
@@ -217,20 +213,20 @@ pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts:
         let img = image::load_from_memory(&bytes).map_err(|e| file_err(path, format!("cannot decode image: {e}")))?.into_rgb8();
         let k = Intrinsics::from_matrix(&f.camera_matrix, img.width(), img.height()).map_err(|e| file_err(path, e))?;
         if last_k != Some(k) {
-            w.write_foxglove(topics::CALIBRATION, t, &calibration(t, &k))?;
+            w.write_foxglove(Topic::Calibration, t, &calibration(t, &k))?;
             last_k = Some(k);
         }
         if last_he != Some(f.base_from_camera) {
-            w.write_foxglove(topics::HAND_EYE, t, &frame_transform(t, BASE, CAMERA_FRAME, &f.base_from_camera))?;
+            w.write_foxglove(Topic::HandEye, t, &frame_transform(t, BASE, CAMERA_FRAME, &f.base_from_camera))?;
             last_he = Some(f.base_from_camera);
         }
-        w.write_foxglove(topics::SOURCE_POSE, t, &frame_transform(t, CAMERA_FRAME, SOURCE_FRAME, &f.camera_from_source))?;
+        w.write_foxglove(Topic::SourcePose, t, &frame_transform(t, CAMERA_FRAME, SOURCE_FRAME, &f.camera_from_source))?;
         if let Some(tgt) = &f.camera_from_target {
-            w.write_foxglove(topics::TARGET_POSE, t, &frame_transform(t, CAMERA_FRAME, TARGET_FRAME, tgt))?;
+            w.write_foxglove(Topic::TargetPose, t, &frame_transform(t, CAMERA_FRAME, TARGET_FRAME, tgt))?;
             report.target_poses += 1;
         }
         if let Some(gt) = &f.ground_truth {
-            w.write(&OutMessage { topic: topics::GROUND_TRUTH, log_time: t, data: prost::Message::encode_to_vec(gt) })?;
+            w.write(&OutMessage { topic: Topic::GroundTruth, log_time: t, data: prost::Message::encode_to_vec(gt) })?;
             report.ground_truth += 1;
         }
         let (format, data) = match opts.jpeg_quality {
@@ -239,7 +235,7 @@ pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts:
             None => ("png", png(img.width(), img.height(), img.as_raw(), image::ExtendedColorType::Rgb8)?),
         };
         report.image_bytes += data.len();
-        w.write_foxglove(topics::IMAGE, t, &compressed_image(t, format, data))?;
+        w.write_foxglove(Topic::Image, t, &compressed_image(t, format, data))?;
         report.frames += 1;
     }
     report.duration_s = match (first_stamp, last_stamp) {

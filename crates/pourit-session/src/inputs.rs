@@ -1,5 +1,8 @@
-//! Decoding and validating a session's input messages. Every problem is an [`InputIssue`] that
-//! names the topic and what is wrong; the caller counts it and goes on.
+//! Decoding and validating input messages from what they are: the topic they came on, their
+//! schema name, their bytes and a fallback stamp (for messages without a header stamp). The same
+//! decoder serves MCAP records ([`crate::reader::decode_record`]) and Zenoh samples. Every
+//! problem is an [`InputIssue`] that names the topic and what is wrong; the caller counts it and
+//! goes on.
 
 use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform};
 use foxglove::Decode;
@@ -7,8 +10,7 @@ use pourit_core::camera::Intrinsics;
 use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::proto::GroundTruth;
-use crate::reader::RawMessage;
-use crate::topics;
+use crate::topics::{self, Topic};
 
 /// An image message.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,15 +35,15 @@ pub enum Input {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InputIssue {
     #[error("{topic}: schema {got:?}, expected {expected}")]
-    WrongSchema { topic: String, expected: &'static str, got: String },
+    WrongSchema { topic: Topic, expected: &'static str, got: String },
     #[error("{topic}: message at log time {log_time} ns does not decode: {reason}")]
-    Undecodable { topic: String, log_time: u64, reason: String },
+    Undecodable { topic: Topic, log_time: u64, reason: String },
     #[error("{topic}: {reason}")]
-    BadCalibration { topic: String, reason: String },
+    BadCalibration { topic: Topic, reason: String },
     #[error("{topic}: frames {parent:?} <- {child:?}, expected {want_parent:?} <- {want_child:?}")]
-    WrongFrames { topic: String, parent: String, child: String, want_parent: &'static str, want_child: &'static str },
+    WrongFrames { topic: Topic, parent: String, child: String, want_parent: &'static str, want_child: &'static str },
     #[error("{topic}: non-finite or degenerate transform at {stamp_ns} ns")]
-    BadTransform { topic: String, stamp_ns: u64 },
+    BadTransform { topic: Topic, stamp_ns: u64 },
 }
 
 impl InputIssue {
@@ -61,12 +63,12 @@ fn stamp_or(ts: Option<&foxglove::schemas::Timestamp>, log_time: u64) -> u64 {
     ts.map(topics::nanos).unwrap_or(log_time)
 }
 
-fn transform(topic: &str, t: &FrameTransform, log_time: u64, want: (&'static str, &'static str)) -> Result<(u64, Isometry3<f64>), InputIssue> {
+fn transform(topic: Topic, t: &FrameTransform, log_time: u64, want: (&'static str, &'static str)) -> Result<(u64, Isometry3<f64>), InputIssue> {
     if (t.parent_frame_id.as_str(), t.child_frame_id.as_str()) != want {
-        return Err(InputIssue::WrongFrames { topic: topic.into(), parent: t.parent_frame_id.clone(), child: t.child_frame_id.clone(), want_parent: want.0, want_child: want.1 });
+        return Err(InputIssue::WrongFrames { topic, parent: t.parent_frame_id.clone(), child: t.child_frame_id.clone(), want_parent: want.0, want_child: want.1 });
     }
     let stamp_ns = stamp_or(t.timestamp.as_ref(), log_time);
-    let bad = || InputIssue::BadTransform { topic: topic.into(), stamp_ns };
+    let bad = || InputIssue::BadTransform { topic, stamp_ns };
     let p = t.translation.ok_or_else(bad)?;
     let q = t.rotation.ok_or_else(bad)?;
     let vals = [p.x, p.y, p.z, q.x, q.y, q.z, q.w];
@@ -80,28 +82,26 @@ fn transform(topic: &str, t: &FrameTransform, log_time: u64, want: (&'static str
     Ok((stamp_ns, Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), UnitQuaternion::from_quaternion(quat))))
 }
 
-/// Decodes one message. `Ok(None)`: a topic replay does not consume (outputs of an earlier replay,
-/// other topics).
-pub fn decode(msg: &RawMessage) -> Result<Option<Input>, InputIssue> {
-    let topic = msg.channel.topic.as_str();
-    let Some(expected) = topics::schema_name(topic) else { return Ok(None) };
-    if !topics::INPUTS.contains(&topic) && topic != topics::GROUND_TRUTH {
+/// Decodes one input message that came on `topic` with schema `schema` (protobuf encoding);
+/// `log_time` is its stamp when the message has no header stamp (the record's log time, or the
+/// latest stamp seen on a live link). `Ok(None)`: a topic the frame path does not consume.
+pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<Option<Input>, InputIssue> {
+    if !topic.is_input() {
         return Ok(None);
     }
-    let got = msg.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-    if got != expected || msg.channel.message_encoding != "protobuf" {
-        return Err(InputIssue::WrongSchema { topic: topic.into(), expected, got: format!("{got} ({})", msg.channel.message_encoding) });
+    let expected = topic.schema_name();
+    if schema != expected {
+        return Err(InputIssue::WrongSchema { topic, expected, got: schema.to_string() });
     }
-    let undecodable = |e: &dyn std::fmt::Display| InputIssue::Undecodable { topic: topic.into(), log_time: msg.log_time, reason: e.to_string() };
-    let data = msg.data.as_slice();
+    let undecodable = |e: &dyn std::fmt::Display| InputIssue::Undecodable { topic, log_time, reason: e.to_string() };
     Ok(Some(match topic {
-        topics::IMAGE => {
+        Topic::Image => {
             let m = CompressedImage::decode(data).map_err(|e| undecodable(&e))?;
-            Input::Image(ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), msg.log_time), format: m.format, data: m.data.to_vec() })
+            Input::Image(ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.format, data: m.data.to_vec() })
         }
-        topics::CALIBRATION => {
+        Topic::Calibration => {
             let m = CameraCalibration::decode(data).map_err(|e| undecodable(&e))?;
-            let bad = |reason: String| InputIssue::BadCalibration { topic: topic.into(), reason };
+            let bad = |reason: String| InputIssue::BadCalibration { topic, reason };
             if m.k.len() != 9 {
                 return Err(bad(format!("K has {} values, expected 9", m.k.len())));
             }
@@ -111,22 +111,34 @@ pub fn decode(msg: &RawMessage) -> Result<Option<Input>, InputIssue> {
             let k = Matrix3::from_row_slice(&m.k);
             Input::Calibration(Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?)
         }
-        topics::HAND_EYE => {
+        Topic::HandEye => {
             let m = FrameTransform::decode(data).map_err(|e| undecodable(&e))?;
-            let (stamp_ns, base_from_camera) = transform(topic, &m, msg.log_time, (topics::BASE_FRAME, topics::CAMERA_FRAME))?;
+            let (stamp_ns, base_from_camera) = transform(topic, &m, log_time, (topics::BASE_FRAME, topics::CAMERA_FRAME))?;
             Input::HandEye { stamp_ns, base_from_camera }
         }
-        topics::SOURCE_POSE => {
+        Topic::SourcePose => {
             let m = FrameTransform::decode(data).map_err(|e| undecodable(&e))?;
-            let (stamp_ns, camera_from_source) = transform(topic, &m, msg.log_time, (topics::CAMERA_FRAME, topics::SOURCE_FRAME))?;
+            let (stamp_ns, camera_from_source) = transform(topic, &m, log_time, (topics::CAMERA_FRAME, topics::SOURCE_FRAME))?;
             Input::SourcePose { stamp_ns, camera_from_source }
         }
-        topics::TARGET_POSE => {
+        Topic::TargetPose => {
             let m = FrameTransform::decode(data).map_err(|e| undecodable(&e))?;
-            let (stamp_ns, camera_from_target) = transform(topic, &m, msg.log_time, (topics::CAMERA_FRAME, topics::TARGET_FRAME))?;
+            let (stamp_ns, camera_from_target) = transform(topic, &m, log_time, (topics::CAMERA_FRAME, topics::TARGET_FRAME))?;
             Input::TargetPose { stamp_ns, camera_from_target }
         }
-        topics::GROUND_TRUTH => Input::GroundTruth(<GroundTruth as prost::Message>::decode(data).map_err(|e| undecodable(&e))?),
+        Topic::GroundTruth => Input::GroundTruth(<GroundTruth as prost::Message>::decode(data).map_err(|e| undecodable(&e))?),
         _ => return Ok(None),
     }))
+}
+
+impl Input {
+    /// The capture stamp the input carries (`None`: calibration, which holds none).
+    pub fn stamp_ns(&self) -> Option<u64> {
+        match self {
+            Input::Image(i) => Some(i.stamp_ns),
+            Input::SourcePose { stamp_ns, .. } | Input::TargetPose { stamp_ns, .. } | Input::HandEye { stamp_ns, .. } => Some(*stamp_ns),
+            Input::GroundTruth(g) => Some(g.stamp_ns),
+            Input::Calibration(_) => None,
+        }
+    }
 }

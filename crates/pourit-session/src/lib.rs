@@ -1,20 +1,22 @@
-//! pourit-session: the session adapter. The only crate that knows MCAP and the Foxglove schemas.
+//! pourit-session: the message format and session files. The only crate that knows MCAP and the
+//! Foxglove schemas; it knows neither the model nor the network.
 //!
-//! * [`topics`]: the session format v1 (docs/session-format.md): topic names, schemas, frame ids.
-//! * [`writer`] / [`reader`]: MCAP files with protobuf messages, time from the session only.
-//! * [`inputs`]: decoding and validating input messages (images, calibration, transforms).
-//! * [`processor`]: the per-frame processing shared by `pourit-cli replay` and the live daemon:
-//!   decode -> pair poses -> infer -> pipeline -> output messages.
+//! * [`topics`]: the session format v1 (docs/session-format.md): the one table of topics, their
+//!   schemas and frame ids.
+//! * [`inputs`]: decoding and validating input messages from (topic, schema, bytes, stamp), for
+//!   session records and live samples alike.
+//! * [`outputs`]: encoding a processed frame's outputs (pictures, annotations, scene, feedback,
+//!   command) as typed [`writer::OutMessage`]s.
+//! * [`writer`] / [`reader`]: MCAP files with protobuf messages, time from the session only, and
+//!   the `pourit` metadata records.
 //! * [`folder`]: frame folders (the renderer's sequences, the example frames) for `make-session`.
 //! * [`proto`]: pourit's own `pourit.v1` messages.
 
 pub mod folder;
 pub mod inputs;
 pub mod outputs;
-pub mod processor;
 pub mod proto;
 pub mod reader;
-pub mod stats;
 pub mod topics;
 pub mod writer;
 

@@ -16,7 +16,7 @@ use pourit_core::pipeline::FrameOutput;
 use pourit_core::sync::Pairing;
 
 use crate::proto;
-use crate::topics::{self, CAMERA_FRAME};
+use crate::topics::{self, Topic, CAMERA_FRAME};
 use crate::writer::{encode, OutMessage};
 use crate::SessionError;
 
@@ -34,6 +34,14 @@ pub struct OutputOptions {
 impl Default for OutputOptions {
     fn default() -> Self {
         Self { images: true, annotations: true, cam_jpeg_quality: 80 }
+    }
+}
+
+impl OutputOptions {
+    /// What the daemon produces per frame (annotations, feedback, command; no pictures): also
+    /// what `infer` and `bench` time, so they measure the path that runs on the robot.
+    pub fn live() -> Self {
+        Self { images: false, ..Self::default() }
     }
 }
 
@@ -122,11 +130,11 @@ pub fn image_messages(out: &FrameOutput, opts: &OutputOptions) -> Result<Vec<Out
     let m = &out.mask.mask;
     let grey: Vec<u8> = m.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
     let data = encode(&compressed_image(t, "png", png(m.width, m.height, &grey, ExtendedColorType::L8)?))?;
-    msgs.push(OutMessage { topic: topics::MASK, log_time: t, data });
+    msgs.push(OutMessage { topic: Topic::Mask, log_time: t, data });
     if let Some(cam) = &out.image_cam {
         let rgb: Vec<u8> = cam.values.iter().flat_map(|&v| jet(v)).collect();
         let data = encode(&compressed_image(t, "jpeg", jpeg(cam.width, cam.height, &rgb, opts.cam_jpeg_quality)?))?;
-        msgs.push(OutMessage { topic: topics::CAM, log_time: t, data });
+        msgs.push(OutMessage { topic: Topic::Cam, log_time: t, data });
     }
     Ok(msgs)
 }
@@ -164,7 +172,7 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
             a.outline_colors = cols;
             ann.points.push(a);
         }
-        msgs.push(OutMessage { topic: topics::OVERLAY, log_time: t, data: encode(&ann)? });
+        msgs.push(OutMessage { topic: Topic::Overlay, log_time: t, data: encode(&ann)? });
 
         let mut entity = SceneEntity { timestamp: ts(t), frame_id: topics::BASE_FRAME.into(), id: "pourit.stream".into(), frame_locked: false, ..Default::default() };
         if out.polyline_points.points.len() >= 2 {
@@ -188,15 +196,15 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
         if let Some(p) = fb.lowest_point_base {
             entity.spheres.push(sphere(p, 0.008, colour(1.0, 0.5, 0.0, 1.0)));
         }
-        msgs.push(OutMessage { topic: topics::SCENE, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity] })? });
+        msgs.push(OutMessage { topic: Topic::Scene, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity] })? });
     }
     let feedback = proto::Feedback::from_core(fb, pairing.source_skew_ns, pairing.target_skew_ns);
-    msgs.push(OutMessage { topic: topics::FEEDBACK, log_time: t, data: prost::Message::encode_to_vec(&feedback) });
+    msgs.push(OutMessage { topic: Topic::Feedback, log_time: t, data: prost::Message::encode_to_vec(&feedback) });
     msgs.push(command_message(&out.command));
     Ok(msgs)
 }
 
 /// A command message (also the watchdog's HOLD).
 pub fn command_message(c: &pourit_core::control::Command) -> OutMessage {
-    OutMessage { topic: topics::COMMAND, log_time: c.stamp_ns, data: prost::Message::encode_to_vec(&proto::Command::from_core(c)) }
+    OutMessage { topic: Topic::Command, log_time: c.stamp_ns, data: prost::Message::encode_to_vec(&proto::Command::from_core(c)) }
 }

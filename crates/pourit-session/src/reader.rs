@@ -4,7 +4,8 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::topics::SchemaDef;
+use crate::inputs::{self, Input, InputIssue};
+use crate::topics::{SchemaDef, Topic};
 
 /// A channel as read from the file.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -20,6 +21,17 @@ pub struct RawMessage {
     pub channel: Arc<ChannelInfo>,
     pub log_time: u64,
     pub data: Vec<u8>,
+}
+
+/// Decodes a session record that is an input of the format (`Ok(None)`: another topic, such as
+/// the outputs of an earlier replay).
+pub fn decode_record(msg: &RawMessage) -> Result<Option<Input>, InputIssue> {
+    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Ok(None) };
+    let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or_default();
+    if msg.channel.message_encoding != "protobuf" {
+        return Err(InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) });
+    }
+    inputs::decode(topic, schema, &msg.data, msg.log_time)
 }
 
 /// What a session file held.
@@ -107,7 +119,7 @@ mod tests {
         for k in 0..200u64 {
             let fb = crate::proto::Feedback { stamp_ns: k, ..Default::default() };
             let data = prost::Message::encode_to_vec(&fb);
-            w.write(&OutMessage { topic: crate::topics::FEEDBACK, log_time: 1000 - k, data }).unwrap();
+            w.write(&OutMessage { topic: Topic::Feedback, log_time: 1000 - k, data }).unwrap();
         }
         w.finish().unwrap().into_inner()
     }

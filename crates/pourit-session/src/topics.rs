@@ -33,11 +33,104 @@ pub const CAMERA_FRAME: &str = "camera";
 pub const SOURCE_FRAME: &str = "source";
 pub const TARGET_FRAME: &str = "target";
 
-/// Every topic of the format, inputs first.
-pub const ALL: [&str; 12] = [IMAGE, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_POSE, GROUND_TRUTH, MASK, CAM, OVERLAY, SCENE, FEEDBACK, COMMAND];
+/// A topic of the format: the one table of topic name, schema and direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    Image,
+    Calibration,
+    HandEye,
+    SourcePose,
+    TargetPose,
+    GroundTruth,
+    Mask,
+    Cam,
+    Overlay,
+    Scene,
+    Feedback,
+    Command,
+}
 
-/// The inputs a replay needs (ground truth is optional).
-pub const INPUTS: [&str; 5] = [IMAGE, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_POSE];
+impl Topic {
+    /// Every topic of the format, inputs first.
+    pub const ALL: [Topic; 12] = [
+        Topic::Image,
+        Topic::Calibration,
+        Topic::HandEye,
+        Topic::SourcePose,
+        Topic::TargetPose,
+        Topic::GroundTruth,
+        Topic::Mask,
+        Topic::Cam,
+        Topic::Overlay,
+        Topic::Scene,
+        Topic::Feedback,
+        Topic::Command,
+    ];
+
+    /// The inputs a replay needs (ground truth is optional).
+    pub const INPUTS: [Topic; 5] = [Topic::Image, Topic::Calibration, Topic::HandEye, Topic::SourcePose, Topic::TargetPose];
+
+    /// The topic name in a session file.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Topic::Image => IMAGE,
+            Topic::Calibration => CALIBRATION,
+            Topic::HandEye => HAND_EYE,
+            Topic::SourcePose => SOURCE_POSE,
+            Topic::TargetPose => TARGET_POSE,
+            Topic::GroundTruth => GROUND_TRUTH,
+            Topic::Mask => MASK,
+            Topic::Cam => CAM,
+            Topic::Overlay => OVERLAY,
+            Topic::Scene => SCENE,
+            Topic::Feedback => FEEDBACK,
+            Topic::Command => COMMAND,
+        }
+    }
+
+    /// The schema every message on the topic carries (protobuf encoding).
+    pub const fn schema_name(self) -> &'static str {
+        match self {
+            Topic::Image | Topic::Mask | Topic::Cam => "foxglove.CompressedImage",
+            Topic::Calibration => "foxglove.CameraCalibration",
+            Topic::HandEye | Topic::SourcePose | Topic::TargetPose => "foxglove.FrameTransform",
+            Topic::Overlay => "foxglove.ImageAnnotations",
+            Topic::Scene => "foxglove.SceneUpdate",
+            Topic::GroundTruth => "pourit.v1.GroundTruth",
+            Topic::Feedback => "pourit.v1.Feedback",
+            Topic::Command => "pourit.v1.Command",
+        }
+    }
+
+    /// Read by replay and the daemon (ground truth included: it is scored, not processed).
+    pub const fn is_input(self) -> bool {
+        matches!(self, Topic::Image | Topic::Calibration | Topic::HandEye | Topic::SourcePose | Topic::TargetPose | Topic::GroundTruth)
+    }
+
+    /// The topic of a session-file topic name (`None` for topics outside the format).
+    pub fn from_name(name: &str) -> Option<Topic> {
+        Topic::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// The schema record (name, encoding, descriptor) of the topic's schema.
+    pub fn schema(self) -> SchemaDef {
+        let name = self.schema_name();
+        match name {
+            "foxglove.CompressedImage" => foxglove_schema::<CompressedImage>(name),
+            "foxglove.CameraCalibration" => foxglove_schema::<CameraCalibration>(name),
+            "foxglove.FrameTransform" => foxglove_schema::<FrameTransform>(name),
+            "foxglove.ImageAnnotations" => foxglove_schema::<ImageAnnotations>(name),
+            "foxglove.SceneUpdate" => foxglove_schema::<SceneUpdate>(name),
+            _ => pourit_schema(name),
+        }
+    }
+}
+
+impl std::fmt::Display for Topic {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// A schema record: name, encoding and data.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -59,36 +152,6 @@ fn pourit_schema(name: &str) -> SchemaDef {
     SchemaDef { name: name.into(), encoding: "protobuf".into(), data: Cow::Borrowed(FILE_DESCRIPTOR_SET) }
 }
 
-/// The schema a topic of the format carries (`None` for topics outside the format).
-pub fn schema(topic: &str) -> Option<SchemaDef> {
-    Some(match topic {
-        IMAGE | MASK | CAM => foxglove_schema::<CompressedImage>("foxglove.CompressedImage"),
-        CALIBRATION => foxglove_schema::<CameraCalibration>("foxglove.CameraCalibration"),
-        HAND_EYE | SOURCE_POSE | TARGET_POSE => foxglove_schema::<FrameTransform>("foxglove.FrameTransform"),
-        OVERLAY => foxglove_schema::<ImageAnnotations>("foxglove.ImageAnnotations"),
-        SCENE => foxglove_schema::<SceneUpdate>("foxglove.SceneUpdate"),
-        GROUND_TRUTH => pourit_schema("pourit.v1.GroundTruth"),
-        FEEDBACK => pourit_schema("pourit.v1.Feedback"),
-        COMMAND => pourit_schema("pourit.v1.Command"),
-        _ => return None,
-    })
-}
-
-/// The schema name a topic must carry.
-pub fn schema_name(topic: &str) -> Option<&'static str> {
-    Some(match topic {
-        IMAGE | MASK | CAM => "foxglove.CompressedImage",
-        CALIBRATION => "foxglove.CameraCalibration",
-        HAND_EYE | SOURCE_POSE | TARGET_POSE => "foxglove.FrameTransform",
-        OVERLAY => "foxglove.ImageAnnotations",
-        SCENE => "foxglove.SceneUpdate",
-        GROUND_TRUTH => "pourit.v1.GroundTruth",
-        FEEDBACK => "pourit.v1.Feedback",
-        COMMAND => "pourit.v1.Command",
-        _ => return None,
-    })
-}
-
 /// Nanoseconds -> a Foxglove timestamp (`None` past the year 2106).
 pub fn timestamp(ns: u64) -> Option<foxglove::schemas::Timestamp> {
     let sec = u32::try_from(ns / 1_000_000_000).ok()?;
@@ -106,13 +169,15 @@ mod tests {
 
     #[test]
     fn every_topic_has_its_named_schema() {
-        for t in ALL {
-            let s = schema(t).unwrap();
-            assert_eq!(Some(s.name.as_str()), schema_name(t), "{t}");
+        for t in Topic::ALL {
+            let s = t.schema();
+            assert_eq!(s.name, t.schema_name(), "{t}");
             assert_eq!(s.encoding, "protobuf");
             assert!(!s.data.is_empty(), "{t}");
+            assert_eq!(Topic::from_name(t.name()), Some(t));
         }
-        assert!(schema("/other").is_none());
+        assert!(Topic::from_name("/other").is_none());
+        assert!(Topic::INPUTS.iter().all(|t| t.is_input()) && Topic::GroundTruth.is_input() && !Topic::Feedback.is_input());
     }
 
     #[test]

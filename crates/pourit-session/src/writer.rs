@@ -8,15 +8,28 @@ use std::path::Path;
 
 use foxglove::Encode;
 
-use crate::topics::{self, SchemaDef};
+use crate::topics::{SchemaDef, Topic};
 use crate::SessionError;
 
-/// One encoded message for a topic of the format.
+/// One encoded message for a topic of the format: what the frame path produces and each shell
+/// routes to its sink (an MCAP channel, a Zenoh publisher) by its [`Topic`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutMessage {
-    pub topic: &'static str,
+    pub topic: Topic,
     pub log_time: u64,
     pub data: Vec<u8>,
+}
+
+/// Names of the metadata records pourit writes.
+pub mod metadata {
+    /// `session_format`, `pourit_version`, `producer`, plus producer-specific entries.
+    pub const POURIT: &str = "pourit";
+    /// `robot.toml`: the configuration text the session was produced with.
+    pub const CONFIG: &str = "pourit.config";
+    /// The model's `pourit.*` properties and its `file` name.
+    pub const MODEL: &str = "pourit.model";
+    /// A replay's copy of its input session's `pourit` record.
+    pub const INPUT: &str = "pourit.input";
 }
 
 /// Encodes a Foxglove message.
@@ -40,12 +53,40 @@ impl SessionWriter<BufWriter<File>> {
         let f = File::create(path).map_err(|e| SessionError::File { path: path.display().to_string(), reason: format!("cannot create: {e}") })?;
         Self::new(BufWriter::with_capacity(1 << 20, f))
     }
+
+    /// Creates (or replaces) the session `path`, its folder included, and writes the `pourit`
+    /// metadata record: format, version, `producer`, then `extra` entries.
+    pub fn create_session(path: &Path, producer: &str, extra: &[(&str, String)]) -> Result<Self, SessionError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| SessionError::File { path: dir.display().to_string(), reason: format!("cannot create folder: {e}") })?;
+        }
+        let mut w = Self::create(path)?;
+        w.session_header(producer, extra)?;
+        Ok(w)
+    }
 }
 
 impl<W: Write + Seek> SessionWriter<W> {
     pub fn new(w: W) -> Result<Self, SessionError> {
         let opts = mcap::WriteOptions::new().compression(None).profile("").library(format!("pourit {}", crate::POURIT_VERSION));
         Ok(Self { inner: opts.create(w)?, channels: BTreeMap::new(), schemas: BTreeMap::new() })
+    }
+
+    /// The `pourit` metadata record: format, version, `producer`, then `extra` entries.
+    pub fn session_header(&mut self, producer: &str, extra: &[(&str, String)]) -> Result<(), SessionError> {
+        let mut meta = BTreeMap::new();
+        meta.insert("session_format".to_string(), crate::SESSION_FORMAT.to_string());
+        meta.insert("pourit_version".to_string(), crate::POURIT_VERSION.to_string());
+        meta.insert("producer".to_string(), producer.to_string());
+        for (k, v) in extra {
+            meta.insert((*k).to_string(), v.clone());
+        }
+        self.metadata(metadata::POURIT, meta)
+    }
+
+    /// The `pourit.config` record: the robot.toml text the session was produced with.
+    pub fn config_text(&mut self, text: &str) -> Result<(), SessionError> {
+        self.metadata(metadata::CONFIG, [("robot.toml".to_string(), text.to_string())].into())
     }
 
     /// A metadata record (string map).
@@ -85,14 +126,13 @@ impl<W: Write + Seek> SessionWriter<W> {
         Ok(())
     }
 
-    /// Writes an encoded message on a topic of the format (its schema from [`topics::schema`]).
+    /// Writes an encoded message on a topic of the format (its schema from [`Topic::schema`]).
     pub fn write(&mut self, msg: &OutMessage) -> Result<(), SessionError> {
-        let schema = topics::schema(msg.topic).ok_or_else(|| SessionError::Mcap(format!("topic {} is not part of the session format", msg.topic)))?;
-        self.write_raw(msg.topic, &schema, msg.log_time, &msg.data)
+        self.write_raw(msg.topic.name(), &msg.topic.schema(), msg.log_time, &msg.data)
     }
 
     /// Encodes and writes a Foxglove message on a topic of the format.
-    pub fn write_foxglove<T: Encode>(&mut self, topic: &'static str, log_time: u64, msg: &T) -> Result<(), SessionError> {
+    pub fn write_foxglove<T: Encode>(&mut self, topic: Topic, log_time: u64, msg: &T) -> Result<(), SessionError> {
         let data = encode(msg)?;
         self.write(&OutMessage { topic, log_time, data })
     }

@@ -1,27 +1,26 @@
-//! Key expressions `<prefix>/<robot_id>/<suffix>` and the session-format topic each one carries.
+//! The key table: key expressions `<prefix>/<robot_id>/<suffix>`, one per channel of the
+//! interface, plus the liveliness token and the status queryable. What each key carries (its
+//! schema, its session topic) is joined in `pourit_runtime::channels`.
 
-use pourit_session::topics;
+use crate::SectionError;
 
-/// One key of the interface: its suffix under `<prefix>/<robot_id>/`, the session-format topic
-/// its payloads are recorded on (`None`: not recorded), and the payload's schema.
+/// One key of the interface: its suffix under `<prefix>/<robot_id>/`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct KeyDef {
     pub suffix: &'static str,
-    pub topic: Option<&'static str>,
-    /// `None`: JSON.
-    pub schema: Option<&'static str>,
+    /// Published by the camera / pose estimator and consumed by the daemon.
     pub input: bool,
 }
 
-pub const IMAGE: KeyDef = KeyDef { suffix: "camera/image", topic: Some(topics::IMAGE), schema: Some("foxglove.CompressedImage"), input: true };
-pub const CALIBRATION: KeyDef = KeyDef { suffix: "camera/calibration", topic: Some(topics::CALIBRATION), schema: Some("foxglove.CameraCalibration"), input: true };
-pub const HAND_EYE: KeyDef = KeyDef { suffix: "tf/base_from_camera", topic: Some(topics::HAND_EYE), schema: Some("foxglove.FrameTransform"), input: true };
-pub const SOURCE_POSE: KeyDef = KeyDef { suffix: "pose/source", topic: Some(topics::SOURCE_POSE), schema: Some("foxglove.FrameTransform"), input: true };
-pub const TARGET_POSE: KeyDef = KeyDef { suffix: "pose/target", topic: Some(topics::TARGET_POSE), schema: Some("foxglove.FrameTransform"), input: true };
-pub const FEEDBACK: KeyDef = KeyDef { suffix: "feedback", topic: Some(topics::FEEDBACK), schema: Some("pourit.v1.Feedback"), input: false };
-pub const FEEDBACK_JSON: KeyDef = KeyDef { suffix: "feedback/json", topic: None, schema: None, input: false };
-pub const COMMAND: KeyDef = KeyDef { suffix: "command", topic: Some(topics::COMMAND), schema: Some("pourit.v1.Command"), input: false };
-pub const OVERLAY: KeyDef = KeyDef { suffix: "overlay", topic: Some(topics::OVERLAY), schema: Some("foxglove.ImageAnnotations"), input: false };
+pub const IMAGE: KeyDef = KeyDef { suffix: "camera/image", input: true };
+pub const CALIBRATION: KeyDef = KeyDef { suffix: "camera/calibration", input: true };
+pub const HAND_EYE: KeyDef = KeyDef { suffix: "tf/base_from_camera", input: true };
+pub const SOURCE_POSE: KeyDef = KeyDef { suffix: "pose/source", input: true };
+pub const TARGET_POSE: KeyDef = KeyDef { suffix: "pose/target", input: true };
+pub const FEEDBACK: KeyDef = KeyDef { suffix: "feedback", input: false };
+pub const FEEDBACK_JSON: KeyDef = KeyDef { suffix: "feedback/json", input: false };
+pub const COMMAND: KeyDef = KeyDef { suffix: "command", input: false };
+pub const OVERLAY: KeyDef = KeyDef { suffix: "overlay", input: false };
 
 /// Every data key (not `alive` / `status`).
 pub const ALL: [KeyDef; 9] = [IMAGE, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_POSE, FEEDBACK, FEEDBACK_JSON, COMMAND, OVERLAY];
@@ -30,6 +29,18 @@ pub const ALL: [KeyDef; 9] = [IMAGE, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_
 pub const ALIVE: &str = "alive";
 /// The status queryable's suffix.
 pub const STATUS: &str = "status";
+
+/// Checks robot.toml's `topics.prefix` / `topics.robot_id` (`key` names the field): a non-empty
+/// key expression without wildcards or edge slashes; `single_chunk` also forbids '/'.
+pub fn check_key_part(key: &'static str, value: &str, single_chunk: bool) -> Result<(), SectionError> {
+    if value.is_empty() || value.contains(['*', '$', '?', '#']) || value.starts_with('/') || value.ends_with('/') {
+        return Err(SectionError { key, reason: format!("must be a non-empty key expression chunk without wildcards or edge slashes, got {value:?}") });
+    }
+    if single_chunk && value.contains('/') {
+        return Err(SectionError { key, reason: "must be a single key chunk (no '/')".into() });
+    }
+    Ok(())
+}
 
 /// The key space of one robot.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -70,9 +81,9 @@ impl Keys {
         ALL.into_iter().find(|d| d.suffix == suffix)
     }
 
-    /// The key that carries a session-format topic.
-    pub fn def_of_topic(topic: &str) -> Option<KeyDef> {
-        ALL.into_iter().find(|d| d.topic == Some(topic))
+    /// Whether a received key is this robot's liveliness token or status queryable.
+    pub fn is_service(&self, key: &str) -> bool {
+        key.strip_prefix(&self.base).and_then(|k| k.strip_prefix('/')).is_some_and(|s| s == ALIVE || s == STATUS)
     }
 }
 
@@ -81,7 +92,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn keys_and_topics_map_both_ways() {
+    fn keys_map_both_ways() {
         let k = Keys::new("pourit/v1/", "r2");
         assert_eq!(k.key(&IMAGE), "pourit/v1/r2/camera/image");
         assert_eq!(k.key(&FEEDBACK_JSON), "pourit/v1/r2/feedback/json");
@@ -89,12 +100,17 @@ mod tests {
         assert_eq!(k.status(), "pourit/v1/r2/status");
         for d in ALL {
             assert_eq!(k.def_of(&k.key(&d)), Some(d));
-            if let Some(t) = d.topic {
-                assert_eq!(Keys::def_of_topic(t), Some(d));
-                assert_eq!(topics::schema_name(t), d.schema, "{t}");
-            }
         }
+        assert!(k.is_service("pourit/v1/r2/alive") && k.is_service("pourit/v1/r2/status") && !k.is_service("pourit/v1/r2/command"));
         assert_eq!(k.def_of("pourit/v1/r2/camera/other"), None);
         assert_eq!(k.def_of("pourit/v1/r3/camera/image"), None);
+    }
+
+    #[test]
+    fn key_parts_are_checked() {
+        assert!(check_key_part("topics.prefix", "pourit/v1", false).is_ok());
+        assert_eq!(check_key_part("topics.prefix", "pourit/*", false).unwrap_err().key, "topics.prefix");
+        assert_eq!(check_key_part("topics.robot_id", "a/b", true).unwrap_err().key, "topics.robot_id");
+        assert!(check_key_part("topics.robot_id", "", true).is_err());
     }
 }

@@ -1,7 +1,7 @@
 //! pourit-transport: the Zenoh adapter, the only crate that knows Zenoh. `pourit-daemon` and the
 //! `pourit-cli` network tools (publish, record, status) talk to the network through it.
 //!
-//! * [`keys`]: the key expressions `<prefix>/<robot_id>/...` and their session-format topics.
+//! * [`keys`]: the key table: key expressions `<prefix>/<robot_id>/...`.
 //! * [`Transport`]: a Zenoh session opened from a config file plus overrides, with publishers,
 //!   subscribers, a liveliness token, a JSON queryable and queries.
 //!
@@ -31,6 +31,50 @@ fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError 
     move |e| TransportError::Zenoh { what, reason: e.to_string() }
 }
 
+/// A bad value in robot.toml's `[zenoh]` or `[topics]` section; `key` is the dotted path.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("config key `{key}`: {reason}")]
+pub struct SectionError {
+    pub key: &'static str,
+    pub reason: String,
+}
+
+/// Zenoh's session mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Peer,
+    Client,
+    Router,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "peer" => Ok(Mode::Peer),
+            "client" => Ok(Mode::Client),
+            "router" => Ok(Mode::Router),
+            other => Err(format!("must be \"peer\", \"client\" or \"router\", got {other:?}")),
+        }
+    }
+}
+
+/// Validates robot.toml's `zenoh.mode` (the rest of `[zenoh]` is endpoints and a file path,
+/// checked when the session opens).
+pub fn check_mode(mode: &str) -> Result<Mode, SectionError> {
+    mode.parse().map_err(|reason| SectionError { key: "zenoh.mode", reason })
+}
+
 /// How to open the session: a Zenoh JSON5 config file, then these overrides.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SessionOptions {
@@ -58,12 +102,9 @@ impl SessionOptions {
         let mut set = |key: &str, value: String| {
             config.insert_json5(key, &value).map_err(|e| TransportError::Config { what: format!("{key} = {value}"), reason: e.to_string() })
         };
-        let mode = self.mode.clone().unwrap_or_else(|| "peer".into());
-        if !matches!(mode.as_str(), "peer" | "client" | "router") {
-            return Err(TransportError::Config { what: "mode".into(), reason: format!("must be peer, client or router, got {mode:?}") });
-        }
+        let mode: Mode = self.mode.as_deref().unwrap_or("peer").parse().map_err(|reason| TransportError::Config { what: "mode".into(), reason })?;
         if self.mode.is_some() || self.config_file.is_none() {
-            set("mode", format!("\"{mode}\""))?;
+            set("mode", format!("\"{}\"", mode.as_str()))?;
         }
         if !self.connect.is_empty() {
             set("connect/endpoints", json5_string_list(&self.connect)?)?;

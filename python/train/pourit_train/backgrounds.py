@@ -46,7 +46,7 @@ from scipy import ndimage as ndi
 from scipy import sparse
 from scipy.sparse import linalg as sparse_linalg
 
-from .geometry import lift_pixels, read_matrix_txt, transform
+from .geometry import POSE_FILES, lift_pixels, read_matrix_txt, transform
 
 # --- full-stream mask rule (documented defaults, recorded in the labels JSON) ---------------------
 FULLMASK_THRESHOLD_SIGMAS = 3.0  # liquid: |L - harmonic background| > this many noise sigmas ...
@@ -76,7 +76,6 @@ LIP_BAND_M = 0.003  # lip = mean of the lifted mask points within this height of
 
 FULLMASK_JSON = "full_stream_masks.json"
 DEFAULT_EXAMPLES = "/work/shared/data/pourit-examples"
-POSE_FILES = ("camK", "Tobj2cam", "Tcam2base")
 
 
 def _require(path: str, what: str) -> str:
@@ -182,14 +181,14 @@ def fullmask_from_polygon(rgb: np.ndarray, polygon, threshold_sigmas: float = FU
     return m, info
 
 
-def lowest_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2base: np.ndarray) -> dict:
+def lowest_point(mask: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray) -> dict:
     """Lift every mask pixel onto the lifting plane; the one with the smallest base-frame z."""
     from .postprocess import lift, lowest_lifted_point, mask_pixels_uv
 
     uv = mask_pixels_uv(mask)
     if len(uv) == 0:
         raise ValueError("empty mask")
-    p_cam, p_base = lift(uv, K, Tobj2cam, Tcam2base)
+    p_cam, p_base = lift(uv, K, camera_from_source, base_from_camera)
     low, low_uv = lowest_lifted_point(p_cam, p_base, uv)
     if low is None:
         raise ValueError("no mask pixel lifts onto the plane in front of the camera")
@@ -198,24 +197,25 @@ def lowest_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2bas
             "point_base_m": [round(float(x), 6) for x in p_base[i]]}
 
 
-def lip_point(mask: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2base: np.ndarray,
+def lip_point(mask: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray,
               band_m: float = LIP_BAND_M) -> dict:
     """Where the stream leaves the container: the mask pixels lifted onto the lifting plane, the
     mean of those within ``band_m`` of the highest (base z); the stream is highest at the lip."""
     ys, xs = np.nonzero(mask)
     if len(ys) == 0:
         raise ValueError("empty mask")
-    p_cam = lift_pixels(np.stack([xs, ys], 1).astype(np.float64), K, Tobj2cam, Tcam2base)
-    p_base = transform(Tcam2base, p_cam)
+    p_cam = lift_pixels(np.stack([xs, ys], 1).astype(np.float64), K, camera_from_source, base_from_camera)
+    p_base = transform(base_from_camera, p_cam)
     top = p_base[:, 2] >= p_base[:, 2].max() - band_m
     lip_cam = p_cam[top].mean(0)
     uv = K @ lip_cam
-    return {"point_cam_m": lip_cam.tolist(), "point_base_m": transform(Tcam2base, lip_cam[None])[0].tolist(),
+    return {"point_cam_m": lip_cam.tolist(), "point_base_m": transform(base_from_camera, lip_cam[None])[0].tolist(),
             "pixel_uv": (uv[:2] / uv[2]).tolist(), "pixels_averaged": int(top.sum())}
 
 
 def read_pose_files(examples: str, frame: str) -> dict:
-    return {k: read_matrix_txt(_require(os.path.join(examples, f"{frame}_{k}.txt"), f"{k} file")) for k in POSE_FILES}
+    return {k: read_matrix_txt(_require(os.path.join(examples, f"{frame}_{suffix}.txt"), f"{suffix} file"))
+            for k, suffix in POSE_FILES.items()}
 
 
 def load_fullmask_labels(path: str) -> dict:
@@ -238,7 +238,7 @@ def regenerate_fullmasks(examples: str, out: str, labels_path: str | None = None
         poses = read_pose_files(examples, frame)
         ys, xs = np.nonzero(mask)
         res = {"pixels": int(mask.sum()), **info, "lowest_row": int(ys.max()), "top_row": int(ys.min()),
-               "lowest_point": lowest_point(mask, poses["camK"], poses["Tobj2cam"], poses["Tcam2base"])}
+               "lowest_point": lowest_point(mask, poses["camK"], poses["camera_from_source"], poses["base_from_camera"])}
         ref_path = os.path.join(examples, f"{frame}_mask.png")
         if os.path.exists(ref_path):
             ref = load_mask(ref_path)
@@ -420,13 +420,13 @@ def backgrounds_from_examples(examples: str, masks: str, out: str, dilate_px: in
         liquid = load_mask(os.path.join(masks, f"{frame}_fullmask.png"))
         bg, hole = clean_background(rgb, liquid, dilate_px)
         Image.fromarray(bg).save(os.path.join(out, f"{frame}_bg.png"), format="PNG", compress_level=6)
-        for k in POSE_FILES:
-            src = _require(os.path.join(examples, f"{frame}_{k}.txt"), f"{k} file")
-            shutil.copyfile(src, os.path.join(out, f"{frame}_{k}.txt"))
+        for suffix in POSE_FILES.values():
+            src = _require(os.path.join(examples, f"{frame}_{suffix}.txt"), f"{suffix} file")
+            shutil.copyfile(src, os.path.join(out, f"{frame}_{suffix}.txt"))
         poses = read_pose_files(examples, frame)
         stream = {"frame": frame, "source": "full-stream mask lifted onto the lifting plane",
-                  "lip": lip_point(liquid, poses["camK"], poses["Tobj2cam"], poses["Tcam2base"]),
-                  "lowest": lowest_point(liquid, poses["camK"], poses["Tobj2cam"], poses["Tcam2base"])}
+                  "lip": lip_point(liquid, poses["camK"], poses["camera_from_source"], poses["base_from_camera"]),
+                  "lowest": lowest_point(liquid, poses["camK"], poses["camera_from_source"], poses["base_from_camera"])}
         with open(os.path.join(out, f"{frame}_stream.json"), "w") as f:
             json.dump(stream, f, indent=1)
         ring = ring_around(hole, NOISE_RING_PX)

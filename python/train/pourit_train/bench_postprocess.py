@@ -55,7 +55,7 @@ def bench_frame(directory: Path, frame: str, repeats: int, **kwargs) -> dict:
     ex = load_example(str(directory), frame)
     cam = pseudo_cam_from_mask(ex["mask"], cell=CELL)
     hw = ex["mask"].shape
-    args = (cam, hw, ex["K"], ex["T_obj2cam"], ex["T_cam2base"])
+    args = (cam, hw, ex["K"], ex["camera_from_source"], ex["base_from_camera"])
     result = postprocess_frame(*args, **kwargs)  # warm-up (imports, caches)
     times = np.empty(repeats, dtype=np.float64)
     for i in range(repeats):

@@ -10,11 +10,11 @@ Backgrounds come in two kinds:
   gives geometry consistent with the written pose files. The object frame is the renderer's: +y
   is the neck axis (bottom -> mouth), z the tilt axis. In the two real frames y points right in
   the image and about 4.6 degrees below horizontal, which matches the streams leaving rightwards
-  and downwards. Per sample the pose is jittered a little (the written Tobj2cam is the jittered
-  one and the stream lies in its plane), the lip moves by up to +-1 cm, the initial velocity is
-  the neck direction projected onto the plane with a random speed, the diameter is random and
-  thins with speed (mass continuity), and the stream ends at the height where the real one
-  entered the cup, or after a random drop.
+  and downwards. Per sample the pose is jittered a little (the written camera_from_source,
+  ``_Tobj2cam.txt``, is the jittered one and the stream lies in its plane), the lip moves by up
+  to +-1 cm, the initial velocity is the neck direction projected onto the plane with a random
+  speed, the diameter is random and thins with speed (mass continuity), and the stream ends at
+  the height where the real one entered the cup, or after a random drop.
 - generic: texture or scene photographs without poses (scikit-image's bundled CC0 textures and a
   public-domain photograph; listed with licences in dataset.json). A synthetic source pose is made
   per sample (lip at a random plausible pixel and depth, neck tilted over the horizontal) and its
@@ -42,8 +42,9 @@ import numpy as np
 from PIL import Image
 
 from .geometry import (
+    DEFAULT_BASE_FROM_CAMERA,
     DEFAULT_K,
-    DEFAULT_TCAM2BASE,
+    POSE_FILES,
     gravity_up_cam,
     inv_T,
     lifting_plane,
@@ -97,7 +98,6 @@ GENERIC_BACKGROUNDS = {
     "gravel": "CC0 (CC0Textures 'Gravel04'), bundled with scikit-image as skimage.data.gravel",
     "rocket": "public domain (SpaceX launch photo of DSCOVR), bundled with scikit-image as skimage.data.rocket",
 }
-POSE_FILES = ("camK", "Tobj2cam", "Tcam2base")
 
 
 def _require(path: str, what: str) -> str:
@@ -130,8 +130,8 @@ def load_posed_backgrounds(directory: str) -> list:
         rec = {"name": frame, "kind": "posed", "path": os.path.join(directory, f),
                "licence": "real photograph supplied by the user (not redistributed)",
                "rgb": np.asarray(Image.open(os.path.join(directory, f)).convert("RGB"))}
-        for k in POSE_FILES:
-            rec[k] = read_matrix_txt(_require(os.path.join(directory, f"{frame}_{k}.txt"), f"{k} file for {f}"))
+        for k, suffix in POSE_FILES.items():
+            rec[k] = read_matrix_txt(_require(os.path.join(directory, f"{frame}_{suffix}.txt"), f"{suffix} file for {f}"))
         sj = os.path.join(directory, f"{frame}_stream.json")
         if os.path.exists(sj):
             with open(sj) as fh:
@@ -139,8 +139,8 @@ def load_posed_backgrounds(directory: str) -> list:
             rec["lip_base"] = np.array(st["lip"]["point_base_m"])
             rec["end_z_base"] = float(st["lowest"]["point_base_m"][2])
         else:  # from the pose alone
-            Tob = rec["Tcam2base"] @ rec["Tobj2cam"]
-            rec["lip_base"] = Tob[:3, 3] + FALLBACK_LIP_ALONG_NECK_M * Tob[:3, 1]
+            base_from_source = rec["base_from_camera"] @ rec["camera_from_source"]
+            rec["lip_base"] = base_from_source[:3, 3] + FALLBACK_LIP_ALONG_NECK_M * base_from_source[:3, 1]
             rec["end_z_base"] = float(rec["lip_base"][2] - FALLBACK_DROP_M)
         out.append(rec)
     return out
@@ -160,28 +160,28 @@ def load_generic_backgrounds(names) -> list:
 
 # ----------------------------------------------------------------------------------------------
 # Geometry
-def plane_base(Tobj2base: np.ndarray):
+def plane_base(base_from_source: np.ndarray):
     """Lifting plane in the base frame: (point t, unit normal n = z - (z.up) up)."""
-    z = Tobj2base[:3, 2]
-    return Tobj2base[:3, 3].copy(), normalize(z - np.dot(z, UP) * UP)
+    z = base_from_source[:3, 2]
+    return base_from_source[:3, 3].copy(), normalize(z - np.dot(z, UP) * UP)
 
 
 def onto_plane(p: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
     return p - np.dot(p - t, n) * n
 
 
-def jitter_pose(rng, Tobj2base: np.ndarray) -> np.ndarray:
+def jitter_pose(rng, base_from_source: np.ndarray) -> np.ndarray:
     axis = normalize(rng.normal(size=3))
-    R = rot_axis_angle(axis, math.radians(rng.uniform(-POSE_JITTER_DEG, POSE_JITTER_DEG))) @ Tobj2base[:3, :3]
-    return make_T(R, Tobj2base[:3, 3] + rng.uniform(-POSE_JITTER_M, POSE_JITTER_M, 3))
+    R = rot_axis_angle(axis, math.radians(rng.uniform(-POSE_JITTER_DEG, POSE_JITTER_DEG))) @ base_from_source[:3, :3]
+    return make_T(R, base_from_source[:3, 3] + rng.uniform(-POSE_JITTER_M, POSE_JITTER_M, 3))
 
 
-def generic_pose(rng, K: np.ndarray, Tcam2base: np.ndarray, W: int, H: int):
-    """A synthetic source container for a background without poses: (Tobj2base, lip_base)."""
+def generic_pose(rng, K: np.ndarray, base_from_camera: np.ndarray, W: int, H: int):
+    """A synthetic source container for a background without poses: (base_from_source, lip_base)."""
     u, v = rng.uniform(*GENERIC_LIP_U) * W, rng.uniform(*GENERIC_LIP_V) * H
     lip_cam = rng.uniform(*GENERIC_DEPTH_M) * np.linalg.solve(K, np.array([u, v, 1.0]))
-    lip = transform(Tcam2base, lip_cam[None])[0]
-    side = Tcam2base[:3, 0] - np.dot(Tcam2base[:3, 0], UP) * UP  # camera +x, horizontal
+    lip = transform(base_from_camera, lip_cam[None])[0]
+    side = base_from_camera[:3, 0] - np.dot(base_from_camera[:3, 0], UP) * UP  # camera +x, horizontal
     e = rot_axis_angle(UP, math.radians(rng.uniform(-GENERIC_YAW_DEG, GENERIC_YAW_DEG))) @ normalize(side)
     e = e * (1.0 if rng.random() < 0.5 else -1.0)
     tilt = math.radians(rng.uniform(*GENERIC_TILT_DEG))
@@ -222,27 +222,27 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
     img = bg["rgb"].astype(np.float64) / 255.0
     H, W = img.shape[:2]
     if bg["kind"] == "posed":
-        K, Tc2b = bg["camK"], bg["Tcam2base"]
-        Tob_real = Tc2b @ bg["Tobj2cam"]
-        Tob = jitter_pose(rng, Tob_real)
-        lip0 = transform(Tob @ inv_T(Tob_real), bg["lip_base"][None])[0]  # the lip moves with the pose
+        K, base_from_camera = bg["camK"], bg["base_from_camera"]
+        base_from_source_real = base_from_camera @ bg["camera_from_source"]
+        base_from_source = jitter_pose(rng, base_from_source_real)
+        lip0 = transform(base_from_source @ inv_T(base_from_source_real), bg["lip_base"][None])[0]  # the lip moves with the pose
         end_cup = bg["end_z_base"]
     else:
-        K, Tc2b = DEFAULT_K, DEFAULT_TCAM2BASE
-        Tob, lip0 = generic_pose(rng, K, Tc2b, W, H)
+        K, base_from_camera = DEFAULT_K, DEFAULT_BASE_FROM_CAMERA
+        base_from_source, lip0 = generic_pose(rng, K, base_from_camera, W, H)
         end_cup = None
-    t, n = plane_base(Tob)
-    Tobj2cam = inv_T(Tc2b) @ Tob
+    t, n = plane_base(base_from_source)
+    camera_from_source = inv_T(base_from_camera) @ base_from_source
     rec = {"composite_version": COMPOSITE_VERSION, "kind": kind, "background": bg["name"],
            "background_kind": bg["kind"], "image_size": [W, H], "camK": np.asarray(K).tolist(),
-           "Tobj2cam": Tobj2cam.tolist(), "Tcam2base": np.asarray(Tc2b).tolist(),
+           "Tobj2cam": camera_from_source.tolist(), "Tcam2base": np.asarray(base_from_camera).tolist(),
            "object_frame": "origin at the container centre, +y = neck axis (bottom->mouth), z = tilt axis",
-           "g_up_cam": gravity_up_cam(Tc2b).tolist(),
-           "lifting_plane_normal_cam": lifting_plane(Tobj2cam, Tc2b)[1].tolist()}
+           "g_up_cam": gravity_up_cam(base_from_camera).tolist(),
+           "lifting_plane_normal_cam": lifting_plane(camera_from_source, base_from_camera)[1].tolist()}
     mask = np.zeros((H, W), np.uint8)
     if kind == "pour":
         lip = onto_plane(lip0 + rng.uniform(-LIP_OFFSET_M, LIP_OFFSET_M, 3), t, n)
-        y = Tob[:3, 1]
+        y = base_from_source[:3, 1]
         direction = normalize(y - np.dot(y, n) * n)
         v0 = rng.uniform(*V0_RANGE_M_S)
         w0 = rng.uniform(*DIAMETER_RANGE_M)
@@ -253,7 +253,7 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
         pts, speed = ballistic_stream(lip, direction, v0, end_z, n, rng.uniform(*WOBBLE_AMP_M),
                                       rng.uniform(*WOBBLE_FREQ_PER_M), rng.uniform(0, 2 * np.pi))
         radius = 0.5 * w0 * np.sqrt(v0 / np.maximum(speed, 1e-6))
-        pcam = transform(inv_T(Tc2b), pts)
+        pcam = transform(inv_T(base_from_camera), pts)
         ok = pcam[:, 2] > 0.05
         uv = project(K, pcam[ok])
         rpx = np.maximum(radius[ok] * K[0, 0] / pcam[ok, 2], 0.8)
@@ -263,7 +263,7 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
         ang = rng.uniform(0, 2 * np.pi)
         img = composite_liquid(img, cov, off, rmap, liquid, rng, np.array([math.cos(ang), math.sin(ang)]))
         mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
-        lip_cam = transform(inv_T(Tc2b), lip[None])[0]
+        lip_cam = transform(inv_T(base_from_camera), lip[None])[0]
         rec["liquid"] = liquid
         rec["stream"] = {"lip_base": lip.tolist(), "lip_cam": lip_cam.tolist(),
                          "lip_uv": project(K, lip_cam[None])[0].tolist(), "v0": v0, "lip_diameter_m": w0,
@@ -277,8 +277,8 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
     rgb = camera_effects(img, rng)
     rec["label"] = int(mask.any())
     rec["stream_pixels"] = int((mask > 0).sum())
-    return {"rgb": rgb, "mask": mask, "record": rec, "K": np.asarray(K), "Tobj2cam": Tobj2cam,
-            "Tcam2base": np.asarray(Tc2b)}
+    return {"rgb": rgb, "mask": mask, "record": rec, "K": np.asarray(K), "camera_from_source": camera_from_source,
+            "base_from_camera": np.asarray(base_from_camera)}
 
 
 def _save_png(path, arr):
@@ -327,8 +327,8 @@ def render_composite_dataset(out: str, backgrounds_dir: str | None, seed: int = 
             _save_png(os.path.join(dirs[0], name + ".png"), fr["rgb"])
             _save_png(os.path.join(dirs[1], name + ".png"), fr["mask"])
             write_matrix_txt(os.path.join(dirs[2], f"{name}_camK.txt"), fr["K"])
-            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tobj2cam.txt"), fr["Tobj2cam"])
-            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tcam2base.txt"), fr["Tcam2base"])
+            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tobj2cam.txt"), fr["camera_from_source"])
+            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tcam2base.txt"), fr["base_from_camera"])
             with open(os.path.join(dirs[2], f"{name}_scene.json"), "w") as f:
                 json.dump(rec, f, separators=(",", ":"), sort_keys=True)
             labels[name] = np.array([float(rec["label"])], dtype=np.float32)

@@ -67,8 +67,8 @@ class PourItSplit:
             item = {"name": n, "image": img, "label": lab, "mask": mask if os.path.exists(mask) else None}
             if os.path.exists(meta + "_Tobj2cam.txt"):
                 item["camK"] = meta + "_camK.txt"
-                item["Tobj2cam"] = meta + "_Tobj2cam.txt"
-                item["Tcam2base"] = meta + "_Tcam2base.txt"
+                item["camera_from_source"] = meta + "_Tobj2cam.txt"
+                item["base_from_camera"] = meta + "_Tcam2base.txt"
                 item["scene"] = meta + "_scene.json" if os.path.exists(meta + "_scene.json") else None
             self.items.append(item)
 
@@ -82,10 +82,10 @@ class PourItSplit:
         if it["mask"] is not None:
             m = np.asarray(Image.open(it["mask"]).convert("L"))
             out["mask"] = (m > 0).astype(np.uint8)
-        if "Tobj2cam" in it:
+        if "camera_from_source" in it:
             out["K"] = np.loadtxt(it["camK"])
-            out["Tobj2cam"] = np.loadtxt(it["Tobj2cam"])
-            out["Tcam2base"] = np.loadtxt(it["Tcam2base"])
+            out["camera_from_source"] = np.loadtxt(it["camera_from_source"])
+            out["base_from_camera"] = np.loadtxt(it["base_from_camera"])
         return out
 
 
@@ -107,13 +107,13 @@ def sample_box(sample: dict, mode: str, size: int, rng=None, augment: bool = Fal
     the rescaled view: the box shrinks by the scale factor and moves within the original box."""
     H, W = sample["rgb"].shape[:2]
     box = None
-    if mode == "roi" and "Tobj2cam" in sample and "Tcam2base" in sample:
-        T = np.array(sample["Tobj2cam"], dtype=np.float64)
+    if mode == "roi" and "camera_from_source" in sample and "base_from_camera" in sample:
+        T = np.array(sample["camera_from_source"], dtype=np.float64)
         if augment and rng is not None and pose_noise is not None:
             T = T.copy()
             T[:3, :3] = T[:3, :3] @ _euler(rng, pose_noise[0])
             T[:3, 3] += rng.normal(0, 1, 3) * np.array([pose_noise[1], pose_noise[1], pose_noise[2]])
-        box = roi_box(sample["K"], T, sample["Tcam2base"], size, size, **(roi or {}))
+        box = roi_box(sample["K"], T, sample["base_from_camera"], size, size, **(roi or {}))
     if box is None:
         box = letterbox_box(W, H)
     if augment and rng is not None:

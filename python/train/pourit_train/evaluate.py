@@ -88,8 +88,8 @@ def load_predictor(path: str, threads: int = 1):
 def box_for(pred, sample):
     H, W = sample["rgb"].shape[:2]
     box = None
-    if pred.mode == "roi" and "Tobj2cam" in sample and "Tcam2base" in sample:
-        box = roi_box(sample["K"], sample["Tobj2cam"], sample["Tcam2base"], pred.size, pred.size, **pred.roi)
+    if pred.mode == "roi" and "camera_from_source" in sample and "base_from_camera" in sample:
+        box = roi_box(sample["K"], sample["camera_from_source"], sample["base_from_camera"], pred.size, pred.size, **pred.roi)
     return box if box is not None else letterbox_box(W, H)
 
 
@@ -217,7 +217,7 @@ def evaluate_split(pred, root: str, split: str, flip=False, limit=0, val_root_sp
     }, samples, res
 
 
-def lowest_point_base(mask: np.ndarray, K, Tobj2cam, Tcam2base):
+def lowest_point_base(mask: np.ndarray, K, camera_from_source, base_from_camera):
     """The liquid point with the lowest base-frame z, lifted onto the source container's plane
     (the reference's published point), or None for an empty mask."""
     from .postprocess import lift, lowest_lifted_point, mask_pixels_uv
@@ -225,7 +225,7 @@ def lowest_point_base(mask: np.ndarray, K, Tobj2cam, Tcam2base):
     uv = mask_pixels_uv(mask)
     if len(uv) == 0:
         return None
-    P_cam, P_base = lift(uv, K, Tobj2cam, Tcam2base)
+    P_cam, P_base = lift(uv, K, camera_from_source, base_from_camera)
     low, _ = lowest_lifted_point(P_cam, P_base, uv)
     return None if low is None else np.asarray(low)
 
@@ -243,8 +243,8 @@ def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = N
         s = {"rgb": np.asarray(Image.open(rgbp).convert("RGB"))}
         if os.path.exists(stem + "_Tobj2cam.txt"):
             s["K"] = np.loadtxt(stem + "_camK.txt")
-            s["Tobj2cam"] = np.loadtxt(stem + "_Tobj2cam.txt")
-            s["Tcam2base"] = np.loadtxt(stem + "_Tcam2base.txt")
+            s["camera_from_source"] = np.loadtxt(stem + "_Tobj2cam.txt")
+            s["base_from_camera"] = np.loadtxt(stem + "_Tcam2base.txt")
         ref = np.asarray(Image.open(stem + "_mask.png").convert("L")) > 127
         cam, logit, bx, cu = infer(pred, [s], flip=flip, par=par)[0]
         name = os.path.basename(stem)
@@ -259,9 +259,9 @@ def evaluate_real(pred, real_dir: str, sigma=0.7, full_masks_dir: str | None = N
             r["iou_vs_full_sigma_0.5"] = iou(cam > 0.5, full)
             r["full_pixels"] = int(full.sum())
             if "K" in s:
-                lo_full = lowest_point_base(full, s["K"], s["Tobj2cam"], s["Tcam2base"])
-                lo_model = lowest_point_base(m, s["K"], s["Tobj2cam"], s["Tcam2base"])
-                lo_ref = lowest_point_base(ref, s["K"], s["Tobj2cam"], s["Tcam2base"])
+                lo_full = lowest_point_base(full, s["K"], s["camera_from_source"], s["base_from_camera"])
+                lo_model = lowest_point_base(m, s["K"], s["camera_from_source"], s["base_from_camera"])
+                lo_ref = lowest_point_base(ref, s["K"], s["camera_from_source"], s["base_from_camera"])
                 r["lowest_full_base"] = None if lo_full is None else lo_full.tolist()
                 r["lowest_model_base"] = None if lo_model is None else lo_model.tolist()
                 if lo_full is not None and lo_model is not None:

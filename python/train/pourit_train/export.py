@@ -244,7 +244,7 @@ def parity_inputs(ckpt_args: dict, real_dir: str | None, synth_root: str | None,
             sp = PourItSplit(d, names[0])
             for i in range(min(n_synth, len(sp))):
                 s = sp.load(i)
-                xs.append(preprocess(s["rgb"], ckpt_args["mode"], S, s.get("K"), s.get("Tobj2cam"), s.get("Tcam2base"),
+                xs.append(preprocess(s["rgb"], ckpt_args["mode"], S, s.get("K"), s.get("camera_from_source"), s.get("base_from_camera"),
                                      roi_from_args(ckpt_args))[0])
     if not xs:
         xs.append(np.random.default_rng(0).normal(0, 1, (3, S, S)).astype(np.float32))

@@ -26,7 +26,7 @@ def write_example_layout(out: str, n: int, seed: int = 11, kind: str = "pour", p
         stem = os.path.join(out, f"{prefix}{i:03d}")
         Image.fromarray(rgb).save(f"{stem}_rgb.png")
         np.savetxt(f"{stem}_camK.txt", p.K)
-        np.savetxt(f"{stem}_Tobj2cam.txt", geo["Tobj2cam"])
-        np.savetxt(f"{stem}_Tcam2base.txt", p.Tcam2base)
+        np.savetxt(f"{stem}_Tobj2cam.txt", geo["camera_from_source"])
+        np.savetxt(f"{stem}_Tcam2base.txt", p.base_from_camera)
         stems.append(stem)
     return stems

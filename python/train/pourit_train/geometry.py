@@ -3,7 +3,9 @@
 Conventions (same as the real example files and the runtime):
 - pixel coordinates (u, v): u = column, v = row, the centre of pixel (row i, column j) is at
   (u, v) = (j, i) (OpenCV convention, K maps camera points to these coordinates);
-- ``Tobj2cam`` maps object coordinates to camera coordinates, ``Tcam2base`` camera to robot base;
+- transforms are named ``a_from_b`` (maps b coordinates into frame a), as in the Rust code:
+  ``camera_from_source`` maps object (source container) coordinates to camera coordinates (the
+  examples' ``_Tobj2cam.txt``), ``base_from_camera`` camera to robot base (``_Tcam2base.txt``);
 - robot base +z is "up" (against gravity).
 """
 
@@ -21,7 +23,7 @@ DEFAULT_K = np.array(
 )
 
 # The real frames' hand-eye transform (camera -> robot base).
-DEFAULT_TCAM2BASE = np.array(
+DEFAULT_BASE_FROM_CAMERA = np.array(
     [
         [1.104005639247118697e-02, 3.235810323898867802e-01, -9.461360539755085952e-01, 9.100163756093732070e-01],
         [9.998828702535235147e-01, 6.458025570411751737e-03, 1.387586679481833674e-02, -2.792491413806108547e-04],
@@ -78,12 +80,12 @@ def project(K: np.ndarray, pts_cam: np.ndarray) -> np.ndarray:
     return uvw[:, :2] / uvw[:, 2:3]
 
 
-def gravity_up_cam(Tcam2base: np.ndarray) -> np.ndarray:
-    """Robot base +z expressed in the camera frame (R_base_to_cam @ [0,0,1])."""
-    return Tcam2base[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+def gravity_up_cam(base_from_camera: np.ndarray) -> np.ndarray:
+    """Robot base +z expressed in the camera frame (R_camera_from_base @ [0,0,1])."""
+    return base_from_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
 
 
-def lifting_plane(Tobj2cam: np.ndarray, Tcam2base: np.ndarray, normal_axis: int = 2):
+def lifting_plane(camera_from_source: np.ndarray, base_from_camera: np.ndarray, normal_axis: int = 2):
     """The runtime's lifting plane (docs/method.md section 2, paper eq. 5).
 
     Returns (point, unit normal) in the camera frame: the plane goes through the container origin
@@ -91,20 +93,25 @@ def lifting_plane(Tobj2cam: np.ndarray, Tcam2base: np.ndarray, normal_axis: int 
     removed, n = z - (z . g) g. It therefore contains gravity and the container's neck axis (the
     object's y column in the renderer's object frame, as in the paper's Fig. 4).
     """
-    g = gravity_up_cam(Tcam2base)
-    z = Tobj2cam[:3, normal_axis]
+    g = gravity_up_cam(base_from_camera)
+    z = camera_from_source[:3, normal_axis]
     n = z - np.dot(z, g) * g
-    return Tobj2cam[:3, 3].copy(), normalize(n)
+    return camera_from_source[:3, 3].copy(), normalize(n)
 
 
-def lift_pixels(uv: np.ndarray, K: np.ndarray, Tobj2cam: np.ndarray, Tcam2base: np.ndarray,
+def lift_pixels(uv: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray,
                 normal_axis: int = 2) -> np.ndarray:
     """Reference lifting: intersect the rays of pixels (N,2) with the lifting plane (camera frame)."""
-    t, n = lifting_plane(Tobj2cam, Tcam2base, normal_axis)
+    t, n = lifting_plane(camera_from_source, base_from_camera, normal_axis)
     uv = np.asarray(uv, dtype=np.float64)
     d = np.linalg.solve(K, np.concatenate([uv, np.ones((len(uv), 1))], 1).T).T
     kappa = (t @ n) / (d @ n)
     return d * kappa[:, None]
+
+
+#: A frame's calibration and pose files, ``<stem>_<suffix>.txt`` (the example frames' layout, which
+#: the Rust side reads too), by the key that holds each matrix in memory.
+POSE_FILES = {"camK": "camK", "camera_from_source": "Tobj2cam", "base_from_camera": "Tcam2base"}
 
 
 def write_matrix_txt(path, M: np.ndarray) -> None:

@@ -23,8 +23,9 @@ Conventions
   reference does when it builds rays from ``np.nonzero`` of the mask.
 * Pixel order everywhere is the order of ``np.nonzero(mask)`` on the ``(row, col)`` array
   (row-major scan), so "first minimum" tie-breaks are reproducible.
-* Transforms are 4x4 homogeneous matrices: ``T_obj2cam`` maps object coordinates into the
-  camera frame, ``T_cam2base`` maps camera coordinates into the robot base frame.
+* Transforms are 4x4 homogeneous matrices named ``a_from_b`` (b coordinates into frame a):
+  ``camera_from_source`` maps object coordinates into the camera frame (``_Tobj2cam.txt``),
+  ``base_from_camera`` maps camera coordinates into the robot base frame (``_Tcam2base.txt``).
 """
 
 from __future__ import annotations
@@ -290,27 +291,27 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-def gravity_in_camera(T_cam2base: np.ndarray) -> np.ndarray:
-    """Robot base +z axis expressed in the camera frame: ``R_cam2base^T @ [0, 0, 1]``.
+def gravity_in_camera(base_from_camera: np.ndarray) -> np.ndarray:
+    """Robot base +z axis expressed in the camera frame: ``R_base_from_camera^T @ [0, 0, 1]``.
 
-    (This is the third row of ``R_cam2base``.) Used as the gravity direction; its sign does
+    (This is the third row of ``R_base_from_camera``.) Used as the gravity direction; its sign does
     not matter for the plane.
     """
-    R_c2b = np.asarray(T_cam2base, dtype=np.float64)[:3, :3]
-    return R_c2b.T @ np.array([0.0, 0.0, 1.0])
+    R_base_from_camera = np.asarray(base_from_camera, dtype=np.float64)[:3, :3]
+    return R_base_from_camera.T @ np.array([0.0, 0.0, 1.0])
 
 
-def plane_normal(T_obj2cam: np.ndarray, g_cam: np.ndarray, normal_axis: int = 2, normalise: bool = True) -> np.ndarray:
+def plane_normal(camera_from_source: np.ndarray, g_cam: np.ndarray, normal_axis: int = 2, normalise: bool = True) -> np.ndarray:
     """Normal of the pouring plane in the camera frame: ``n = z - (z . g) g``.
 
-    ``z`` is column ``normal_axis`` of ``R_obj2cam`` (the container axis that the reference
+    ``z`` is column ``normal_axis`` of ``R_camera_from_source`` (the container axis that the reference
     treats as the plane normal), ``g`` the gravity direction in the camera frame (assumed
     unit length, as ``gravity_in_camera`` returns). With ``normalise=False`` the raw
     projection is returned -- that is what the reference reports as ``plane_normal_cam``
     (its length is ``sqrt(1 - (z . g)^2)``); ``kappa`` does not depend on the scale.
     """
-    R_o2c = np.asarray(T_obj2cam, dtype=np.float64)[:3, :3]
-    z = R_o2c[:, int(normal_axis)]
+    R_camera_from_source = np.asarray(camera_from_source, dtype=np.float64)[:3, :3]
+    z = R_camera_from_source[:, int(normal_axis)]
     g = np.asarray(g_cam, dtype=np.float64)
     n = z - float(z @ g) * g
     if normalise:
@@ -322,8 +323,8 @@ def plane_normal(T_obj2cam: np.ndarray, g_cam: np.ndarray, normal_axis: int = 2,
 def lift(
     pixels_uv: np.ndarray,
     K: np.ndarray,
-    T_obj2cam: np.ndarray,
-    T_cam2base: np.ndarray,
+    camera_from_source: np.ndarray,
+    base_from_camera: np.ndarray,
     normal_axis: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lift image pixels onto the container's vertical plane (docs/method.md section 2).
@@ -331,12 +332,12 @@ def lift(
     For every pixel ``(u, v)`` (column, row; integer pixel coordinates):
 
     * ray ``d = K^-1 [u, v, 1]^T``;
-    * gravity ``g = R_cam2base^T [0, 0, 1]^T`` (base +z seen from the camera);
+    * gravity ``g = R_base_from_camera^T [0, 0, 1]^T`` (base +z seen from the camera);
     * plane normal ``n = z_obj - (z_obj . g) g`` normalised, ``z_obj`` = column
-      ``normal_axis`` of ``R_obj2cam``;
-    * plane through ``t`` = translation of ``T_obj2cam``;
+      ``normal_axis`` of ``R_camera_from_source``;
+    * plane through ``t`` = translation of ``camera_from_source``;
     * ``kappa = (t . n) / (d . n)``, ``P_cam = kappa d``;
-    * ``P_base = R_cam2base P_cam + t_cam2base``.
+    * ``P_base = R_base_from_camera P_cam + t_base_from_camera``.
 
     Degenerate geometry is *not* handled, as in the reference: ``n`` near zero (axis parallel
     to gravity) gives NaN, rays parallel to the plane give inf, and intersections behind the
@@ -345,8 +346,8 @@ def lift(
     Args:
         pixels_uv: ``(N, 2)`` array of ``(u, v)``.
         K: 3x3 intrinsics.
-        T_obj2cam: 4x4 container pose (object -> camera).
-        T_cam2base: 4x4 hand-eye transform (camera -> base).
+        camera_from_source: 4x4 container pose (object -> camera).
+        base_from_camera: 4x4 hand-eye transform (camera -> base).
         normal_axis: which object axis is the plane normal (reference: 2 = z).
 
     Returns:
@@ -354,18 +355,18 @@ def lift(
     """
     uv = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
     K = np.asarray(K, dtype=np.float64)
-    T_o2c = np.asarray(T_obj2cam, dtype=np.float64)
-    T_c2b = np.asarray(T_cam2base, dtype=np.float64)
+    camera_from_source = np.asarray(camera_from_source, dtype=np.float64)
+    base_from_camera = np.asarray(base_from_camera, dtype=np.float64)
 
     homo = np.column_stack([uv, np.ones(len(uv))])
     d = homo @ np.linalg.inv(K).T  # rows are K^-1 [u, v, 1]
-    g = gravity_in_camera(T_c2b)
-    n = plane_normal(T_o2c, g, normal_axis=normal_axis, normalise=True)
-    t = T_o2c[:3, 3]
+    g = gravity_in_camera(base_from_camera)
+    n = plane_normal(camera_from_source, g, normal_axis=normal_axis, normalise=True)
+    t = camera_from_source[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = float(t @ n) / (d @ n)
     P_cam = kappa[:, None] * d
-    P_base = P_cam @ T_c2b[:3, :3].T + T_c2b[:3, 3]
+    P_base = P_cam @ base_from_camera[:3, :3].T + base_from_camera[:3, 3]
     return P_cam, P_base
 
 
@@ -378,8 +379,8 @@ def mask_pixels_uv(mask: np.ndarray) -> np.ndarray:
 def lift_summary(
     mask: np.ndarray,
     K: np.ndarray,
-    T_obj2cam: np.ndarray,
-    T_cam2base: np.ndarray,
+    camera_from_source: np.ndarray,
+    base_from_camera: np.ndarray,
     normal_axis: int = 2,
 ) -> dict[str, Any]:
     """Summary of lifting all mask pixels, in the layout of ``reference_lift.json``.
@@ -399,12 +400,12 @@ def lift_summary(
     An empty mask gives ``mask_pixels = 0`` and ``None`` for the point entries.
     """
     uv = mask_pixels_uv(mask)
-    g = gravity_in_camera(T_cam2base)
+    g = gravity_in_camera(base_from_camera)
     out: dict[str, Any] = {
         "mask_pixels": int(len(uv)),
         "g_cam": g.tolist(),
-        "plane_normal_cam": plane_normal(T_obj2cam, g, normal_axis, normalise=False).tolist(),
-        "plane_normal_cam_unit": plane_normal(T_obj2cam, g, normal_axis, normalise=True).tolist(),
+        "plane_normal_cam": plane_normal(camera_from_source, g, normal_axis, normalise=False).tolist(),
+        "plane_normal_cam_unit": plane_normal(camera_from_source, g, normal_axis, normalise=True).tolist(),
     }
     if len(uv) == 0:
         out.update(
@@ -415,7 +416,7 @@ def lift_summary(
             mean_point_base=None,
         )
         return out
-    P_cam, P_base = lift(uv, K, T_obj2cam, T_cam2base, normal_axis=normal_axis)
+    P_cam, P_base = lift(uv, K, camera_from_source, base_from_camera, normal_axis=normal_axis)
     i = int(np.argmin(P_base[:, 2]))
     out.update(
         lowest_point_base=P_base[i].tolist(),
@@ -448,8 +449,8 @@ def postprocess_frame(
     cam_lowres: np.ndarray,
     image_hw: tuple[int, int],
     K: np.ndarray,
-    T_obj2cam: np.ndarray,
-    T_cam2base: np.ndarray,
+    camera_from_source: np.ndarray,
+    base_from_camera: np.ndarray,
     sigma: float = 0.7,
     min_area: int = 64,
     neck_uv: tuple[float, float] | None = None,
@@ -468,7 +469,7 @@ def postprocess_frame(
     Args:
         cam_lowres: low-resolution CAM (e.g. 30x30 float32).
         image_hw: ``(H, W)`` of the image the intrinsics ``K`` refer to.
-        K, T_obj2cam, T_cam2base: camera intrinsics and poses (see ``lift``).
+        K, camera_from_source, base_from_camera: camera intrinsics and poses (see ``lift``).
         sigma: mask threshold on the normalised CAM.
         min_area: drop 8-connected components smaller than this (pixels at full size).
         neck_uv: if given, keep only components near this pixel (see ``keep_near``).
@@ -492,8 +493,8 @@ def postprocess_frame(
 
     uv_mask = mask_pixels_uv(mask)
     uv_skel = mask_pixels_uv(skel)
-    Pc_m, Pb_m = lift(uv_mask, K, T_obj2cam, T_cam2base, normal_axis)
-    Pc_s, Pb_s = lift(uv_skel, K, T_obj2cam, T_cam2base, normal_axis)
+    Pc_m, Pb_m = lift(uv_mask, K, camera_from_source, base_from_camera, normal_axis)
+    Pc_s, Pb_s = lift(uv_skel, K, camera_from_source, base_from_camera, normal_axis)
     low_m, low_m_uv = lowest_lifted_point(Pc_m, Pb_m, uv_mask)
     low_s, low_s_uv = lowest_lifted_point(Pc_s, Pb_s, uv_skel)
     return {
@@ -528,6 +529,6 @@ def load_example(directory: str, frame: str) -> dict[str, np.ndarray]:
     return {
         "mask": m,
         "K": np.loadtxt(base + "_camK.txt", dtype=np.float64).reshape(3, 3),
-        "T_obj2cam": np.loadtxt(base + "_Tobj2cam.txt", dtype=np.float64).reshape(4, 4),
-        "T_cam2base": np.loadtxt(base + "_Tcam2base.txt", dtype=np.float64).reshape(4, 4),
+        "camera_from_source": np.loadtxt(base + "_Tobj2cam.txt", dtype=np.float64).reshape(4, 4),
+        "base_from_camera": np.loadtxt(base + "_Tcam2base.txt", dtype=np.float64).reshape(4, 4),
     }

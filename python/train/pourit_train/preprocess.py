@@ -18,10 +18,10 @@ crop_resize(img, box, out_w, out_h)  (letterbox and ROI both use it):
 letterbox_box(W, H): the square box of side L = max(W, H) centred on the image:
     (x0, y0, w, h) = ((W - L) / 2, (H - L) / 2, L, L)  -> aspect kept, zero padding, centred.
 
-roi_box(K, Tobj2cam, Tcam2base, out_w, out_h, half_extent=0.08, lam=1.4, forward=0.06, drop=0.06):
+roi_box(K, camera_from_source, base_from_camera, out_w, out_h, half_extent=0.08, lam=1.4, forward=0.06, drop=0.06):
     DeepIM's crop (docs/method.md section 4) around a point where the stream is expected:
-    t = Tobj2cam[:3, 3] (container origin, camera frame), y = Tobj2cam[:3, 1] (neck axis),
-    g = Tcam2base[:3, :3]^T [0, 0, 1] (robot-base up in the camera frame),
+    t = camera_from_source[:3, 3] (container origin, camera frame), y = camera_from_source[:3, 1] (neck axis),
+    g = base_from_camera[:3, :3]^T [0, 0, 1] (robot-base up in the camera frame),
     y_h = y - (y . g) g, a = y_h / |y_h| if |y_h| > 1e-6 else 0 (horizontal pour direction),
     c = t + forward * a - drop * g   (metres, camera frame);
     p_k = projections of the 8 points c + half_extent * (+-1, +-1, +-1) (camera axes);
@@ -61,12 +61,12 @@ def letterbox_box(W: int, H: int):
     return ((W - L) / 2.0, (H - L) / 2.0, L, L)
 
 
-def roi_box(K, Tobj2cam, Tcam2base, out_w: int, out_h: int, half_extent: float = 0.08, lam: float = 1.4,
+def roi_box(K, camera_from_source, base_from_camera, out_w: int, out_h: int, half_extent: float = 0.08, lam: float = 1.4,
             forward: float = 0.06, drop: float = 0.06):
     """See the module docstring (the spec the runtime reproduces)."""
     K = np.asarray(K, dtype=np.float64)
-    T = np.asarray(Tobj2cam, dtype=np.float64)
-    g = np.asarray(Tcam2base, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    T = np.asarray(camera_from_source, dtype=np.float64)
+    g = np.asarray(base_from_camera, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     t = T[:3, 3]
     y = T[:3, 1]
     yh = y - np.dot(y, g) * g
@@ -133,16 +133,16 @@ def normalize_image(rgb_f32: np.ndarray) -> np.ndarray:
     return ((np.asarray(rgb_f32, np.float32) - MEAN) / STD).transpose(2, 0, 1).copy()
 
 
-def preprocess(rgb: np.ndarray, mode: str, size, K=None, Tobj2cam=None, Tcam2base=None, roi: dict | None = None):
+def preprocess(rgb: np.ndarray, mode: str, size, K=None, camera_from_source=None, base_from_camera=None, roi: dict | None = None):
     """Full runtime preprocessing. Returns (x (3,h,w) float32, box). ``size`` = (w, h) or int.
     ``roi``: keyword arguments of :func:`roi_box` (half_extent, lam, forward, drop)."""
     ow, oh = (size, size) if isinstance(size, int) else size
     H, W = rgb.shape[:2]
     box = None
     if mode == "roi":
-        if K is None or Tobj2cam is None or Tcam2base is None:
-            raise ValueError("roi mode needs K, Tobj2cam and Tcam2base")
-        box = roi_box(K, Tobj2cam, Tcam2base, ow, oh, **(roi or {}))
+        if K is None or camera_from_source is None or base_from_camera is None:
+            raise ValueError("roi mode needs K, camera_from_source and base_from_camera")
+        box = roi_box(K, camera_from_source, base_from_camera, ow, oh, **(roi or {}))
     if box is None:
         if ow != oh:
             L = max(W / ow, H / oh)

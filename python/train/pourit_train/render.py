@@ -1,16 +1,17 @@
 """Deterministic synthetic pouring scenes with exact ground truth (numpy + pillow only).
 
 Geometry (all in metres, from first principles):
-- camera intrinsics K (default: the real frames' K, 480x480) and a hand-eye transform Tcam2base
-  (default: the real frames', jittered per frame); robot base +z is up, gravity is -z;
+- camera intrinsics K (default: the real frames' K, 480x480) and a hand-eye transform
+  base_from_camera (default: the real frames', jittered per frame); robot base +z is up, gravity
+  is -z;
 - a table plane z = table_z in the base frame, a wall plane behind it;
 - a target container standing on the table (surface of revolution, axis = base z);
-- a source container held by the robot, tilted. Its object frame (Tobj2cam, object -> camera, as in
-  the example files) has the origin at the container's centre, the neck axis (bottom -> mouth) as
-  the object's +y column and the tilt axis as the object's z column (the paper's Fig. 4 and the
-  reference lifting code: the plane normal is z with its gravity component removed). z is kept
-  horizontal up to a small random roll about the neck axis and its sign is random (so both
-  handednesses of the pose estimator's frame appear), x = y cross z;
+- a source container held by the robot, tilted. Its object frame (camera_from_source, object ->
+  camera, as in the example files' _Tobj2cam.txt) has the origin at the container's centre, the
+  neck axis (bottom -> mouth) as the object's +y column and the tilt axis as the object's z column
+  (the paper's Fig. 4 and the reference lifting code: the plane normal is z with its gravity
+  component removed). z is kept horizontal up to a small random roll about the neck axis and its
+  sign is random (so both handednesses of the pose estimator's frame appear), x = y cross z;
 - the stream leaves the lowest point of the mouth rim (projected onto the lifting plane) with an
   initial velocity along the neck axis (projected onto the plane) and falls ballistically under
   gravity. Every ground-truth stream point lies exactly in the runtime's lifting plane (through t,
@@ -43,7 +44,7 @@ from PIL import Image, ImageDraw, ImageFilter
 
 from .geometry import (
     DEFAULT_K,
-    DEFAULT_TCAM2BASE,
+    DEFAULT_BASE_FROM_CAMERA,
     gravity_up_cam,
     inv_T,
     lifting_plane,
@@ -197,7 +198,7 @@ class SceneParams:
     K: np.ndarray
     width: int
     height: int
-    Tcam2base: np.ndarray
+    base_from_camera: np.ndarray
     table_z: float
     table_front_x: float
     wall_x: float
@@ -233,23 +234,23 @@ def source_rotation_base(pour_dir, tilt, roll, z_sign) -> np.ndarray:
     return np.stack([x, y, zax], axis=1)
 
 
-def lip_point_obj(src: Container, R_obj2base: np.ndarray) -> np.ndarray:
+def lip_point_obj(src: Container, R_base_from_source: np.ndarray) -> np.ndarray:
     """Lowest point of the mouth rim (object frame)."""
     y_top = src.height / 2
     rm = src.mouth_radius
     ang = np.linspace(0, 2 * np.pi, 361)[:-1]
     rim = np.stack([rm * np.cos(ang), np.full_like(ang, y_top), rm * np.sin(ang)], 1)
-    heights = rim @ R_obj2base.T @ UP
+    heights = rim @ R_base_from_source.T @ UP
     return rim[int(np.argmin(heights))]
 
 
-def stream_curve(params: SceneParams, Tobj2base: np.ndarray, dt: float = 0.0005, t_max: float = 1.0):
+def stream_curve(params: SceneParams, base_from_source: np.ndarray, dt: float = 0.0005, t_max: float = 1.0):
     """Ballistic stream in the lifting plane, base frame. Returns dict with points, radii, landing."""
-    R = Tobj2base[:3, :3]
-    t0 = Tobj2base[:3, 3]
+    R = base_from_source[:3, :3]
+    t0 = base_from_source[:3, 3]
     n = R[:, 2] - np.dot(R[:, 2], UP) * UP
     n = normalize(n)
-    lip = transform(Tobj2base, lip_point_obj(params.source, R)[None])[0]
+    lip = transform(base_from_source, lip_point_obj(params.source, R)[None])[0]
     lip = lip - np.dot(lip - t0, n) * n  # onto the plane
     d = R[:, 1] - np.dot(R[:, 1], n) * n
     d = normalize(d)
@@ -293,7 +294,7 @@ def place_source_for_pour(params: SceneParams, offset_xy, drop: float) -> np.nda
     """Source container origin (base) so the ballistic stream crosses the target's mouth plane at
     target centre + offset_xy, the lip being ``drop`` metres above the mouth."""
     R = source_rotation_base(params.pour_dir, params.tilt, params.roll, params.z_sign)
-    Tob = make_T(R, np.zeros(3))
+    base_from_source = make_T(R, np.zeros(3))
     n = normalize(R[:, 2] - np.dot(R[:, 2], UP) * UP)
     lip = R @ lip_point_obj(params.source, R)
     lip = lip - np.dot(lip, n) * n
@@ -305,27 +306,27 @@ def place_source_for_pour(params: SceneParams, offset_xy, drop: float) -> np.nda
     cross = lip + disp
     mouth = np.array([params.target_xy[0] + offset_xy[0], params.target_xy[1] + offset_xy[1],
                       params.table_z + params.target.height])
-    del Tob
+    del base_from_source
     return mouth - cross
 
 
 def scene_geometry(params: SceneParams) -> dict:
     """All poses and the ground-truth stream for one frame."""
     R_src = source_rotation_base(params.pour_dir, params.tilt, params.roll, params.z_sign)
-    Tobj2base = make_T(R_src, params.source_t_base)
-    Tbase2cam = inv_T(params.Tcam2base)
-    Tobj2cam = Tbase2cam @ Tobj2base
-    Ttgt2base = make_T(np.eye(3), [params.target_xy[0], params.target_xy[1], params.table_z + params.target.height / 2])
-    Ttgt2cam = Tbase2cam @ Ttgt2base
-    geo = {"Tobj2base": Tobj2base, "Tobj2cam": Tobj2cam, "Ttgt2base": Ttgt2base, "Ttgt2cam": Ttgt2cam,
-           "Tbase2cam": Tbase2cam}
+    base_from_source = make_T(R_src, params.source_t_base)
+    camera_from_base = inv_T(params.base_from_camera)
+    camera_from_source = camera_from_base @ base_from_source
+    base_from_target = make_T(np.eye(3), [params.target_xy[0], params.target_xy[1], params.table_z + params.target.height / 2])
+    camera_from_target = camera_from_base @ base_from_target
+    geo = {"base_from_source": base_from_source, "camera_from_source": camera_from_source, "base_from_target": base_from_target,
+           "camera_from_target": camera_from_target, "camera_from_base": camera_from_base}
     if params.pouring:
-        st = stream_curve(params, Tobj2base)
+        st = stream_curve(params, base_from_source)
         geo["stream_base"] = st["points"]
-        geo["stream_cam"] = transform(Tbase2cam, st["points"])
+        geo["stream_cam"] = transform(camera_from_base, st["points"])
         geo["stream_radius"] = st["radius"]
         geo["landing_base"] = st["landing"]
-        geo["landing_cam"] = transform(Tbase2cam, st["landing"][None])[0]
+        geo["landing_cam"] = transform(camera_from_base, st["landing"][None])[0]
         geo["landing_kind"] = st["landing_kind"]
     return geo
 
@@ -404,9 +405,9 @@ def render_background(params: SceneParams, style: dict) -> np.ndarray:
     H, W = params.height, params.width
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
     rays = np.stack([uu, vv, np.ones_like(uu)], -1) @ np.linalg.inv(params.K).T
-    Rcb = params.Tcam2base[:3, :3]
-    o = params.Tcam2base[:3, 3]
-    db = rays @ Rcb.T
+    R_base_from_camera = params.base_from_camera[:3, :3]
+    o = params.base_from_camera[:3, 3]
+    db = rays @ R_base_from_camera.T
     img = np.zeros((H, W, 3))
     seed = style["tex_seed"]
     # wall x = wall_x
@@ -494,9 +495,9 @@ def box_faces(size, rgb):
     return faces
 
 
-def draw_faces(img2x: Image.Image, faces, T_obj2cam, K, light, ss: int = 2, cull: bool = True):
+def draw_faces(img2x: Image.Image, faces, camera_from_object, K, light, ss: int = 2, cull: bool = True):
     """Painter's algorithm: shade and draw faces (far first) on a supersampled RGB image."""
-    R, t = T_obj2cam[:3, :3], T_obj2cam[:3, 3]
+    R, t = camera_from_object[:3, :3], camera_from_object[:3, 3]
     draw = ImageDraw.Draw(img2x, "RGBA")
     items = []
     for verts, nrm, rgb, alpha, inner in faces:
@@ -616,25 +617,25 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
     ss = 2
     img = Image.fromarray((np.clip(bg, 0, 1) * 255 + 0.5).astype(np.uint8)).resize((W * ss, H * ss), Image.BILINEAR)
     light = normalize(params.light_cam)
-    Tb2c = geo["Tbase2cam"]
+    camera_from_base = geo["camera_from_base"]
     # target container (axis = base z); its object frame for drawing: y = up
     Rt = np.stack([np.array([1.0, 0, 0]), UP, np.array([0, -1.0, 0])], 1)  # columns x, y=up, z
-    Tt = Tb2c @ make_T(Rt, geo["Ttgt2base"][:3, 3])
+    Tt = camera_from_base @ make_T(Rt, geo["base_from_target"][:3, 3])
     draws = []
     draws.append((Tt[2, 3], container_faces(params.target, style["target_material"], None), Tt,
                   style["target_material"]["kind"] != "glass"))
     # arm: a box from the source container towards arm_dir
-    Tsrc2base = geo["Tobj2base"]
+    base_from_source = geo["base_from_source"]
     arm_len = 0.45
     a_dir = normalize(params.arm_dir)
     ax = normalize(np.cross(a_dir, UP)) if abs(a_dir[2]) < 0.99 else np.array([1.0, 0, 0])
     ay = np.cross(a_dir, ax)
     Rarm = np.stack([ax, ay, a_dir], 1)
-    arm_centre = Tsrc2base[:3, 3] + a_dir * (arm_len / 2 + params.source.r_body * 0.8)
-    Tarm = Tb2c @ make_T(Rarm, arm_centre)
+    arm_centre = base_from_source[:3, 3] + a_dir * (arm_len / 2 + params.source.r_body * 0.8)
+    Tarm = camera_from_base @ make_T(Rarm, arm_centre)
     draws.append((Tarm[2, 3] + 0.05, box_faces([0.07, 0.07, arm_len], style["arm_rgb"]), Tarm, True))
-    draws.append((geo["Tobj2cam"][2, 3], container_faces(params.source, style["source_material"],
-                  style["label_rgb"] if style["label_band"] else None), geo["Tobj2cam"],
+    draws.append((geo["camera_from_source"][2, 3], container_faces(params.source, style["source_material"],
+                  style["label_rgb"] if style["label_band"] else None), geo["camera_from_source"],
                   style["source_material"]["kind"] != "glass"))
     for _, faces, T, cull in sorted(draws, key=lambda d: -d[0]):
         draw_faces(img, faces, T, params.K, light, ss=ss, cull=cull)
@@ -732,7 +733,7 @@ def draw_distractors(base: np.ndarray, distractors: list) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-def jitter_hand_eye(rng, T=DEFAULT_TCAM2BASE, rot_deg=(6.0, 4.0, 2.0), trans=0.03) -> np.ndarray:
+def jitter_hand_eye(rng, T=DEFAULT_BASE_FROM_CAMERA, rot_deg=(6.0, 4.0, 2.0), trans=0.03) -> np.ndarray:
     R = T[:3, :3].copy()
     # yaw about base z, pitch about camera x, roll about camera z
     R = rot_axis_angle(UP, math.radians(rng.uniform(-rot_deg[0], rot_deg[0]))) @ R
@@ -744,7 +745,7 @@ def jitter_hand_eye(rng, T=DEFAULT_TCAM2BASE, rot_deg=(6.0, 4.0, 2.0), trans=0.0
 
 def sample_params(rng, style, kind: str, K=DEFAULT_K, width=480, height=480) -> SceneParams:
     """kind: 'pour', 'no_pour' (tilted, nothing flows), 'upright', 'out_of_view' (pours, not seen)."""
-    Tc2b = jitter_hand_eye(rng)
+    base_from_camera = jitter_hand_eye(rng)
     table_z = rng.uniform(0.70, 0.76)
     tgt = sample_container(rng, style["target_shape"], "target")
     src = sample_container(rng, style["source_shape"], "source")
@@ -757,7 +758,7 @@ def sample_params(rng, style, kind: str, K=DEFAULT_K, width=480, height=480) -> 
     else:
         tilt = math.radians(rng.uniform(60, 125))
     p = SceneParams(
-        K=np.asarray(K, dtype=np.float64), width=width, height=height, Tcam2base=Tc2b, table_z=table_z,
+        K=np.asarray(K, dtype=np.float64), width=width, height=height, base_from_camera=base_from_camera, table_z=table_z,
         table_front_x=rng.uniform(0.6, 0.7), wall_x=rng.uniform(-0.35, 0.0), target=tgt, target_xy=target_xy,
         source=src, pour_dir=pour_dir, tilt=tilt, roll=math.radians(rng.uniform(-4, 4)),
         z_sign=1.0 if rng.random() < 0.5 else -1.0, source_t_base=np.zeros(3),
@@ -792,7 +793,7 @@ def _stream_visible_px(p: SceneParams) -> int:
 
 
 def _in_view(p: SceneParams, pt_base, margin=10) -> bool:
-    c = transform(inv_T(p.Tcam2base), np.asarray(pt_base)[None])
+    c = transform(inv_T(p.base_from_camera), np.asarray(pt_base)[None])
     uv = project(p.K, c)[0]
     return bool(margin <= uv[0] < p.width - margin and margin <= uv[1] < p.height - margin and c[0, 2] > 0.1)
 
@@ -833,8 +834,8 @@ def sample_frame(seed: int, split: str, index: int, kind: str | None = None, K=D
 
 def frame_record(p: SceneParams, style: dict, geo: dict, kind: str, mask: np.ndarray, stride: int = 5) -> dict:
     """JSON-serialisable ground truth for one frame."""
-    g = gravity_up_cam(p.Tcam2base)
-    t, n = lifting_plane(geo["Tobj2cam"], p.Tcam2base)
+    g = gravity_up_cam(p.base_from_camera)
+    t, n = lifting_plane(geo["camera_from_source"], p.base_from_camera)
     rec = {
         "render_version": RENDER_VERSION,
         "kind": kind,
@@ -842,18 +843,18 @@ def frame_record(p: SceneParams, style: dict, geo: dict, kind: str, mask: np.nda
         "stream_pixels": int((mask > 0).sum()),
         "image_size": [p.width, p.height],
         "camK": p.K.tolist(),
-        "Tobj2cam": geo["Tobj2cam"].tolist(),
-        "Tcam2base": p.Tcam2base.tolist(),
+        "Tobj2cam": geo["camera_from_source"].tolist(),
+        "Tcam2base": p.base_from_camera.tolist(),
         "object_frame": "origin at the container centre, +y = neck axis (bottom->mouth), z = tilt axis (lifting-plane normal before removing gravity)",
         "g_up_cam": g.tolist(),
         "lifting_plane_normal_cam": n.tolist(),
         "source": {**p.source.as_dict(), "tilt_deg": math.degrees(p.tilt), "material": style["source_material"],
-                    "mouth_centre_cam": transform(geo["Tobj2cam"], np.array([[0, p.source.height / 2, 0]]))[0].tolist()},
+                    "mouth_centre_cam": transform(geo["camera_from_source"], np.array([[0, p.source.height / 2, 0]]))[0].tolist()},
         "target": {**p.target.as_dict(), "material": style["target_material"],
-                    "Ttgt2cam": geo["Ttgt2cam"].tolist(), "Ttgt2base": geo["Ttgt2base"].tolist(),
+                    "Ttgt2cam": geo["camera_from_target"].tolist(), "Ttgt2base": geo["base_from_target"].tolist(),
                     "frame": "origin at the container centre, axis = base +z",
                     "mouth_centre_base": [float(p.target_xy[0]), float(p.target_xy[1]), float(p.table_z + p.target.height)],
-                    "mouth_centre_cam": transform(geo["Tbase2cam"], np.array([[p.target_xy[0], p.target_xy[1], p.table_z + p.target.height]]))[0].tolist(),
+                    "mouth_centre_cam": transform(geo["camera_from_base"], np.array([[p.target_xy[0], p.target_xy[1], p.table_z + p.target.height]]))[0].tolist(),
                     "mouth_radius": p.target.mouth_radius},
         "table_z_base": p.table_z,
         "liquid": style["liquid"] if p.pouring else None,
@@ -885,8 +886,8 @@ def _save_png(path, arr):
 
 def write_frame_files(meta_dir, name, rec, p, geo):
     write_matrix_txt(os.path.join(meta_dir, f"{name}_camK.txt"), p.K)
-    write_matrix_txt(os.path.join(meta_dir, f"{name}_Tobj2cam.txt"), geo["Tobj2cam"])
-    write_matrix_txt(os.path.join(meta_dir, f"{name}_Tcam2base.txt"), p.Tcam2base)
+    write_matrix_txt(os.path.join(meta_dir, f"{name}_Tobj2cam.txt"), geo["camera_from_source"])
+    write_matrix_txt(os.path.join(meta_dir, f"{name}_Tcam2base.txt"), p.base_from_camera)
     with open(os.path.join(meta_dir, f"{name}_scene.json"), "w") as f:
         json.dump(rec, f, indent=None, separators=(",", ":"), sort_keys=True)
 

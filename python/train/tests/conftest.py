@@ -1,18 +1,26 @@
+"""Fixtures of the package's unit tests. The end-to-end tests (<repo>/tests) share ``examples_dir``
+and ``real_dir`` from this file."""
+
 import hashlib
 import os
+from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-REAL_DIR = "/work/shared/data/pourit-examples"
+
+def examples_dir() -> str:
+    """The real example frames: ``$POURIT_EXAMPLES``, else ``<repo>/../shared/data/pourit-examples``
+    (beside the clone, as scripts/test.sh has it)."""
+    return os.environ.get("POURIT_EXAMPLES") or str(Path(__file__).resolve().parents[3].parent / "shared" / "data" / "pourit-examples")
 
 
 @pytest.fixture(scope="session")
 def real_dir():
-    d = os.environ.get("POURIT_EXAMPLES", REAL_DIR)
+    d = examples_dir()
     if not os.path.isdir(d):
-        pytest.skip("real example frames not available")
+        pytest.skip(f"real example frames not available at {d} (set POURIT_EXAMPLES)")
     return d
 
 
@@ -28,18 +36,6 @@ def tiny_synth(tmp_path_factory):
 
 def torch_or_skip():
     return pytest.importorskip("torch")
-
-
-@pytest.fixture(scope="module")
-def model():
-    """The ONNX model the Rust-driving tests use: ``POURIT_MODEL`` or the shipped one."""
-    from pathlib import Path
-
-    from rust_tools import REPO, require
-
-    p = Path(os.environ.get("POURIT_MODEL", REPO / "models/pourit-lite0.onnx"))
-    require("ONNX model", p)
-    return p
 
 
 def tree_hash(root):

@@ -65,7 +65,7 @@ def test_layout_labels_and_determinism(comp, posed_dir, tmp_path):
     # the trainer's reader takes it (with the pose files for the ROI crop)
     sp = PourItSplit(root, "train")
     s = sp.load(0)
-    assert s["rgb"].shape == (480, 480, 3) and s["Tobj2cam"].shape == (4, 4)
+    assert s["rgb"].shape == (480, 480, 3) and s["camera_from_source"].shape == (4, 4)
     ds = json.load(open(os.path.join(comp, "dataset.json")))
     assert ds["seed"] == 4 and ds["counts"] == COUNTS
     assert {b["name"] for b in ds["backgrounds"]} >= {"scene1_000248", "scene2_000246", "brick", "rocket"}
@@ -140,7 +140,7 @@ def test_zero_jitter_lip_is_the_real_lip(posed_dir, monkeypatch):
         K = bg["camK"]
         p = (pts @ K.T)[:, :2] / pts[:, 2:3]
         assert p[len(p) // 4, 0] > p[0, 0] and p[-1, 1] > p[0, 1] + 30
-        np.testing.assert_allclose(fr["Tobj2cam"], bg["Tobj2cam"], atol=1e-12)
+        np.testing.assert_allclose(fr["camera_from_source"], bg["camera_from_source"], atol=1e-12)
 
 
 def test_generic_backgrounds_only(tmp_path):

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import examples_dir
 
 from pourit_train import postprocess as pp
 from pourit_train import skeleton_fixtures
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
-EXAMPLES = Path(os.environ.get("POURIT_EXAMPLES") or (REPO_ROOT / ".." / "shared" / "data" / "pourit-examples")).resolve()
+EXAMPLES = Path(examples_dir()).resolve()
 FIXTURES = REPO_ROOT / "tests" / "fixtures" / "skeleton"
 
 needs_examples = pytest.mark.skipif(
@@ -170,13 +170,13 @@ def _T(R: np.ndarray, t) -> np.ndarray:
 def test_lift_analytic_round_trip(normal_axis):
     K = np.array([[600.0, 0.0, 240.5], [0.0, 598.0, 251.25], [0.0, 0.0, 1.0]])
     # camera looking down at ~110 deg from the base z axis, somewhere above the table
-    T_cam2base = _T(_rot("z", 25.0) @ _rot("x", -110.0), [0.4, -0.2, 0.9])
-    T_obj2cam = _T(_rot("y", 30.0) @ _rot("x", 15.0) @ _rot("z", 10.0), [0.05, -0.03, 0.55])
+    base_from_camera = _T(_rot("z", 25.0) @ _rot("x", -110.0), [0.4, -0.2, 0.9])
+    camera_from_source = _T(_rot("y", 30.0) @ _rot("x", 15.0) @ _rot("z", 10.0), [0.05, -0.03, 0.55])
 
-    g = pp.gravity_in_camera(T_cam2base)
-    n = pp.plane_normal(T_obj2cam, g, normal_axis=normal_axis)
+    g = pp.gravity_in_camera(base_from_camera)
+    n = pp.plane_normal(camera_from_source, g, normal_axis=normal_axis)
     assert abs(np.linalg.norm(n) - 1) < 1e-12 and abs(n @ g) < 1e-12
-    t = T_obj2cam[:3, 3]
+    t = camera_from_source[:3, 3]
     # two in-plane directions: gravity and n x g
     e2 = np.cross(n, g)
     rng = np.random.default_rng(1)
@@ -191,9 +191,9 @@ def test_lift_analytic_round_trip(normal_axis):
         truth.append(P)
     uv = np.array(uv)
     truth = np.array(truth)
-    P_cam, P_base = pp.lift(uv, K, T_obj2cam, T_cam2base, normal_axis=normal_axis)
+    P_cam, P_base = pp.lift(uv, K, camera_from_source, base_from_camera, normal_axis=normal_axis)
     np.testing.assert_allclose(P_cam, truth, rtol=0, atol=1e-9)
-    expected_base = truth @ T_cam2base[:3, :3].T + T_cam2base[:3, 3]
+    expected_base = truth @ base_from_camera[:3, :3].T + base_from_camera[:3, 3]
     np.testing.assert_allclose(P_base, expected_base, rtol=0, atol=1e-9)
     # the lifted points lie on the plane
     assert np.abs((P_cam - t) @ n).max() < 1e-12
@@ -209,7 +209,7 @@ def test_lift_summary_empty_mask():
 def test_lift_summary_matches_reference_json(frame):
     ref = json.loads((EXAMPLES / "reference_lift.json").read_text())[frame]
     ex = pp.load_example(str(EXAMPLES), frame)
-    s = pp.lift_summary(ex["mask"], ex["K"], ex["T_obj2cam"], ex["T_cam2base"])
+    s = pp.lift_summary(ex["mask"], ex["K"], ex["camera_from_source"], ex["base_from_camera"])
     assert s["mask_pixels"] == ref["mask_pixels"]
     assert s["lowest_pixel_uv"] == ref["lowest_pixel_uv"]
     for key in ("g_cam", "plane_normal_cam", "lowest_point_base", "lowest_point_cam", "mean_point_cam", "mean_point_base"):
@@ -221,7 +221,7 @@ def test_postprocess_frame_on_real_frame():
     ex = pp.load_example(str(EXAMPLES), "scene1_000248")
     cam = pp.pseudo_cam_from_mask(ex["mask"], cell=16)
     assert cam.shape == (30, 30)
-    r = pp.postprocess_frame(cam, ex["mask"].shape, ex["K"], ex["T_obj2cam"], ex["T_cam2base"], sigma=0.7, min_area=64)
+    r = pp.postprocess_frame(cam, ex["mask"].shape, ex["K"], ex["camera_from_source"], ex["base_from_camera"], sigma=0.7, min_area=64)
     assert r["mask"].shape == (480, 480)
     assert 0 < r["skeleton_pixels"] < r["mask_pixels"]
     assert not (r["skeleton"] & ~r["mask"]).any()

@@ -7,14 +7,14 @@ from pourit_train.preprocess import crop_resize, letterbox_box, paste_back, prep
 
 def test_roi_box_hand_computed():
     K = np.array([[500.0, 0, 240], [0, 500.0, 240], [0, 0, 1]])
-    # camera looks along +z; base up = camera -y  (Tcam2base maps camera -y to base +z)
-    Tc2b = np.eye(4)
-    Tc2b[:3, :3] = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+    # camera looks along +z; base up = camera -y  (base_from_camera maps camera -y to base +z)
+    base_from_camera = np.eye(4)
+    base_from_camera[:3, :3] = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 1.0]
     # neck axis (object y) = camera +x, horizontal
     T[:3, :3] = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])
-    box = roi_box(K, T, Tc2b, 256, 256, half_extent=0.1, lam=1.0, forward=0.2, drop=0.1)
+    box = roi_box(K, T, base_from_camera, 256, 256, half_extent=0.1, lam=1.0, forward=0.2, drop=0.1)
     # centre c = (0,0,1) + 0.2 * (1,0,0) - 0.1 * (0,-1,0) = (0.2, 0.1, 1.0) -> (340, 290)
     # corners at z = 0.9: x = 0.3 -> u = 240 + 500*0.3/0.9 = 406.67: x_dist = 66.67; likewise
     # y_dist: y=0.2 at z=0.9 -> v = 351.1 -> 61.1, and y=0.0 at z = 0.9 -> 240 -> 50; x: 0.1/0.9 -> 295.6 -> 44.4
@@ -23,12 +23,12 @@ def test_roi_box_hand_computed():
     w = 2 * max(xd, yd)
     assert box == pytest.approx((340.5 - w / 2, 290.5 - w / 2, w, w))
     # non-square input keeps w/h = r
-    b2 = roi_box(K, T, Tc2b, 320, 160, half_extent=0.1, lam=1.4)
+    b2 = roi_box(K, T, base_from_camera, 320, 160, half_extent=0.1, lam=1.4)
     assert b2[2] / b2[3] == pytest.approx(2.0)
     # behind the camera -> None
     T2 = T.copy()
     T2[2, 3] = -1
-    assert roi_box(K, T2, Tc2b, 256, 256) is None
+    assert roi_box(K, T2, base_from_camera, 256, 256) is None
 
 
 def test_crop_resize_matches_grid_sample():
@@ -116,7 +116,7 @@ def test_loader_real_layout(tmp_path):
     assert [it["name"] for it in sp.items] == ["val0000_rgb", "val0001_rgb"]
     s = sp.load(0)
     assert s["rgb"].shape == (60, 80, 3) and s["label"] == 0.0 and s["mask"].sum() == 100
-    assert "Tobj2cam" not in s
+    assert "camera_from_source" not in s
     x, m, box, _ = make_input(s, "roi", 64)  # no pose -> letterbox
     assert box == letterbox_box(80, 60) and x.shape == (3, 64, 64) and m.shape == (64, 64)
     tr = PourItSplit(str(tmp_path), "train")
@@ -128,9 +128,9 @@ def test_loader_synthetic_layout(tiny_synth):
 
     sp = PourItSplit(os.path.join(tiny_synth, "seen"), "val")
     s = sp.load(0)
-    assert "Tobj2cam" in s and "Tcam2base" in s and s["K"].shape == (3, 3)
+    assert "camera_from_source" in s and "base_from_camera" in s and s["K"].shape == (3, 3)
     rng = np.random.default_rng(0)
     x, m, box, flipped = make_input(s, "roi", 96, rng=rng, augment=True)
     assert x.shape == (3, 96, 96) and m.shape == (96, 96)
     x2, m2, box2, _ = make_input(s, "roi", 96)
-    assert box2 == roi_box(s["K"], s["Tobj2cam"], s["Tcam2base"], 96, 96)
+    assert box2 == roi_box(s["K"], s["camera_from_source"], s["base_from_camera"], 96, 96)

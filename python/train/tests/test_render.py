@@ -54,10 +54,10 @@ def test_stream_geometry_exact():
         rgb, mask, geo = render_frame(p, style, fx)
         P = geo["stream_cam"]
         # every ground-truth point lies in the runtime's lifting plane
-        t, n = lifting_plane(geo["Tobj2cam"], p.Tcam2base)
+        t, n = lifting_plane(geo["camera_from_source"], p.base_from_camera)
         assert np.abs((P - t) @ n).max() < 1e-9
         # base-frame points are the same points
-        Pb = (P @ p.Tcam2base[:3, :3].T) + p.Tcam2base[:3, 3]
+        Pb = (P @ p.base_from_camera[:3, :3].T) + p.base_from_camera[:3, 3]
         assert np.allclose(Pb, geo["stream_base"], atol=1e-9)
         # its projection lies on its own mask pixels
         uv = project(p.K, P)
@@ -66,7 +66,7 @@ def test_stream_geometry_exact():
         assert ok.sum() > 10
         assert (mask[j[ok, 1], j[ok, 0]] > 0).all()
         # lifting those pixels recovers the 3D points
-        Q = lift_pixels(uv[ok], p.K, geo["Tobj2cam"], p.Tcam2base)
+        Q = lift_pixels(uv[ok], p.K, geo["camera_from_source"], p.base_from_camera)
         assert np.abs(Q - P[ok]).max() < 1e-9
         # the stream falls (base z decreases) and ends at the landing point
         assert geo["stream_base"][-1, 2] < geo["stream_base"][0, 2]

@@ -1,6 +1,7 @@
 //! `pourit-cli bench`: per-stage latency of the whole frame path (decode, preprocess, inference,
-//! post-processing, lift/feedback/control) over a folder of frames in the example-file layout,
-//! with the given model and thread count. Prints JSON (median and p99 per stage, frames/s).
+//! post-processing, lift/feedback/control, output encoding) over a folder of frames in the
+//! example-file layout, with the given model and thread count, through the runtime's frame
+//! processor exactly as the daemon runs it. Prints JSON (median and p99 per stage, frames/s).
 
 use std::path::{Path, PathBuf};
 
@@ -8,13 +9,16 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pourit_core::camera::Intrinsics;
 use pourit_core::config::StageParams;
-use pourit_core::frames::{Calibration, ContainerPoses};
-use pourit_core::pipeline::{FrameInput, Perception, Pipeline, PoseStatus, Stopwatch};
-use pourit_core::preprocess::RgbView;
+use pourit_core::frames::Calibration;
+use pourit_core::pipeline::Stopwatch;
+use pourit_runtime::clock::Monotonic;
+use pourit_runtime::processor::FrameProcessor;
+use pourit_runtime::stats::spread;
+use pourit_session::inputs::Input;
+use pourit_session::outputs::OutputOptions;
 use serde_json::json;
 
-use pourit_session::processor::Monotonic;
-use crate::commands::infer::{load_model, ModelArgs};
+use crate::commands::infer::{image_message, ModelArgs};
 use crate::files::{self, InputError};
 
 #[derive(Debug, Args)]
@@ -66,10 +70,11 @@ fn load_frames(dir: &Path, max: usize) -> Result<Vec<Frame>> {
     Ok(frames)
 }
 
-fn stats(v: &mut [f64]) -> serde_json::Value {
-    v.sort_by(f64::total_cmp);
-    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-    json!({"median_ms": q(0.5), "p99_ms": q(0.99), "mean_ms": v.iter().sum::<f64>() / v.len() as f64})
+fn stats(v: &[f64]) -> serde_json::Value {
+    match spread(v) {
+        Some(s) => json!({"median_ms": s.median, "p99_ms": s.p99, "mean_ms": s.mean}),
+        None => json!({}),
+    }
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
@@ -77,51 +82,49 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for d in &args.frames {
         frames.extend(load_frames(d, args.max_frames)?);
     }
-    let mut model = load_model(&args.model, None)?;
+    let mut model = Some(args.model.load(None)?);
     let clock = Monotonic::start();
-    let now = || clock.now_ns();
-    let names = ["decode", "preprocess", "inference", "postprocess", "lift_feedback_control", "total"];
+    let names = ["decode", "preprocess", "inference", "postprocess", "lift_feedback_control", "encode_outputs", "total"];
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    let mut model_info = None;
     for f in &frames {
-        let mut pipeline = Pipeline::new(f.calibration, StageParams::default())?;
+        // One processor per frame (each has its own calibration), the model moved between them.
+        let Some(m) = model.take() else { break };
+        let mut processor = FrameProcessor::new(m, StageParams::default(), Some(f.calibration), OutputOptions::live());
         for rep in 0..=args.repeats {
+            let stamp_ns = rep as u64 * 33_333_333;
+            processor.handle(Input::SourcePose { stamp_ns, camera_from_source: f.camera_from_source }).map_err(|e| InputError(format!("{}: pose {}", f.name, e.kind())))?;
+            let msg = image_message(Path::new(&f.name), f.png.clone(), stamp_ns)?;
             let t0 = clock.now_ns();
-            let rgb = image::load_from_memory(&f.png).map_err(|e| InputError(format!("{}: {e}", f.name)))?.to_rgb8();
-            let t_decode = clock.now_ns() - t0;
-            let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
-            let inf = model.infer(&view, &f.calibration, Some(&f.camera_from_source), &now).map_err(|e| anyhow::anyhow!(e))?;
-            let out = pipeline.process(
-                FrameInput {
-                    stamp_ns: rep as u64 * 33_333_333,
-                    perception: Perception::Cam(inf.output),
-                    poses: Some(ContainerPoses { camera_from_source: f.camera_from_source, camera_from_target: None }),
-                    pose_status: PoseStatus::Fresh,
-                },
-                &clock,
-            )?;
+            let p = processor.process_image(&msg, &clock).map_err(|e| InputError(format!("{}: {e}", f.name)))?;
             let total = clock.now_ns() - t0;
             if rep == 0 {
                 continue; // warm-up
             }
-            let t = out.timings;
+            let (t, s) = (p.timings, p.timings.pipeline);
             let ms = |ns: u64| ns as f64 / 1e6;
-            for (k, v) in [t_decode, inf.preprocess_ns, inf.inference_ns, t.cam_ns + t.mask_ns + t.skeleton_ns + t.stream_ns, t.lift_ns + t.feedback_ns + t.control_ns, total].into_iter().enumerate() {
+            for (k, v) in [t.decode_ns, t.preprocess_ns, t.inference_ns, s.cam_ns + s.mask_ns + s.skeleton_ns + s.stream_ns, s.lift_ns + s.feedback_ns + s.control_ns, t.encode_ns, total].into_iter().enumerate() {
                 samples[k].push(ms(v));
             }
         }
+        let m = processor.into_perceiver();
+        model_info.get_or_insert_with(|| json!({"model": m.path().display().to_string(), "backbone": m.spec().backbone, "input_size": [m.spec().input_width, m.spec().input_height]}));
+        model = Some(m);
     }
     let mut stages = serde_json::Map::new();
     for (k, name) in names.iter().enumerate() {
-        stages.insert(name.to_string(), stats(&mut samples[k]));
+        stages.insert(name.to_string(), stats(&samples[k]));
     }
     let total_median = stages["total"]["median_ms"].as_f64().unwrap_or(f64::NAN);
+    let info = model_info.unwrap_or_default();
     let report = json!({
-        "model": model.path().display().to_string(),
-        "backbone": model.spec().backbone,
-        "input_size": [model.spec().input_width, model.spec().input_height],
+        "model": info["model"],
+        "backbone": info["backbone"],
+        "input_size": info["input_size"],
         "threads": args.model.threads.unwrap_or(2),
         "frames": frames.len(),
         "repeats": args.repeats,
+        "output_options": "live (annotations, feedback, command; no pictures)",
         "stages": stages,
         "fps_median": 1000.0 / total_median,
     });

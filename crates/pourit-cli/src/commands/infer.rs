@@ -5,18 +5,18 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_core::frames::ContainerPoses;
-use pourit_core::pipeline::{FrameInput, Perception, Pipeline, PoseStatus, Stopwatch};
+use pourit_core::config::RobotConfig;
 use pourit_core::preprocess::RgbView;
-use pourit_model::{CamModel, ModelOptions, Provider};
+use pourit_model::CamModel;
+use pourit_runtime::clock::Monotonic;
+use pourit_runtime::model_source::{load_model, ModelOverrides};
+use pourit_runtime::processor::{FrameProcessor, Processed};
+use pourit_session::inputs::{ImageMsg, Input};
+use pourit_session::outputs::OutputOptions;
 use serde_json::json;
 
-use pourit_session::processor::Monotonic;
 use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
-
-/// The shipped model, relative to the repository root.
-pub const SHIPPED_MODEL: &str = "models/pourit-lite0.onnx";
 
 #[derive(Debug, Args)]
 pub struct ModelArgs {
@@ -62,97 +62,59 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Resolves the model path: flag, then config (relative to the config file), then the shipped
-/// model relative to the working directory or to the repository the binary was built in.
-pub fn model_path(flag: Option<&Path>, config: Option<(&Path, &pourit_core::config::RobotConfig)>) -> PathBuf {
-    if let Some(p) = flag {
-        return p.to_path_buf();
+impl ModelArgs {
+    /// The overrides these flags give.
+    pub fn overrides(&self) -> ModelOverrides {
+        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta }
     }
-    if let Some((cfg_path, cfg)) = config {
-        let p = Path::new(&cfg.model.path);
-        return if p.is_absolute() { p.to_path_buf() } else { cfg_path.parent().unwrap_or(Path::new(".")).join(p) };
+
+    /// Loads the model from these flags and the config (path relative to the config file).
+    pub fn load(&self, config: Option<(&Path, &RobotConfig)>) -> Result<CamModel> {
+        load_model(&self.overrides(), config).map_err(|e| anyhow::Error::new(InputError(e.to_string())))
     }
-    let here = PathBuf::from(SHIPPED_MODEL);
-    if here.is_file() {
-        return here;
-    }
-    let built_in = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(SHIPPED_MODEL);
-    if built_in.is_file() {
-        return built_in;
-    }
-    here
 }
 
-/// Loads the model from flags and config.
-pub fn load_model(args: &ModelArgs, config: Option<(&Path, &pourit_core::config::RobotConfig)>) -> Result<CamModel> {
-    let path = model_path(args.model.as_deref(), config);
-    let cfg_model = config.map(|(_, c)| &c.model);
-    let lib = args.onnxruntime_lib.clone().or_else(|| {
-        let (cfg_path, c) = config?;
-        (!c.model.onnxruntime_lib.is_empty()).then(|| {
-            let p = Path::new(&c.model.onnxruntime_lib);
-            if p.is_absolute() { p.to_path_buf() } else { cfg_path.parent().unwrap_or(Path::new(".")).join(p) }
-        })
-    });
-    let provider: Provider = match args.provider.as_deref().or(cfg_model.map(|m| m.execution_provider.as_str())) {
-        Some(p) => p.parse().map_err(|e: String| InputError(format!("--provider: {e}")))?,
-        None => Provider::Cpu,
+/// An image file as the camera would send it: its bytes and format, capture stamp `stamp_ns`.
+pub fn image_message(path: &Path, bytes: Vec<u8>, stamp_ns: u64) -> Result<ImageMsg> {
+    let format = match image::guess_format(&bytes) {
+        Ok(image::ImageFormat::Png) => "png",
+        Ok(image::ImageFormat::Jpeg) => "jpeg",
+        Ok(other) => return Err(InputError(format!("{}: {other:?} image; pourit reads PNG and JPEG", path.display())).into()),
+        Err(e) => return Err(InputError(format!("{}: cannot decode image: {e}", path.display())).into()),
     };
-    let opts = ModelOptions {
-        onnxruntime_lib: lib,
-        intra_threads: args.threads.or(cfg_model.map(|m| m.intra_threads)).unwrap_or(2),
-        provider,
-        flip_tta: args.flip_tta || cfg_model.is_some_and(|m| m.flip_tta),
-    };
-    CamModel::load(&path, &opts).map_err(|e| anyhow::Error::new(InputError(e.to_string())))
+    Ok(ImageMsg { stamp_ns, format: format.into(), data: bytes })
 }
 
 pub fn run(args: &InferArgs) -> Result<()> {
     let clock = Monotonic::start();
-    let t0 = clock.now_ns();
-    let rgb = image::open(&args.image).map_err(|e| InputError(format!("{}: cannot decode image: {e}", args.image.display())))?.to_rgb8();
-    let t_decode = clock.now_ns() - t0;
-    let scene = args.scene.load(&args.image, rgb.width(), rgb.height())?;
-    let (calibration, params) = (scene.calibration, scene.params);
-    let (camera_from_source, camera_from_target) = (scene.camera_from_source, scene.camera_from_target);
-    let mut model = load_model(&args.model, scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
-    let mut pipeline = Pipeline::new(calibration, params).context("building the pipeline")?;
-
-    let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
-    let now = || clock.now_ns();
-    let inference = model.infer(&view, &calibration, camera_from_source.as_ref(), &now).map_err(|e| anyhow::anyhow!(e))?;
-    if let Some(dir) = &args.dump {
-        let crop = inference.output.geometry.crop;
-        let input = model.input_tensor(&view, &crop).map_err(|e| anyhow::anyhow!(e))?;
-        files::write_file(&dir.join("input.f32"), &f32_bytes(&input))?;
-        files::write_file(&dir.join("cam_raw.f32"), &f32_bytes(&inference.output.cam.values))?;
-        let image_cam = pourit_core::cam::cam_to_image(&inference.output, rgb.width(), rgb.height())?;
-        files::write_file(&dir.join("image_cam.f32"), &f32_bytes(&image_cam.values))?;
-        let index = json!({
-            "input": {"file": "input.f32", "shape": [3, model.spec().input_height, model.spec().input_width]},
-            "cam_raw": {"file": "cam_raw.f32", "shape": [inference.output.cam.height, inference.output.cam.width]},
-            "image_cam": {"file": "image_cam.f32", "shape": [rgb.height(), rgb.width()]},
-            "mask": {"file": "mask.u8", "shape": [rgb.height(), rgb.width()]},
-            "crop_box": [crop.x0, crop.y0, crop.w, crop.h],
-            "logit": inference.output.logit,
-            "flip_tta": args.model.flip_tta,
-        });
-        files::write_file(&dir.join("dump.json"), serde_json::to_string_pretty(&index)?.as_bytes())?;
+    let bytes = std::fs::read(&args.image).map_err(|e| InputError(format!("{}: cannot read: {e}", args.image.display())))?;
+    let (width, height) = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .map_err(|e| InputError(format!("{}: {e}", args.image.display())))?
+        .into_dimensions()
+        .map_err(|e| InputError(format!("{}: cannot decode image: {e}", args.image.display())))?;
+    let scene = args.scene.load(&args.image, width, height)?;
+    let calibration = scene.calibration;
+    let model = args.model.load(scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
+    // The frame path of the daemon and replay: one frame at capture time 0 with its poses.
+    let mut processor = FrameProcessor::new(model, scene.params, Some(calibration), OutputOptions::live());
+    if let Some(camera_from_source) = scene.camera_from_source {
+        processor.handle(Input::SourcePose { stamp_ns: 0, camera_from_source }).map_err(|e| InputError(format!("--object-pose: {}", e.kind())))?;
     }
-    let crop = inference.output.geometry.crop;
-    let logit = inference.output.logit;
-    let out = pipeline.process(
-        FrameInput {
-            stamp_ns: 0,
-            perception: Perception::Cam(inference.output),
-            poses: camera_from_source.map(|camera_from_source| ContainerPoses { camera_from_source, camera_from_target }),
-            pose_status: PoseStatus::Fresh,
-        },
-        &clock,
-    )?;
-    let t = out.timings;
+    if let Some(camera_from_target) = scene.camera_from_target {
+        processor.handle(Input::TargetPose { stamp_ns: 0, camera_from_target }).map_err(|e| InputError(format!("--target-pose: {}", e.kind())))?;
+    }
+    let msg = image_message(&args.image, bytes, 0)?;
+    let p = processor.process_image(&msg, &clock).map_err(|e| InputError(format!("{}: {e}", args.image.display())))?;
+    let model = processor.perceiver();
+    if let Some(dir) = &args.dump {
+        dump(dir, model, &p, args.model.flip_tta)?;
+    }
+    let Processed { output: out, timings: t, cam, .. } = &p;
+    let crop = cam.geometry.crop;
+    let s = &t.pipeline;
     let ms = |ns: u64| ns as f64 / 1e6;
-    let mut report = crate::commands::lift::report(&out, &calibration);
+    let mut report = crate::commands::lift::report(out, &calibration);
     let obj = report.as_object_mut().ok_or_else(|| anyhow::anyhow!("report is not an object"))?;
     obj.insert("image".into(), json!(args.image.display().to_string()));
     obj.insert("model".into(), json!({
@@ -163,30 +125,52 @@ pub fn run(args: &InferArgs) -> Result<()> {
         "provider": model.provider(),
         "crop_box": [crop.x0, crop.y0, crop.w, crop.h],
     }));
-    obj.insert("logit".into(), json!(logit));
+    obj.insert("logit".into(), json!(cam.logit));
     obj.insert("liquid_probability".into(), json!(out.liquid_probability));
+    obj.insert("pose_status".into(), json!(p.pairing.status));
     obj.insert("timings_ms".into(), json!({
-        "decode": ms(t_decode),
-        "preprocess": ms(inference.preprocess_ns),
-        "inference": ms(inference.inference_ns),
-        "postprocess": ms(t.cam_ns + t.mask_ns + t.skeleton_ns + t.stream_ns),
-        "lift_feedback_control": ms(t.lift_ns + t.feedback_ns + t.control_ns),
-        "stages": t,
+        "decode": ms(t.decode_ns),
+        "preprocess": ms(t.preprocess_ns),
+        "inference": ms(t.inference_ns),
+        "postprocess": ms(s.cam_ns + s.mask_ns + s.skeleton_ns + s.stream_ns),
+        "lift_feedback_control": ms(s.lift_ns + s.feedback_ns + s.control_ns),
+        "encode_outputs": ms(t.encode_ns),
+        "stages": s,
     }));
-    if let Some(dir) = &args.dump {
-        let bytes: Vec<u8> = out.mask.mask.data.iter().map(|&b| u8::from(b)).collect();
-        files::write_file(&dir.join("mask.u8"), &bytes)?;
-    }
     let text = serde_json::to_string_pretty(&report)?;
     println!("{text}");
-    if let Some(p) = &args.json {
-        files::write_file(p, format!("{text}\n").as_bytes())?;
+    if let Some(path) = &args.json {
+        files::write_file(path, format!("{text}\n").as_bytes())?;
     }
-    if let Some(p) = &args.out {
-        let picture = pourit_core::overlay::draw(&rgb, &out, &calibration);
+    if let Some(path) = &args.out {
+        let picture = pourit_core::overlay::draw(&p.rgb, out, &calibration);
         let mut png = Vec::new();
         picture.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).context("encoding the overlay")?;
-        files::write_file(p, &png)?;
+        files::write_file(path, &png)?;
     }
     Ok(())
+}
+
+/// The intermediate arrays of one processed frame, for parity checks.
+fn dump(dir: &Path, model: &CamModel, p: &Processed, flip_tta: bool) -> Result<()> {
+    let (w, h) = p.rgb.dimensions();
+    let crop = p.cam.geometry.crop;
+    let view = RgbView { width: w, height: h, data: p.rgb.as_raw() };
+    let input = model.input_tensor(&view, &crop).map_err(|e| anyhow::anyhow!(e))?;
+    files::write_file(&dir.join("input.f32"), &f32_bytes(&input))?;
+    files::write_file(&dir.join("cam_raw.f32"), &f32_bytes(&p.cam.cam.values))?;
+    let image_cam = pourit_core::cam::cam_to_image(&p.cam, w, h)?;
+    files::write_file(&dir.join("image_cam.f32"), &f32_bytes(&image_cam.values))?;
+    let mask: Vec<u8> = p.output.mask.mask.data.iter().map(|&b| u8::from(b)).collect();
+    files::write_file(&dir.join("mask.u8"), &mask)?;
+    let index = json!({
+        "input": {"file": "input.f32", "shape": [3, model.spec().input_height, model.spec().input_width]},
+        "cam_raw": {"file": "cam_raw.f32", "shape": [p.cam.cam.height, p.cam.cam.width]},
+        "image_cam": {"file": "image_cam.f32", "shape": [h, w]},
+        "mask": {"file": "mask.u8", "shape": [h, w]},
+        "crop_box": [crop.x0, crop.y0, crop.w, crop.h],
+        "logit": p.cam.logit,
+        "flip_tta": flip_tta,
+    });
+    files::write_file(&dir.join("dump.json"), serde_json::to_string_pretty(&index)?.as_bytes())
 }

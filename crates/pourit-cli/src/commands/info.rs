@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use pourit_session::inputs::{decode, Input};
-use pourit_session::reader::read_session;
+use pourit_session::inputs::Input;
+use pourit_session::reader::{decode_record, read_session};
 use pourit_session::topics;
 use serde_json::json;
 
@@ -39,7 +39,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         e.1 += 1;
         e.2 = e.2.min(m.log_time);
         e.3 = e.3.max(m.log_time);
-        match decode(m) {
+        match decode_record(m) {
             Ok(Some(input)) => {
                 let k = match input {
                     Input::Image(_) => "images",

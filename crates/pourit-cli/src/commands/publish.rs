@@ -8,14 +8,17 @@
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform};
 use foxglove::{Decode, Encode};
+use pourit_runtime::channels::Channel;
+use pourit_runtime::clock::wall_ns;
+use pourit_runtime::stats;
 use pourit_session::reader::read_session;
-use pourit_session::topics;
+use pourit_session::topics::{self, Topic};
 use pourit_transport::keys::Keys;
 use pourit_transport::{Payload, Publisher, SessionOptions, Traffic, Transport};
 use serde_json::json;
@@ -103,15 +106,15 @@ pub struct PublishArgs {
 }
 
 /// `data` with its timestamp field set to `stamp_ns` (everything else unchanged).
-fn restamp(topic: &str, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
+fn restamp(topic: Topic, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
     let ts = topics::timestamp(stamp_ns).ok_or_else(|| format!("stamp {stamp_ns} ns out of range"))?;
     let mut out = Vec::with_capacity(data.len() + 16);
     let r = match topic {
-        topics::IMAGE => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+        Topic::Image => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
             m.timestamp = Some(ts);
             m.encode(&mut out)
         }),
-        topics::CALIBRATION => CameraCalibration::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+        Topic::Calibration => CameraCalibration::decode(data).map_err(|e| e.to_string()).map(|mut m| {
             m.timestamp = Some(ts);
             m.encode(&mut out)
         }),
@@ -124,25 +127,13 @@ fn restamp(topic: &str, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn wall_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
-}
-
-fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted.get(i).copied()
-}
-
-fn spread(mut v: Vec<f64>) -> serde_json::Value {
-    v.sort_by(f64::total_cmp);
-    json!({ "n": v.len(), "median": percentile(&v, 0.5), "p90": percentile(&v, 0.9), "p99": percentile(&v, 0.99), "max": v.last() })
+/// The runtime's spread of a sample as JSON (`{"n": 0}` when empty).
+fn spread(v: &[f64]) -> serde_json::Value {
+    stats::spread(v).and_then(|s| serde_json::to_value(s).ok()).unwrap_or_else(|| json!({ "n": 0 }))
 }
 
 struct Message {
-    topic: &'static str,
+    topic: Topic,
     log_time: u64,
     data: Vec<u8>,
 }
@@ -157,25 +148,24 @@ pub fn run(args: &PublishArgs) -> Result<()> {
     let messages: Vec<Message> = session
         .messages
         .iter()
-        .filter_map(|m| topics::INPUTS.iter().find(|t| **t == m.channel.topic).map(|t| Message { topic: t, log_time: m.log_time, data: m.data.clone() }))
+        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| Topic::INPUTS.contains(t)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
         .collect();
     let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
         return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
     };
     let (t_first, span) = (first.log_time, last.log_time - first.log_time);
-    let period = messages.iter().filter(|m| m.topic == topics::IMAGE).map(|m| m.log_time).collect::<Vec<_>>().windows(2).map(|w| w[1] - w[0]).min().unwrap_or(33_333_333);
+    let period = messages.iter().filter(|m| m.topic == Topic::Image).map(|m| m.log_time).collect::<Vec<_>>().windows(2).map(|w| w[1] - w[0]).min().unwrap_or(33_333_333);
     runtime()?.block_on(publish(args, messages, t_first, span + period))
 }
 
 async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_ns: u64) -> Result<()> {
     let keys = args.net.keys();
     let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
-    let mut publishers: Vec<(&'static str, Publisher)> = Vec::new();
-    for topic in topics::INPUTS {
-        let def = Keys::def_of_topic(topic).with_context(|| format!("no key for {topic}"))?;
-        let traffic = if topic == topics::IMAGE { Traffic::Bulk } else { Traffic::Control };
-        let schema = def.schema.with_context(|| format!("no schema for {topic}"))?;
-        publishers.push((topic, transport.publisher(&keys.key(&def), Payload::Protobuf(schema), traffic).await?));
+    let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
+    for topic in Topic::INPUTS {
+        let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
+        let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Control };
+        publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
     }
     // stamp -> publish instant of the last images (bounded).
     let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
@@ -210,7 +200,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
     let wall_start = wall_ns();
     let mut published = 0u64;
     let mut images = 0u64;
-    let mut latched: Vec<(&'static str, Vec<u8>)> = Vec::new();
+    let mut latched: Vec<(Topic, Vec<u8>)> = Vec::new();
     let mut last_latch = Instant::now();
     let mut interrupted = false;
     let mut pass = 0u64;
@@ -239,7 +229,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             let offset_stamp = m.log_time - t_first + pass * pass_ns;
             let stamp = if args.keep_stamps { t_first + offset_stamp } else { wall_start + ((offset_stamp as f64) / args.rate) as u64 };
             let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, &m.data, stamp).map_err(|e| InputError(format!("{}: {} at {} ns: {e}", args.session.display(), m.topic, m.log_time)))? };
-            let is_pose = m.topic == topics::SOURCE_POSE || m.topic == topics::TARGET_POSE;
+            let is_pose = m.topic == Topic::SourcePose || m.topic == Topic::TargetPose;
             if is_pose && poses_stop.is_some_and(|t| Instant::now() >= t) {
                 if let Some(t) = last_pose_unix.take() {
                     eprintln!("poses stopped: last pose published at unix {t:.6}");
@@ -247,7 +237,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
                 continue;
             }
             let Some((_, p)) = publishers.iter().find(|(t, _)| *t == m.topic) else { continue };
-            if m.topic == topics::IMAGE {
+            if m.topic == Topic::Image {
                 if let Ok(mut s) = sent.lock() {
                     s.push_back((stamp, Instant::now()));
                     if s.len() > 256 {
@@ -261,7 +251,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             if is_pose && poses_stop.is_some() {
                 last_pose_unix = Some(wall_ns() as f64 / 1e9);
             }
-            if m.topic == topics::CALIBRATION || m.topic == topics::HAND_EYE {
+            if m.topic == Topic::Calibration || m.topic == Topic::HandEye {
                 latched.retain(|(t, _)| *t != m.topic);
                 latched.push((m.topic, data));
             }
@@ -292,9 +282,9 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             "images_published": images,
             "feedback_matched": e2e.len(),
             "rate_hz": images as f64 / elapsed.max(1e-9),
-            "published_to_feedback_ms": spread(e2e),
-            "daemon_ms": spread(daemon),
-            "transport_overhead_ms": spread(overhead),
+            "published_to_feedback_ms": spread(&e2e),
+            "daemon_ms": spread(&daemon),
+            "transport_overhead_ms": spread(&overhead),
         });
         let text = serde_json::to_string_pretty(&summary)?;
         println!("{text}");
@@ -322,19 +312,21 @@ mod tests {
         };
         let mut data = Vec::new();
         t.encode(&mut data).unwrap();
-        let out = restamp(topics::SOURCE_POSE, &data, 1_765_700_000_123_456_789).unwrap();
+        let out = restamp(Topic::SourcePose, &data, 1_765_700_000_123_456_789).unwrap();
         let back = FrameTransform::decode(out.as_slice()).unwrap();
         assert_eq!(back.timestamp.map(|ts| topics::nanos(&ts)), Some(1_765_700_000_123_456_789));
         assert_eq!((back.translation, back.rotation, back.parent_frame_id.as_str()), (t.translation, t.rotation, "camera"));
-        assert!(restamp(topics::IMAGE, b"\xff\xff\xff", 1).is_err());
+        assert!(restamp(Topic::Image, b"\xff\xff\xff", 1).is_err());
     }
 
     #[test]
     fn spread_of_measurements() {
-        let s = spread((1..=100).map(f64::from).collect());
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let s = spread(&v);
         assert_eq!(s["n"], 100);
-        assert_eq!(s["median"], 51.0);
+        assert_eq!(s["median"], 50.5);
         assert_eq!(s["p99"], 99.0);
         assert_eq!(s["max"], 100.0);
+        assert_eq!(spread(&[]), json!({ "n": 0 }));
     }
 }

@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_session::inputs::{decode, Input};
+use pourit_runtime::channels::Channel;
+use pourit_session::inputs::decode;
 use pourit_session::proto;
-use pourit_session::reader::{ChannelInfo, RawMessage};
-use pourit_session::topics::{self, SchemaDef};
-use pourit_session::writer::SessionWriter;
+use pourit_session::topics::Topic;
+use pourit_session::writer::{OutMessage, SessionWriter};
 use pourit_transport::Transport;
 
 use crate::commands::publish::{runtime, NetArgs};
@@ -30,21 +30,13 @@ pub struct RecordArgs {
     pub net: NetArgs,
 }
 
-/// The capture stamp a payload carries (`None`: undecodable).
-fn stamp_of(topic: &str, schema: &str, data: &[u8]) -> Option<u64> {
+/// The capture stamp a payload carries (`None`: undecodable, or a message without one).
+fn stamp_of(topic: Topic, data: &[u8]) -> Option<u64> {
     match topic {
-        topics::FEEDBACK => prost::Message::decode(data).ok().map(|f: proto::Feedback| f.stamp_ns),
-        topics::COMMAND => prost::Message::decode(data).ok().map(|c: proto::Command| c.stamp_ns),
-        topics::OVERLAY => None,
-        _ => {
-            let channel = ChannelInfo { topic: topic.into(), message_encoding: "protobuf".into(), schema: Some(SchemaDef { name: schema.into(), encoding: "protobuf".into(), data: Default::default() }) };
-            match decode(&RawMessage { channel: channel.into(), log_time: 0, data: data.to_vec() }).ok()?? {
-                Input::Image(i) => Some(i.stamp_ns),
-                Input::SourcePose { stamp_ns, .. } | Input::TargetPose { stamp_ns, .. } | Input::HandEye { stamp_ns, .. } => Some(stamp_ns),
-                Input::Calibration(_) => None,
-                Input::GroundTruth(g) => Some(g.stamp_ns),
-            }
-        }
+        Topic::Feedback => prost::Message::decode(data).ok().map(|f: proto::Feedback| f.stamp_ns),
+        Topic::Command => prost::Message::decode(data).ok().map(|c: proto::Command| c.stamp_ns),
+        Topic::Overlay => None,
+        _ => decode(topic, topic.schema_name(), data, 0).ok()??.stamp_ns(),
     }
 }
 
@@ -54,21 +46,12 @@ pub fn run(args: &RecordArgs) -> Result<()> {
 
 async fn record(args: &RecordArgs) -> Result<()> {
     let keys = args.net.keys();
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
-    }
-    let mut w = SessionWriter::create(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let mut meta = BTreeMap::new();
-    meta.insert("session_format".to_string(), pourit_session::SESSION_FORMAT.to_string());
-    meta.insert("pourit_version".to_string(), pourit_session::POURIT_VERSION.to_string());
-    meta.insert("producer".to_string(), "pourit-cli record".to_string());
-    meta.insert("keys".to_string(), keys.all());
-    w.metadata("pourit", meta)?;
+    let mut w = SessionWriter::create_session(&args.out, "pourit-cli record", &[("keys", keys.all())]).with_context(|| format!("{}: cannot create", args.out.display()))?;
     let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
     let sub = transport.subscriber(&keys.all()).await?;
     let start = Instant::now();
     let stop_at = args.duration.map(|d| start + Duration::from_secs_f64(d.max(0.0)));
-    let mut counts: BTreeMap<&'static str, u64> = BTreeMap::new();
+    let mut counts: BTreeMap<Topic, u64> = BTreeMap::new();
     let mut rejected: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_stamp = 0u64;
     let mut stop = Box::pin(async {
@@ -94,26 +77,27 @@ async fn record(args: &RecordArgs) -> Result<()> {
             _ = &mut sleep_until => break,
         };
         let Some(def) = keys.def_of(&r.key) else { continue };
-        let (Some(topic), Some(schema)) = (def.topic, def.schema) else { continue };
-        if r.schema != schema || r.encoding != "application/protobuf" {
+        let Some(topic) = Channel::of_key(def).and_then(|c| c.topic) else { continue };
+        if r.schema != topic.schema_name() || r.encoding != "application/protobuf" {
             *rejected.entry(format!("{}: wrong schema {:?}", def.suffix, r.schema)).or_default() += 1;
             continue;
         }
-        let stamp = match stamp_of(topic, schema, &r.payload) {
+        let stamp = match stamp_of(topic, &r.payload) {
             Some(s) => s,
-            None if matches!(topic, topics::OVERLAY | topics::CALIBRATION) => last_stamp,
+            None if matches!(topic, Topic::Overlay | Topic::Calibration) => last_stamp,
             None => {
                 *rejected.entry(format!("{}: undecodable", def.suffix)).or_default() += 1;
                 continue;
             }
         };
         last_stamp = last_stamp.max(stamp);
-        w.write(&pourit_session::writer::OutMessage { topic, log_time: stamp, data: r.payload })?;
+        w.write(&OutMessage { topic, log_time: stamp, data: r.payload })?;
         *counts.entry(topic).or_default() += 1;
     }
     w.finish().with_context(|| format!("{}: finishing", args.out.display()))?;
     drop(sub);
     transport.close().await?;
+    let counts: BTreeMap<&str, u64> = counts.into_iter().map(|(t, n)| (t.name(), n)).collect();
     eprintln!("recorded {} messages in {:.1} s to {}: {counts:?}{}", counts.values().sum::<u64>(), start.elapsed().as_secs_f64(), args.out.display(), if rejected.is_empty() { String::new() } else { format!("; rejected {rejected:?}") });
     Ok(())
 }

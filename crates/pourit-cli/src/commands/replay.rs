@@ -1,5 +1,6 @@
 //! `pourit-cli replay session.mcap`: a recorded session through the live code path (the
-//! session adapter's frame processor), with the session's capture stamps as the clock. Writes the
+//! runtime's frame processor, as the daemon runs it), with the session's capture stamps as the
+//! clock. Writes the
 //! output MCAP (inputs + outputs), JSON lines of feedback and command, overlay pictures and a
 //! summary. Output files are byte-identical across runs: stage timings go to the summary only.
 
@@ -13,17 +14,17 @@ use anyhow::{Context, Result};
 use clap::Args;
 use pourit_core::config::RobotConfig;
 use pourit_core::pipeline::Stopwatch;
-use pourit_session::inputs::{decode, Input};
+use pourit_runtime::clock::Monotonic;
+use pourit_runtime::processor::{FrameProcessor, Processed};
+use pourit_runtime::stats::{RunStats, Summary};
+use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
-use pourit_session::processor::{FrameProcessor, PoseDrop};
-use pourit_session::reader::read_session;
-use pourit_session::stats::RunStats;
-use pourit_session::topics;
-use pourit_session::writer::SessionWriter;
+use pourit_session::reader::{decode_record, read_session};
+use pourit_session::topics::{self, SchemaDef};
+use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
-use pourit_session::processor::Monotonic;
-use crate::commands::infer::{load_model, ModelArgs};
+use crate::commands::infer::ModelArgs;
 use crate::files::{self, InputError};
 
 #[derive(Debug, Args)]
@@ -62,7 +63,7 @@ fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option
     }
     match recorded {
         Some(text) => {
-            let cfg = RobotConfig::from_toml_str(text).map_err(|e| InputError(format!("{}: the config recorded in the session (metadata pourit.config) is invalid: {e}", args.session.display())))?;
+            let cfg = pourit_runtime::config::parse(text).map_err(|e| InputError(format!("{}: the config recorded in the session (metadata pourit.config) is invalid: {e}", args.session.display())))?;
             Ok((Some(cfg), Some(text.clone()), "session metadata"))
         }
         None => Ok((None, None, "built-in defaults")),
@@ -94,7 +95,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         Some(v) => eprintln!("warning: {}: session format {v}, this pourit reads format {}", args.session.display(), pourit_session::SESSION_FORMAT),
         None => eprintln!("warning: {}: no pourit session_format metadata; reading it as format {}", args.session.display(), pourit_session::SESSION_FORMAT),
     }
-    let recorded = session.metadata.get("pourit.config").and_then(|m| m.get("robot.toml"));
+    let recorded = session.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml"));
     let (config, config_text, config_from) = config_source(args, recorded)?;
     let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
     let fallback = match &config {
@@ -102,34 +103,25 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         None => None,
     };
     let model_cfg = args.config.as_deref().zip(config.as_ref());
-    let model = load_model(&args.model, model_cfg)?;
+    let model = args.model.load(model_cfg)?;
     let model_meta = model.spec().metadata.clone();
     let model_file = model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     // Pictures are encoded on the output thread (below), everything else in the processor.
     let images = !args.no_images;
-    let options = OutputOptions { images: false, ..OutputOptions::default() };
+    let options = OutputOptions::live();
     let mut processor = FrameProcessor::new(model, params, fallback, options);
 
     let writer = match &args.out {
         Some(p) => {
-            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
-            }
-            let mut w = SessionWriter::create(p).with_context(|| format!("{}: cannot create the output session", p.display()))?;
-            let mut meta = BTreeMap::new();
-            meta.insert("session_format".to_string(), pourit_session::SESSION_FORMAT.to_string());
-            meta.insert("pourit_version".to_string(), pourit_session::POURIT_VERSION.to_string());
-            meta.insert("producer".to_string(), "pourit-cli replay".to_string());
-            meta.insert("config_from".to_string(), config_from.to_string());
-            w.metadata("pourit", meta)?;
+            let mut w = SessionWriter::create_session(p, "pourit-cli replay", &[("config_from", config_from.to_string())]).with_context(|| format!("{}: cannot create the output session", p.display()))?;
             if let Some(text) = &config_text {
-                w.metadata("pourit.config", [("robot.toml".to_string(), text.clone())].into())?;
+                w.config_text(text)?;
             }
             let mut mm: BTreeMap<String, String> = model_meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
             mm.insert("file".into(), model_file.clone());
-            w.metadata("pourit.model", mm)?;
-            if let Some(input) = session.metadata.get("pourit") {
-                w.metadata("pourit.input", input.clone())?;
+            w.metadata(metadata::MODEL, mm)?;
+            if let Some(input) = session.metadata.get(metadata::POURIT) {
+                w.metadata(metadata::INPUT, input.clone())?;
             }
             Some(w)
         }
@@ -181,7 +173,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             was_interrupted = true;
             break;
         }
-        let input = match decode(msg) {
+        let input = match decode_record(msg) {
             Ok(Some(i)) => i,
             Ok(None) => continue,
             Err(e) => {
@@ -197,10 +189,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
         let Input::Image(img) = input else {
             if let Err(d) = processor.handle(input) {
-                let kind = match d {
-                    PoseDrop::NonMonotonic => "non_monotonic_pose",
-                    PoseDrop::NonFinite => "non_finite_pose",
-                };
+                let kind = d.kind();
                 stats.pose_drop(kind);
                 warn(kind, &format!("{}: pose at log time {} ns dropped ({kind})", msg.channel.topic, msg.log_time));
             }
@@ -263,11 +252,11 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 /// Work for the output thread.
 enum Job {
     /// An input message copied to the output session.
-    Raw { topic: String, schema: pourit_session::topics::SchemaDef, log_time: u64, data: Vec<u8> },
+    Raw { topic: String, schema: SchemaDef, log_time: u64, data: Vec<u8> },
     /// A processed frame: pictures, its messages, a JSON line, an overlay.
-    Frame(Box<pourit_session::processor::Processed>),
+    Frame(Box<Processed>),
     /// A lone message (the watchdog's HOLD).
-    Message(pourit_session::writer::OutMessage),
+    Message(OutMessage),
 }
 
 /// Where replay output goes (owned by the output thread).
@@ -340,7 +329,7 @@ impl std::fmt::Display for Interrupted {
 
 impl std::error::Error for Interrupted {}
 
-fn print_summary(s: &pourit_session::stats::Summary, wall_s: f64, session: &Path, interrupted: bool) {
+fn print_summary(s: &Summary, wall_s: f64, session: &Path, interrupted: bool) {
     let mut out = String::new();
     let mut line = |t: String| {
         out.push_str(&t);

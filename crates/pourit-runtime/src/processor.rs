@@ -1,5 +1,6 @@
-//! The per-frame processor shared by replay and the live daemon: it keeps the calibration and the
-//! pose histories, and turns each image into the pipeline's output and the format's messages:
+//! The frame processor every shell runs (replay, the daemon, `infer`, `bench`): it keeps the
+//! calibration and the pose histories, and turns each image into the pipeline's output and the
+//! format's typed output messages:
 //! decode -> pair poses by capture time -> infer -> pipeline -> output messages.
 //!
 //! Time is the image's capture stamp; stage timings come from the caller's [`Stopwatch`] and go
@@ -15,29 +16,28 @@ use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::Isometry3;
 use pourit_core::pipeline::{FrameInput, FrameOutput, Perception, Pipeline, StageTimings, Stopwatch};
 use pourit_core::preprocess::RgbView;
-use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory};
-use pourit_model::CamModel;
-
-use crate::inputs::{ImageMsg, Input};
-use crate::outputs::{self, OutputOptions};
-use crate::proto::GroundTruth;
-use crate::writer::OutMessage;
+use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory, PoseRejection};
+use pourit_model::{CamModel, Inference, ModelError};
+use pourit_session::inputs::{ImageMsg, Input};
+use pourit_session::outputs::{self, OutputOptions};
+use pourit_session::proto::GroundTruth;
+use pourit_session::writer::OutMessage;
+use pourit_session::SessionError;
 
 /// What turns an image into a CAM (the ONNX model, or a test double).
 pub trait Perceiver {
-    /// CAM output plus (preprocess, inference) durations in ns.
-    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, now_ns: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String>;
+    /// The CAM output with its preprocess and inference durations, timed on `clock`.
+    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, clock: &dyn Stopwatch) -> Result<Inference, ModelError>;
 }
 
 impl Perceiver for CamModel {
-    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, now_ns: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String> {
-        let inf = self.infer(rgb, calibration, camera_from_source, now_ns).map_err(|e| e.to_string())?;
-        Ok((inf.output, inf.preprocess_ns, inf.inference_ns))
+    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, clock: &dyn Stopwatch) -> Result<Inference, ModelError> {
+        self.infer(rgb, calibration, camera_from_source, clock)
     }
 }
 
 /// Why an image was not processed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum FrameSkip {
     #[error("image at {stamp_ns} ns: no camera calibration and hand-eye yet (session has no /camera/calibration or /tf/base_from_camera, and no config gave them)")]
     NoCalibration { stamp_ns: u64 },
@@ -47,8 +47,14 @@ pub enum FrameSkip {
     WrongImageSize { stamp_ns: u64, width: u32, height: u32, cal_width: u32, cal_height: u32 },
     #[error("image at {stamp_ns} ns: capture time not after the previous image's ({previous_ns} ns)")]
     NonMonotonic { stamp_ns: u64, previous_ns: u64 },
-    #[error("image at {stamp_ns} ns: {reason}")]
-    Failed { stamp_ns: u64, reason: String },
+    #[error("image at {stamp_ns} ns: building the pipeline: {source}")]
+    Pipeline { stamp_ns: u64, source: pourit_core::Error },
+    #[error("image at {stamp_ns} ns: {source}")]
+    Perception { stamp_ns: u64, source: ModelError },
+    #[error("image at {stamp_ns} ns: {source}")]
+    Processing { stamp_ns: u64, source: pourit_core::Error },
+    #[error("image at {stamp_ns} ns: encoding the outputs: {source}")]
+    Encoding { stamp_ns: u64, source: SessionError },
 }
 
 impl FrameSkip {
@@ -58,7 +64,7 @@ impl FrameSkip {
             FrameSkip::CorruptImage { .. } => "corrupt_image",
             FrameSkip::WrongImageSize { .. } => "wrong_image_size",
             FrameSkip::NonMonotonic { .. } => "non_monotonic_image",
-            FrameSkip::Failed { .. } => "processing_error",
+            FrameSkip::Pipeline { .. } | FrameSkip::Perception { .. } | FrameSkip::Processing { .. } | FrameSkip::Encoding { .. } => "processing_error",
         }
     }
 }
@@ -73,23 +79,6 @@ pub struct FrameTimings {
     pub encode_ns: u64,
 }
 
-/// The shells' monotonic stopwatch (nanoseconds since creation), injected into the pipeline for
-/// stage timings by replay, the CLI tools and the daemon.
-#[derive(Debug, Clone, Copy)]
-pub struct Monotonic(std::time::Instant);
-
-impl Monotonic {
-    pub fn start() -> Self {
-        Self(std::time::Instant::now())
-    }
-}
-
-impl Stopwatch for Monotonic {
-    fn now_ns(&self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
-    }
-}
-
 /// One processed frame.
 #[derive(Debug, Clone)]
 pub struct Processed {
@@ -97,7 +86,10 @@ pub struct Processed {
     pub output: FrameOutput,
     pub pairing: Pairing,
     pub calibration: Calibration,
-    /// The format's output messages (mask, CAM, overlay, scene, feedback, command).
+    /// The perceiver's raw CAM output (network-resolution CAM, logit, crop), as it entered the pipeline.
+    pub cam: CamOutput,
+    /// The format's typed output messages (mask, CAM, overlay, scene, feedback, command), in
+    /// that order; each shell routes them by [`pourit_session::topics::Topic`].
     pub messages: Vec<OutMessage>,
     pub timings: FrameTimings,
 }
@@ -114,13 +106,6 @@ impl Processed {
             "target_pose_skew_ns": self.pairing.target_skew_ns,
         })
     }
-}
-
-/// Why a pose was not stored (counted by the caller).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PoseDrop {
-    NonMonotonic,
-    NonFinite,
 }
 
 /// The processor.
@@ -161,6 +146,11 @@ impl<P: Perceiver> FrameProcessor<P> {
         &self.perceiver
     }
 
+    /// Gives the perceiver back (to reuse a loaded model with another calibration).
+    pub fn into_perceiver(self) -> P {
+        self.perceiver
+    }
+
     /// The current calibration, when both intrinsics and hand-eye are known.
     pub fn calibration(&self) -> Option<Calibration> {
         Some(Calibration { intrinsics: self.intrinsics?, base_from_camera: self.base_from_camera? })
@@ -181,19 +171,15 @@ impl<P: Perceiver> FrameProcessor<P> {
     }
 
     /// Feeds a non-image input. Images go through [`Self::process_image`].
-    pub fn handle(&mut self, input: Input) -> Result<(), PoseDrop> {
-        let drop = |e: pourit_core::sync::PoseRejection| match e {
-            pourit_core::sync::PoseRejection::NonMonotonic => PoseDrop::NonMonotonic,
-            pourit_core::sync::PoseRejection::NonFinite => PoseDrop::NonFinite,
-        };
+    pub fn handle(&mut self, input: Input) -> Result<(), PoseRejection> {
         match input {
             Input::Calibration(k) => self.set_calibration(Some(k), None),
             Input::HandEye { base_from_camera, .. } => self.set_calibration(None, Some(base_from_camera)),
             Input::SourcePose { stamp_ns, camera_from_source } => {
-                self.source.push(stamp_ns, camera_from_source).map_err(drop)?;
+                self.source.push(stamp_ns, camera_from_source)?;
                 self.health.update(&camera_from_source);
             }
-            Input::TargetPose { stamp_ns, camera_from_target } => self.target.push(stamp_ns, camera_from_target).map_err(drop)?,
+            Input::TargetPose { stamp_ns, camera_from_target } => self.target.push(stamp_ns, camera_from_target)?,
             Input::GroundTruth(g) => {
                 self.ground_truth.insert(g.stamp_ns, g);
             }
@@ -231,26 +217,25 @@ impl<P: Perceiver> FrameProcessor<P> {
             return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
         }
         self.last_image_ns = Some(stamp_ns);
-        if self.pipeline.is_none() {
-            self.pipeline = Some(Pipeline::new(calibration, self.params).map_err(|e| FrameSkip::Failed { stamp_ns, reason: format!("building the pipeline: {e}") })?);
-        }
+        let pipeline = match &mut self.pipeline {
+            Some(p) => p,
+            empty => empty.insert(Pipeline::new(calibration, self.params).map_err(|source| FrameSkip::Pipeline { stamp_ns, source })?),
+        };
         let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
         let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
         let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
-        let now = || clock.now_ns();
-        let (cam, preprocess_ns, inference_ns) = self
+        let Inference { output: cam, preprocess_ns, inference_ns } = self
             .perceiver
-            .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), &now)
-            .map_err(|reason| FrameSkip::Failed { stamp_ns, reason })?;
-        let pipeline = self.pipeline.as_mut().ok_or_else(|| FrameSkip::Failed { stamp_ns, reason: "no pipeline".into() })?;
+            .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
+            .map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
         let output = pipeline
-            .process(FrameInput { stamp_ns, perception: Perception::Cam(cam), poses: pairing.poses, pose_status: pairing.status }, clock)
-            .map_err(|e| FrameSkip::Failed { stamp_ns, reason: e.to_string() })?;
+            .process(FrameInput { stamp_ns, perception: Perception::Cam(cam.clone()), poses: pairing.poses, pose_status: pairing.status }, clock)
+            .map_err(|source| FrameSkip::Processing { stamp_ns, source })?;
         let t1 = clock.now_ns();
-        let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.options).map_err(|e| FrameSkip::Failed { stamp_ns, reason: e.to_string() })?;
+        let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.options).map_err(|source| FrameSkip::Encoding { stamp_ns, source })?;
         let encode_ns = clock.now_ns().saturating_sub(t1);
         let timings = FrameTimings { decode_ns, preprocess_ns, inference_ns, pipeline: output.timings, encode_ns };
-        Ok(Processed { rgb, output, pairing, calibration, messages, timings })
+        Ok(Processed { rgb, output, pairing, calibration, cam, messages, timings })
     }
 }
 
@@ -260,15 +245,17 @@ mod tests {
     use pourit_core::cam::{Cam, CamGeometry};
     use pourit_core::feedback::InvalidReason;
     use pourit_core::pipeline::{NoStopwatch, PoseStatus};
+    use pourit_session::proto;
+    use pourit_session::topics::Topic;
 
     /// A perceiver that reports "no liquid" (negative logit) and counts its calls.
     struct NoLiquid(usize);
 
     impl Perceiver for NoLiquid {
-        fn perceive(&mut self, rgb: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Fn() -> u64) -> Result<(CamOutput, u64, u64), String> {
+        fn perceive(&mut self, rgb: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Stopwatch) -> Result<Inference, ModelError> {
             self.0 += 1;
-            let cam = Cam::new(4, 4, vec![0.0; 16]).map_err(|e| e.to_string())?;
-            Ok((CamOutput { cam, logit: -3.0, geometry: CamGeometry::full(rgb.width, rgb.height) }, 0, 0))
+            let cam = Cam::new(4, 4, vec![0.0; 16]).map_err(|e| ModelError::Runtime(e.to_string()))?;
+            Ok(Inference { output: CamOutput { cam, logit: -3.0, geometry: CamGeometry::full(rgb.width, rgb.height) }, preprocess_ns: 0, inference_ns: 0 })
         }
     }
 
@@ -313,10 +300,10 @@ mod tests {
         assert_eq!(out.pairing.status, PoseStatus::Stale);
         assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::StalePose));
         // Messages in the documented order, the feedback decodable.
-        let topics: Vec<&str> = out.messages.iter().map(|m| m.topic).collect();
-        assert_eq!(topics, vec![crate::topics::MASK, crate::topics::CAM, crate::topics::OVERLAY, crate::topics::SCENE, crate::topics::FEEDBACK, crate::topics::COMMAND]);
-        let fb = <crate::proto::Feedback as prost::Message>::decode(out.messages[4].data.as_slice()).unwrap();
-        assert_eq!(fb.invalid_reason, crate::proto::InvalidReason::StalePose as i32);
+        let topics: Vec<Topic> = out.messages.iter().map(|m| m.topic).collect();
+        assert_eq!(topics, vec![Topic::Mask, Topic::Cam, Topic::Overlay, Topic::Scene, Topic::Feedback, Topic::Command]);
+        let fb = <proto::Feedback as prost::Message>::decode(out.messages[4].data.as_slice()).unwrap();
+        assert_eq!(fb.invalid_reason, proto::InvalidReason::StalePose as i32);
         assert_eq!(p.perceiver().0, 3);
     }
 
@@ -333,7 +320,7 @@ mod tests {
         assert_eq!(p.process_image(&small, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
         assert!(p.process_image(&image_at(10), &NoStopwatch).is_ok());
         assert_eq!(p.process_image(&image_at(10), &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
-        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(PoseDrop::NonFinite));
+        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(PoseRejection::NonFinite));
         // The perceiver ran only for the one good frame.
         assert_eq!(p.perceiver().0, 1);
     }

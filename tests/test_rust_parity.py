@@ -1,14 +1,14 @@
-"""Parity of the Rust runtime (`pourit-cli infer --dump`) with this package's preprocessing and
-onnxruntime-from-Python, on the real example frames and on synthetic frames:
+"""Parity of the Rust runtime (`pourit-cli infer --dump`) with the Python package's (pourit_train)
+preprocessing and onnxruntime-from-Python, on the real example frames and on synthetic frames:
 
 * network input tensor within 1e-5;
 * raw CAM within 1e-4, image CAM within 1e-4;
 * masks equal except where the CAM lies within 1e-4 of sigma.
 
-Needs the Rust binary (``POURIT_CLI``, default the newer of ``target/{release,debug}/pourit-cli``) and the model
-(``POURIT_MODEL``, default the shipped ``models/pourit-lite0.onnx``). ``scripts/test.sh`` builds the
-binary first and sets ``POURIT_REQUIRE_RUST=1`` so that a missing binary or model fails instead of
-skipping.
+Needs the Rust binary (``POURIT_CLI``; the tests never build it) and the model (``POURIT_MODEL``,
+default the shipped ``models/pourit-lite0.onnx``). ``scripts/test.sh`` builds the binary first,
+exports ``POURIT_CLI`` and sets ``POURIT_REQUIRE_RUST=1`` so that a missing binary or model fails
+instead of skipping.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rust_tools import REPO, ort_library, require
+from conftest import examples_dir
+from rust_tools import REPO, binary, ort_library, require
 from PIL import Image
 
 from pourit_train.camproc import normalize_cam
@@ -32,16 +33,9 @@ from pourit_train.preprocess import crop_resize, normalize_image, paste_back
 SIGMA = 0.7
 
 
-
-
 @pytest.fixture(scope="module")
 def cli() -> Path:
-    env = os.environ.get("POURIT_CLI")
-    cands = [Path(env)] if env else [REPO / "target/release/pourit-cli", REPO / "target/debug/pourit-cli"]
-    existing = [c for c in cands if c.exists()]
-    found = max(existing, key=lambda c: c.stat().st_mtime) if existing else cands[0]
-    require("pourit-cli binary", found)
-    return found
+    return binary("POURIT_CLI", "pourit-cli binary")
 
 
 def run_rust(cli: Path, model: Path, stem: str, dump: Path, flip: bool = False) -> dict:
@@ -64,7 +58,7 @@ def run_rust(cli: Path, model: Path, stem: str, dump: Path, flip: bool = False) 
 
 def python_side(pred: OnnxPredictor, stem: str, flip: bool = False) -> dict:
     s = {"rgb": np.asarray(Image.open(f"{stem}_rgb.png").convert("RGB")), "K": np.loadtxt(f"{stem}_camK.txt"),
-         "Tobj2cam": np.loadtxt(f"{stem}_Tobj2cam.txt"), "Tcam2base": np.loadtxt(f"{stem}_Tcam2base.txt")}
+         "camera_from_source": np.loadtxt(f"{stem}_Tobj2cam.txt"), "base_from_camera": np.loadtxt(f"{stem}_Tcam2base.txt")}
     H, W = s["rgb"].shape[:2]
     box = box_for(pred, s)
     x = normalize_image(crop_resize(s["rgb"], box, pred.size, pred.size))[None]
@@ -92,18 +86,16 @@ def test_rust_matches_python(cli, model, tmp_path, flip):
 
 def test_rust_matches_python_with_the_previous_mit_model(cli, tmp_path):
     """The runtime runs either backbone: the previous shipped MiT-B0 (output stride 16) too."""
-    from rust_tools import REPO, require
-
     mit = REPO / "models/pourit-b0.onnx"
     require("previous ONNX model", mit)
     check_parity(cli, mit, tmp_path, False)
 
 
 def check_parity(cli, model, tmp_path, flip):
-    real_dir = os.environ.get("POURIT_EXAMPLES")
-    if not (real_dir and os.path.isdir(real_dir)):
+    real_dir = examples_dir()
+    if not os.path.isdir(real_dir):
         if os.environ.get("POURIT_REQUIRE_RUST") == "1":
-            pytest.fail("POURIT_EXAMPLES not set")
+            pytest.fail(f"real example frames not found at {real_dir} (set POURIT_EXAMPLES)")
         real_dir = None
     pred = OnnxPredictor(str(model), threads=1)
     report = []

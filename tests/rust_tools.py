@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[1]
 
 
 def require(what: str, path: Path | None):
@@ -18,6 +18,15 @@ def require(what: str, path: Path | None):
         if os.environ.get("POURIT_REQUIRE_RUST") == "1":
             pytest.fail(msg)
         pytest.skip(msg)
+
+
+def binary(var: str, what: str) -> Path:
+    """The prebuilt binary named by the environment variable ``var`` (scripts/test.sh builds and
+    exports them; the tests never build Rust). Missing: skip, or fail under ``POURIT_REQUIRE_RUST=1``."""
+    value = os.environ.get(var)
+    path = Path(value) if value else None
+    require(f"{what} from ${var}", path)
+    return path
 
 
 def ort_library() -> str:

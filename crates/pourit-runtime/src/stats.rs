@@ -5,35 +5,41 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::processor::Processed;
-use crate::proto::GroundTruth;
+use pourit_session::proto::GroundTruth;
 
-/// Median and spread of a sample.
+use crate::processor::Processed;
+
+/// Median and spread of a sample: the one summary statistic of every report (replay summary,
+/// `bench`, `publish` latencies).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Spread {
     pub n: usize,
     pub median: f64,
     pub p90: f64,
+    pub p99: f64,
     pub max: f64,
     pub mean: f64,
 }
 
-/// Nearest-rank percentile `q` in [0, 1] of a sorted sample.
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i]
-}
-
-/// Median (mean of the middle two for even n), p90 (nearest rank), max and mean; `None` if empty.
-pub fn spread(values: &[f64]) -> Option<Spread> {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
+/// Nearest-rank percentile `q` in [0, 1] of a sorted, non-empty sample (`None` if empty).
+pub fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
+    let n = sorted.len();
+    if n == 0 {
         return None;
     }
+    let i = ((q * n as f64).ceil() as usize).clamp(1, n) - 1;
+    Some(sorted[i])
+}
+
+/// Median (mean of the middle two for even n), p90 and p99 (nearest rank), max and mean of the
+/// finite values; `None` if there are none.
+pub fn spread(values: &[f64]) -> Option<Spread> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     v.sort_by(f64::total_cmp);
     let n = v.len();
+    let (p90, p99, max) = (percentile(&v, 0.9)?, percentile(&v, 0.99)?, v[n - 1]);
     let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    Some(Spread { n, median, p90: percentile(&v, 0.9), max: v[n - 1], mean: v.iter().sum::<f64>() / n as f64 })
+    Some(Spread { n, median, p90, p99, max, mean: v.iter().sum::<f64>() / n as f64 })
 }
 
 /// Accumulates a run.
@@ -102,7 +108,7 @@ impl RunStats {
     pub fn command(&mut self, c: &pourit_core::control::Command) {
         match c.hold_reason {
             None => self.tracks += 1,
-            Some(r) => *self.holds.entry(hold_name(r)).or_default() += 1,
+            Some(r) => *self.holds.entry(r.name()).or_default() += 1,
         }
     }
 
@@ -173,17 +179,6 @@ impl RunStats {
     }
 }
 
-/// Snake-case name of a hold reason (`invalid_feedback:<reason>` for invalid feedback).
-pub fn hold_name(r: pourit_core::control::HoldReason) -> String {
-    use pourit_core::control::HoldReason as H;
-    match r {
-        H::NoFeedback => "no_feedback".into(),
-        H::StaleFeedback => "stale_feedback".into(),
-        H::InvalidFeedback(i) => format!("invalid_feedback:{}", i.name()),
-        H::NonMonotonicTime => "non_monotonic_time".into(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,9 +187,14 @@ mod tests {
     fn spread_matches_hand_computed_values() {
         let s = spread(&[3.0, 1.0, 2.0, 10.0, f64::NAN]).unwrap();
         assert_eq!((s.n, s.median, s.max, s.mean), (4, 2.5, 10.0, 4.0));
-        assert_eq!(s.p90, 10.0);
+        assert_eq!((s.p90, s.p99), (10.0, 10.0));
         let s = spread(&[1.0, 2.0, 3.0]).unwrap();
         assert_eq!(s.median, 2.0);
         assert!(spread(&[]).is_none());
+        assert!(spread(&[f64::NAN]).is_none());
+        // Nearest rank on 1..=100: p90 is the 90th value, p99 the 99th.
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!((percentile(&v, 0.9), percentile(&v, 0.99), percentile(&v, 0.0), percentile(&v, 1.0)), (Some(90.0), Some(99.0), Some(1.0), Some(100.0)));
+        assert_eq!(percentile(&[], 0.5), None);
     }
 }

@@ -10,8 +10,8 @@
   calibration, missing and NaN poses, non-monotonic timestamps, garbage; SIGINT mid-replay.
 
 Bad sessions are written here with the Python `mcap` writer and the Foxglove protobuf classes
-(not with pourit's writer). Replay runs the release binary (POURIT_CLI_RELEASE, else
-`cargo build --release -p pourit-cli`): the debug build is ~6x slower.
+(not with pourit's writer). Replay runs the release binary POURIT_CLI_RELEASE (scripts/test.sh
+builds it; missing: skip, or fail under POURIT_REQUIRE_RUST=1): the debug build is ~6x slower.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 import pytest
-from rust_tools import REPO, ort_library, require
+from rust_tools import REPO, binary, ort_library
 
 SAMPLE = REPO / "data/sample"
 
@@ -54,19 +54,9 @@ FORMAT_TOPICS = {
 }
 
 
-
-
 @pytest.fixture(scope="module")
 def cli() -> Path:
-    env = os.environ.get("POURIT_CLI_RELEASE")
-    if env:
-        p = Path(env)
-    else:
-        r = subprocess.run(["cargo", "build", "--release", "-p", "pourit-cli", "--quiet"], cwd=REPO, capture_output=True, text=True,
-                           env=dict(os.environ, CARGO_BUILD_JOBS=os.environ.get("CARGO_BUILD_JOBS", "2")))
-        p = REPO / "target/release/pourit-cli" if r.returncode == 0 else None
-    require("release pourit-cli binary", p)
-    return p
+    return binary("POURIT_CLI_RELEASE", "release pourit-cli binary")
 
 
 def run(cli: Path, *args, timeout=300) -> subprocess.CompletedProcess:

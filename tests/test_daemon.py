@@ -13,8 +13,8 @@ by a Python Zenoh subscriber (this file) and by the example subscriber python/ex
    the status, the daemon keeps running;
 6. SIGTERM: exit 0, the --record session is a valid MCAP (independent reader) and replays.
 
-Binaries: POURIT_DAEMON_RELEASE / POURIT_CLI_RELEASE, else `cargo build --release`. Model:
-POURIT_MODEL, else models/pourit-lite0.onnx.
+Binaries: POURIT_DAEMON_RELEASE / POURIT_CLI_RELEASE (scripts/test.sh builds them; missing: skip,
+or fail under POURIT_REQUIRE_RUST=1). Model: POURIT_MODEL, else models/pourit-lite0.onnx.
 """
 from __future__ import annotations
 
@@ -28,11 +28,10 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
-from rust_tools import REPO, ort_library, require
+from rust_tools import REPO, binary, ort_library
 from test_sessions import SAMPLE, run
 
 zenoh = pytest.importorskip("zenoh")
@@ -54,16 +53,8 @@ def _example():
 
 @pytest.fixture(scope="module")
 def bins() -> dict:
-    d, c = os.environ.get("POURIT_DAEMON_RELEASE"), os.environ.get("POURIT_CLI_RELEASE")
-    if not (d and c):
-        r = subprocess.run(["cargo", "build", "--release", "-p", "pourit-daemon", "-p", "pourit-cli", "--quiet"], cwd=REPO, capture_output=True, text=True,
-                           env=dict(os.environ, CARGO_BUILD_JOBS=os.environ.get("CARGO_BUILD_JOBS", "2")))
-        ok = r.returncode == 0
-        d = d or (str(REPO / "target/release/pourit-daemon") if ok else None)
-        c = c or (str(REPO / "target/release/pourit-cli") if ok else None)
-    require("release pourit-daemon binary", Path(d) if d else None)
-    require("release pourit-cli binary", Path(c) if c else None)
-    return {"daemon": Path(d), "cli": Path(c)}
+    return {"daemon": binary("POURIT_DAEMON_RELEASE", "release pourit-daemon binary"),
+            "cli": binary("POURIT_CLI_RELEASE", "release pourit-cli binary")}
 
 
 def free_port() -> int:

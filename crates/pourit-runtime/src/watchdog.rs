@@ -1,0 +1,132 @@
+//! The live HOLD: while no valid feedback is fresh, a HOLD goes out at a fixed rate. Freshness
+//! is core's one feedback-timeout rule ([`pourit_core::control::overdue`]) on the camera's
+//! capture clock, the command is core's [`Command::hold`], and time comes in as values (the
+//! shell's monotonic clock), so every decision is testable without waiting.
+//!
+//! The capture clock "now" is the latest image's capture stamp plus the monotonic time since it
+//! arrived: it keeps running when the camera stops, so a dead camera is a stale feedback, and it
+//! needs no agreement between the camera's clock and this machine's.
+
+use pourit_core::control::{overdue, Command, HoldReason};
+
+/// The watchdog's state.
+#[derive(Debug, Clone)]
+pub struct Watchdog {
+    timeout_ns: u64,
+    period_ns: u64,
+    /// Capture stamp of the last frame whose feedback was valid and tracked.
+    last_valid_ns: Option<u64>,
+    /// The latest image's capture stamp and its arrival (monotonic ns).
+    capture: Option<(u64, u64)>,
+    /// When the next HOLD is due (monotonic ns) while feedback is not fresh.
+    next_hold_ns: Option<u64>,
+}
+
+impl Watchdog {
+    /// `timeout_ns`: valid feedback older than this (capture time) is stale; `period_ns`: the
+    /// HOLD period while it is.
+    pub fn new(timeout_ns: u64, period_ns: u64) -> Self {
+        Self { timeout_ns, period_ns: period_ns.max(1), last_valid_ns: None, capture: None, next_hold_ns: None }
+    }
+
+    /// An image with capture stamp `stamp_ns` arrived at `arrival_ns` (monotonic).
+    pub fn image(&mut self, stamp_ns: u64, arrival_ns: u64) {
+        self.capture = Some((stamp_ns, arrival_ns));
+    }
+
+    /// A frame of capture stamp `stamp_ns` was processed; `valid`: its feedback was valid and
+    /// its command tracks.
+    pub fn frame(&mut self, stamp_ns: u64, valid: bool) {
+        if valid {
+            self.last_valid_ns = Some(self.last_valid_ns.map_or(stamp_ns, |t| t.max(stamp_ns)));
+        }
+    }
+
+    /// The capture clock at monotonic `now_ns` (`None` before the first image).
+    pub fn capture_now_ns(&self, now_ns: u64) -> Option<u64> {
+        self.capture.map(|(stamp, at)| stamp.saturating_add(now_ns.saturating_sub(at)))
+    }
+
+    /// Capture stamp of the last valid frame.
+    pub fn last_valid_ns(&self) -> Option<u64> {
+        self.last_valid_ns
+    }
+
+    /// The HOLD due at monotonic `now_ns`, if any. `wall_ns` stamps a HOLD before the first image
+    /// (there is no capture clock yet).
+    pub fn poll(&mut self, now_ns: u64, wall_ns: u64) -> Option<Command> {
+        let capture_now = self.capture_now_ns(now_ns).unwrap_or(wall_ns);
+        let Some(reason) = overdue(self.last_valid_ns, capture_now, self.timeout_ns) else {
+            self.next_hold_ns = None;
+            return None;
+        };
+        if self.next_hold_ns.is_some_and(|t| now_ns < t) {
+            return None;
+        }
+        // A fixed-rate schedule: the next HOLD one period after this one was due, unless this
+        // one is late by a period or more (then one period from now).
+        self.next_hold_ns = Some(match self.next_hold_ns {
+            Some(t) if now_ns - t < self.period_ns => t + self.period_ns,
+            _ => now_ns + self.period_ns,
+        });
+        Some(Command::hold(capture_now, reason, self.last_valid_ns))
+    }
+}
+
+/// The name a watchdog HOLD is counted under.
+pub fn reason_name(c: &Command) -> String {
+    c.hold_reason.map_or_else(|| "none".to_string(), HoldReason::name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pourit_core::control::CommandMode;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn holds_at_a_fixed_rate_until_feedback_is_fresh() {
+        let mut w = Watchdog::new(200 * MS, 50 * MS);
+        // No image yet: NO_FEEDBACK stamped with the wall clock.
+        let h = w.poll(0, 7).unwrap();
+        assert_eq!((h.mode, h.hold_reason, h.stamp_ns, h.feedback_stamp_ns), (CommandMode::Hold, Some(HoldReason::NoFeedback), 7, None));
+        assert_eq!(h.velocity_base_xy, [0.0, 0.0]);
+        // Within the period: nothing; at the period: the next one.
+        assert!(w.poll(49 * MS, 7).is_none());
+        assert!(w.poll(50 * MS, 7).is_some());
+        // An image at capture time 1000 ms arrives at 60 ms and is valid: fresh, no HOLD.
+        w.image(1000 * MS, 60 * MS);
+        w.frame(1000 * MS, true);
+        assert!(w.poll(70 * MS, 0).is_none());
+        // 200 ms after its arrival it is still fresh (the rule is "older than"), 1 ns later stale.
+        assert!(w.poll(260 * MS, 0).is_none());
+        let h = w.poll(260 * MS + 1, 0).unwrap();
+        assert_eq!(h.hold_reason, Some(HoldReason::StaleFeedback));
+        assert_eq!(h.stamp_ns, 1200 * MS + 1, "stamped on the capture clock");
+        assert_eq!(h.feedback_stamp_ns, Some(1000 * MS));
+        // 20 Hz while stale: due at +50 ms, not before.
+        assert!(w.poll(300 * MS, 0).is_none());
+        assert!(w.poll(310 * MS + 1, 0).is_some());
+        // Late by more than a period (a stalled loop): rescheduled from now.
+        assert!(w.poll(500 * MS, 0).is_some());
+        assert!(w.poll(549 * MS, 0).is_none());
+        assert!(w.poll(550 * MS, 0).is_some());
+    }
+
+    #[test]
+    fn invalid_frames_do_not_refresh_and_new_images_keep_the_clock() {
+        let mut w = Watchdog::new(100 * MS, 50 * MS);
+        w.image(5000 * MS, 0);
+        w.frame(5000 * MS, true);
+        // Images keep arriving but are invalid: stale once the last valid one is 100 ms old.
+        for k in 1..=3u64 {
+            w.image((5000 + 33 * k) * MS, 33 * k * MS);
+            w.frame((5000 + 33 * k) * MS, false);
+        }
+        assert!(w.poll(99 * MS, 0).is_none());
+        assert_eq!(w.poll(101 * MS, 0).unwrap().hold_reason, Some(HoldReason::StaleFeedback));
+        assert_eq!(w.capture_now_ns(101 * MS), Some(5101 * MS));
+        assert_eq!(reason_name(&w.poll(151 * MS, 0).unwrap()), "stale_feedback");
+    }
+}
