@@ -61,7 +61,7 @@ pub struct SyncParams {
 
 impl Default for SyncParams {
     fn default() -> Self {
-        // Pose estimation runs at 20 Hz in the paper: half a period.
+        // Pose estimation runs at 20 Hz in the paper: one pose period (50 ms).
         Self { max_pose_skew_ms: 50 }
     }
 }

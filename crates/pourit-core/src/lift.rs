@@ -1,5 +1,5 @@
 //! 2D -> 3D: intersect camera rays with the gravity-aligned plane of the source container
-//! (PourIt! section 3.3; docs/method.md section 2).
+//! (PourIt! section 3.5; docs/method.md section 2).
 //!
 //! * ray of pixel (u, v): `d = K^-1 [u, v, 1]^T` (pixel centres at integer coordinates);
 //! * gravity axis in the camera frame: `g = R_camera_from_base * e_z`;

@@ -75,7 +75,8 @@ TEXTURE_GAP_PX = 2  # the texture source band keeps this distance from the hole
 LIP_BAND_M = 0.003  # lip = mean of the lifted mask points within this height of the highest
 
 FULLMASK_JSON = "full_stream_masks.json"
-DEFAULT_EXAMPLES = "/work/shared/data/pourit-examples"
+# The real example frames: $POURIT_EXAMPLES, else shared/data/pourit-examples beside the repository.
+DEFAULT_EXAMPLES = os.environ.get("POURIT_EXAMPLES") or os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "..", "shared", "data", "pourit-examples")
 
 
 def _require(path: str, what: str) -> str:

@@ -86,7 +86,7 @@ def gravity_up_cam(base_from_camera: np.ndarray) -> np.ndarray:
 
 
 def lifting_plane(camera_from_source: np.ndarray, base_from_camera: np.ndarray, normal_axis: int = 2):
-    """The runtime's lifting plane (docs/method.md section 2, paper eq. 5).
+    """The runtime's lifting plane (docs/method.md section 2, paper eq. 7).
 
     Returns (point, unit normal) in the camera frame: the plane goes through the container origin
     t and its normal is the object's ``normal_axis`` column (default z) with the gravity component
