@@ -25,7 +25,7 @@ use pourit_model::CamModel;
 use pourit_runtime::channels::Channel;
 use pourit_runtime::clock::{wall_ns, Monotonic};
 use pourit_runtime::model_source::{load_model, relative_to, ModelOverrides};
-use pourit_runtime::processor::FrameProcessor;
+use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver};
 use pourit_runtime::watchdog::{reason_name, Watchdog};
 use pourit_session::inputs::{decode, Input, InputIssue};
 use pourit_session::outputs::{command_message, OutputOptions};
@@ -82,6 +82,11 @@ struct Args {
     /// Intra-op threads (default: robot.toml's model.intra_threads).
     #[arg(long)]
     threads: Option<usize>,
+    /// Take each frame's liquid mask from the `camera/mask` key (an oracle: a simulator's or a
+    /// labeller's ground truth, PNG, paired by capture stamp) instead of running the model; the
+    /// mask still goes through the component filter, lifting, feedback and control.
+    #[arg(long)]
+    oracle_mask: bool,
 }
 
 /// A configuration problem (exit code 2).
@@ -221,16 +226,35 @@ async fn shutdown_signal() -> Result<&'static str> {
 
 async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
     let clock = Monotonic::start();
+    let calibration = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
+    if args.oracle_mask {
+        let model_json = json!({ "perception": "oracle_mask" });
+        let meta = [("perception".to_string(), "oracle_mask".to_string())].into();
+        let processor = FrameProcessor::new(NoModel, cfg.stage_params(), Some(calibration), OutputOptions::live()).with_oracle_masks();
+        serve(args, cfg, config_text, processor, model_json, meta, clock).await
+    } else {
+        let model = model(&args, &cfg)?;
+        let model_file = model.path().display().to_string();
+        let mut meta = model.spec().metadata.clone();
+        meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        let model_json = json!({ "path": model_file, "backbone": model.spec().backbone, "input": [model.spec().input_width, model.spec().input_height], "metadata": meta });
+        let processor = FrameProcessor::new(model, cfg.stage_params(), Some(calibration), OutputOptions::live());
+        serve(args, cfg, config_text, processor, model_json, meta, clock).await
+    }
+}
+
+/// Runs the daemon around a frame processor until SIGINT/SIGTERM.
+async fn serve<P: Perceiver + Send + 'static>(
+    args: Args,
+    cfg: RobotConfig,
+    config_text: String,
+    processor: FrameProcessor<P>,
+    model_json: serde_json::Value,
+    model_meta: std::collections::BTreeMap<String, String>,
+    clock: Monotonic,
+) -> Result<()> {
     let robot_id = args.robot_id.clone().unwrap_or_else(|| cfg.topics.robot_id.clone());
     let keys = Keys::new(&cfg.topics.prefix, &robot_id);
-    let model = model(&args, &cfg)?;
-    let model_file = model.path().display().to_string();
-    let mut model_meta = model.spec().metadata.clone();
-    model_meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-    let model_json = json!({ "path": model_file, "backbone": model.spec().backbone, "input": [model.spec().input_width, model.spec().input_height], "metadata": model_meta });
-    let calibration = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
-    let processor = FrameProcessor::new(model, cfg.stage_params(), Some(calibration), OutputOptions::live());
-
     let opts = session_options(&args, &cfg);
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
     let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));

@@ -12,9 +12,8 @@ use std::sync::{Arc, Condvar, Mutex};
 
 use pourit_core::control::CommandMode;
 use pourit_core::pipeline::Stopwatch;
-use pourit_model::CamModel;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::processor::{FrameProcessor, FrameSkip};
+use pourit_runtime::processor::{FrameProcessor, FrameSkip, Perceiver};
 use pourit_runtime::watchdog::Watchdog;
 use pourit_session::inputs::{ImageMsg, Input};
 use pourit_session::topics::Topic;
@@ -177,7 +176,7 @@ pub struct Shared {
 }
 
 /// The processing loop; returns when the slot is stopped.
-pub fn run(shared: Shared, mut processor: FrameProcessor<CamModel>) {
+pub fn run<P: Perceiver>(shared: Shared, mut processor: FrameProcessor<P>) {
     let Shared { slot, outputs, status, watchdog, record, clock } = shared;
     while let Some(batch) = slot.take() {
         for input in batch.before {

@@ -15,8 +15,9 @@ pub struct Channel {
 }
 
 /// Every channel (one per data key of [`keys::ALL`]).
-pub const CHANNELS: [Channel; 9] = [
+pub const CHANNELS: [Channel; 10] = [
     Channel { key: keys::IMAGE, topic: Some(Topic::Image) },
+    Channel { key: keys::ORACLE_MASK, topic: Some(Topic::OracleMask) },
     Channel { key: keys::CALIBRATION, topic: Some(Topic::Calibration) },
     Channel { key: keys::HAND_EYE, topic: Some(Topic::HandEye) },
     Channel { key: keys::SOURCE_POSE, topic: Some(Topic::SourcePose) },

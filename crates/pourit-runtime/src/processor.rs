@@ -13,6 +13,7 @@ use pourit_core::cam::CamOutput;
 use pourit_core::camera::Intrinsics;
 use pourit_core::config::StageParams;
 use pourit_core::frames::Calibration;
+use pourit_core::mask::Mask;
 use pourit_core::nalgebra::Isometry3;
 use pourit_core::pipeline::{FrameInput, FrameOutput, Perception, Pipeline, StageTimings, Stopwatch};
 use pourit_core::preprocess::RgbView;
@@ -36,6 +37,12 @@ impl Perceiver for CamModel {
     }
 }
 
+impl<T: Perceiver + ?Sized> Perceiver for Box<T> {
+    fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, clock: &dyn Stopwatch) -> Result<Inference, ModelError> {
+        (**self).perceive(rgb, calibration, camera_from_source, clock)
+    }
+}
+
 /// Why an image was not processed.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameSkip {
@@ -47,6 +54,10 @@ pub enum FrameSkip {
     WrongImageSize { stamp_ns: u64, width: u32, height: u32, cal_width: u32, cal_height: u32 },
     #[error("image at {stamp_ns} ns: capture time not after the previous image's ({previous_ns} ns)")]
     NonMonotonic { stamp_ns: u64, previous_ns: u64 },
+    #[error("image at {stamp_ns} ns: no oracle mask with this capture stamp (--oracle-mask expects /camera/mask before each image)")]
+    NoOracleMask { stamp_ns: u64 },
+    #[error("image at {stamp_ns} ns: oracle mask: {reason}")]
+    BadOracleMask { stamp_ns: u64, reason: String },
     #[error("image at {stamp_ns} ns: building the pipeline: {source}")]
     Pipeline { stamp_ns: u64, source: pourit_core::Error },
     #[error("image at {stamp_ns} ns: {source}")]
@@ -64,6 +75,8 @@ impl FrameSkip {
             FrameSkip::CorruptImage { .. } => "corrupt_image",
             FrameSkip::WrongImageSize { .. } => "wrong_image_size",
             FrameSkip::NonMonotonic { .. } => "non_monotonic_image",
+            FrameSkip::NoOracleMask { .. } => "no_oracle_mask",
+            FrameSkip::BadOracleMask { .. } => "bad_oracle_mask",
             FrameSkip::Pipeline { .. } | FrameSkip::Perception { .. } | FrameSkip::Processing { .. } | FrameSkip::Encoding { .. } => "processing_error",
         }
     }
@@ -86,8 +99,9 @@ pub struct Processed {
     pub output: FrameOutput,
     pub pairing: Pairing,
     pub calibration: Calibration,
-    /// The perceiver's raw CAM output (network-resolution CAM, logit, crop), as it entered the pipeline.
-    pub cam: CamOutput,
+    /// The perceiver's raw CAM output (network-resolution CAM, logit, crop), as it entered the
+    /// pipeline (`None` with an oracle mask).
+    pub cam: Option<CamOutput>,
     /// The format's typed output messages (mask, CAM, overlay, scene, feedback, command), in
     /// that order; each shell routes them by [`pourit_session::topics::Topic`].
     pub messages: Vec<OutMessage>,
@@ -120,8 +134,23 @@ pub struct FrameProcessor<P: Perceiver> {
     target: PoseHistory,
     health: PoseHealth,
     last_image_ns: Option<u64>,
+    /// Oracle masks by capture stamp, waiting for their image (`None`: the perceiver runs).
+    oracle_masks: Option<BTreeMap<u64, ImageMsg>>,
     /// Ground truth by capture time (synthetic sessions).
     pub ground_truth: BTreeMap<u64, GroundTruth>,
+}
+
+/// Oracle masks kept waiting for their image at most (two seconds at 30 Hz).
+pub const MAX_ORACLE_MASKS: usize = 64;
+
+/// The perceiver of a processor that takes oracle masks and has no model.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoModel;
+
+impl Perceiver for NoModel {
+    fn perceive(&mut self, _: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Stopwatch) -> Result<Inference, ModelError> {
+        Err(ModelError::Runtime("no model loaded (oracle-mask mode)".into()))
+    }
 }
 
 impl<P: Perceiver> FrameProcessor<P> {
@@ -138,8 +167,22 @@ impl<P: Perceiver> FrameProcessor<P> {
             target: PoseHistory::default(),
             health: PoseHealth::new(params.pose_health),
             last_image_ns: None,
+            oracle_masks: None,
             ground_truth: BTreeMap::new(),
         }
+    }
+
+    /// Takes each frame's liquid mask from the oracle-mask input (paired by capture stamp)
+    /// instead of running the perceiver; the mask goes through the component filter and every
+    /// later stage as a model's would.
+    pub fn with_oracle_masks(mut self) -> Self {
+        self.oracle_masks = Some(BTreeMap::new());
+        self
+    }
+
+    /// Whether frames are perceived from oracle masks.
+    pub fn oracle_masks(&self) -> bool {
+        self.oracle_masks.is_some()
     }
 
     pub fn perceiver(&self) -> &P {
@@ -183,6 +226,14 @@ impl<P: Perceiver> FrameProcessor<P> {
             Input::GroundTruth(g) => {
                 self.ground_truth.insert(g.stamp_ns, g);
             }
+            Input::OracleMask(m) => {
+                if let Some(masks) = self.oracle_masks.as_mut() {
+                    masks.insert(m.stamp_ns, m);
+                    while masks.len() > MAX_ORACLE_MASKS {
+                        masks.pop_first();
+                    }
+                }
+            }
             Input::Image(_) => {}
         }
         Ok(())
@@ -224,12 +275,25 @@ impl<P: Perceiver> FrameProcessor<P> {
         let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
         let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
         let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
-        let Inference { output: cam, preprocess_ns, inference_ns } = self
-            .perceiver
-            .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
-            .map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
+        let (perception, cam, preprocess_ns, inference_ns) = match self.oracle_masks.as_mut() {
+            Some(masks) => {
+                let t = clock.now_ns();
+                let m = masks.remove(&stamp_ns).ok_or(FrameSkip::NoOracleMask { stamp_ns })?;
+                // Older masks can no longer find their image.
+                masks.retain(|s, _| *s > stamp_ns);
+                let mask = decode_mask(&m, rgb.width(), rgb.height()).map_err(|reason| FrameSkip::BadOracleMask { stamp_ns, reason })?;
+                (Perception::Mask { mask, filter: true }, None, clock.now_ns().saturating_sub(t), 0)
+            }
+            None => {
+                let Inference { output, preprocess_ns, inference_ns } = self
+                    .perceiver
+                    .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
+                    .map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
+                (Perception::Cam(output.clone()), Some(output), preprocess_ns, inference_ns)
+            }
+        };
         let output = pipeline
-            .process(FrameInput { stamp_ns, perception: Perception::Cam(cam.clone()), poses: pairing.poses, pose_status: pairing.status }, clock)
+            .process(FrameInput { stamp_ns, perception, poses: pairing.poses, pose_status: pairing.status }, clock)
             .map_err(|source| FrameSkip::Processing { stamp_ns, source })?;
         let t1 = clock.now_ns();
         let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.options).map_err(|source| FrameSkip::Encoding { stamp_ns, source })?;
@@ -237,6 +301,18 @@ impl<P: Perceiver> FrameProcessor<P> {
         let timings = FrameTimings { decode_ns, preprocess_ns, inference_ns, pipeline: output.timings, encode_ns };
         Ok(Processed { rgb, output, pairing, calibration, cam, messages, timings })
     }
+}
+
+/// An oracle mask message as a mask of the image's size (PNG, any colour type; non-zero = liquid).
+fn decode_mask(m: &ImageMsg, width: u32, height: u32) -> Result<Mask, String> {
+    if m.format != "png" {
+        return Err(format!("format {:?}, expected \"png\" (lossless)", m.format));
+    }
+    let grey = image::load_from_memory_with_format(&m.data, image::ImageFormat::Png).map_err(|e| e.to_string())?.into_luma8();
+    if grey.dimensions() != (width, height) {
+        return Err(format!("{}x{}, but the image is {width}x{height}", grey.width(), grey.height()));
+    }
+    Mask::from_bytes(width, height, grey.as_raw()).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
@@ -323,5 +399,47 @@ mod tests {
         assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(PoseRejection::NonFinite));
         // The perceiver ran only for the one good frame.
         assert_eq!(p.perceiver().0, 1);
+    }
+
+    fn mask_png(w: u32, h: u32, on: impl Fn(u32, u32) -> bool) -> Vec<u8> {
+        let grey: Vec<u8> = (0..h).flat_map(|v| (0..w).map(move |u| (u, v))).map(|(u, v)| if on(u, v) { 255 } else { 0 }).collect();
+        outputs::png(w, h, &grey, image::ExtendedColorType::L8).unwrap()
+    }
+
+    #[test]
+    fn oracle_masks_replace_the_perceiver_and_pair_by_stamp() {
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        assert!(p.oracle_masks());
+        // No mask for this image: skipped with its reason, the perceiver never runs.
+        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoOracleMask { stamp_ns: 0 })));
+        // A 3-pixel-wide vertical stripe (72 pixels) at the image's stamp.
+        let stripe = |u: u32, _: u32| (15..18).contains(&u);
+        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 100_000_000, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
+        let out = p.process_image(&image_at(100), &NoStopwatch).unwrap();
+        assert!(out.cam.is_none());
+        assert_eq!(out.output.mask.raw_pixels, 72, "the oracle mask entered the mask stage");
+        // Wrong size and lossy masks are errors that name the problem.
+        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 200_000_000, format: "png".into(), data: mask_png(16, 12, stripe) })).unwrap();
+        let e = p.process_image(&image_at(200), &NoStopwatch).unwrap_err();
+        assert_eq!(e.kind(), "bad_oracle_mask");
+        assert!(e.to_string().contains("16x12"), "{e}");
+        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 300_000_000, format: "jpeg".into(), data: vec![1, 2, 3] })).unwrap();
+        assert_eq!(p.process_image(&image_at(300), &NoStopwatch).unwrap_err().kind(), "bad_oracle_mask");
+        assert_eq!(p.perceiver().0, 0);
+        // Without oracle mode masks are ignored and the perceiver runs.
+        let mut q = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        q.handle(Input::OracleMask(ImageMsg { stamp_ns: 0, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
+        assert!(q.process_image(&image_at(0), &NoStopwatch).unwrap().cam.is_some());
+        assert_eq!(q.perceiver().0, 1);
+    }
+
+    #[test]
+    fn waiting_oracle_masks_are_bounded() {
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        for k in 0..(MAX_ORACLE_MASKS as u64 + 10) {
+            p.handle(Input::OracleMask(ImageMsg { stamp_ns: k, format: "png".into(), data: vec![] })).unwrap();
+        }
+        assert_eq!(p.oracle_masks.as_ref().map(|m| m.len()), Some(MAX_ORACLE_MASKS));
+        assert_eq!(p.oracle_masks.as_ref().and_then(|m| m.keys().next().copied()), Some(10));
     }
 }

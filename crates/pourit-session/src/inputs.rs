@@ -29,6 +29,8 @@ pub enum Input {
     SourcePose { stamp_ns: u64, camera_from_source: Isometry3<f64> },
     TargetPose { stamp_ns: u64, camera_from_target: Isometry3<f64> },
     GroundTruth(GroundTruth),
+    /// An oracle's liquid mask (decoded by the frame processor, like the image).
+    OracleMask(ImageMsg),
 }
 
 /// What is wrong with an input message.
@@ -95,9 +97,14 @@ pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<
     }
     let undecodable = |e: &dyn std::fmt::Display| InputIssue::Undecodable { topic, log_time, reason: e.to_string() };
     Ok(Some(match topic {
-        Topic::Image => {
+        Topic::Image | Topic::OracleMask => {
             let m = CompressedImage::decode(data).map_err(|e| undecodable(&e))?;
-            Input::Image(ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.format, data: m.data.to_vec() })
+            let img = ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.format, data: m.data.to_vec() };
+            if topic == Topic::Image {
+                Input::Image(img)
+            } else {
+                Input::OracleMask(img)
+            }
         }
         Topic::Calibration => {
             let m = CameraCalibration::decode(data).map_err(|e| undecodable(&e))?;
@@ -135,7 +142,7 @@ impl Input {
     /// The capture stamp the input carries (`None`: calibration, which holds none).
     pub fn stamp_ns(&self) -> Option<u64> {
         match self {
-            Input::Image(i) => Some(i.stamp_ns),
+            Input::Image(i) | Input::OracleMask(i) => Some(i.stamp_ns),
             Input::SourcePose { stamp_ns, .. } | Input::TargetPose { stamp_ns, .. } | Input::HandEye { stamp_ns, .. } => Some(*stamp_ns),
             Input::GroundTruth(g) => Some(g.stamp_ns),
             Input::Calibration(_) => None,

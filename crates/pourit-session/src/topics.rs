@@ -19,6 +19,10 @@ pub const SOURCE_POSE: &str = "/pose/camera_from_source";
 pub const TARGET_POSE: &str = "/pose/camera_from_target";
 /// Synthetic ground truth: `pourit.v1.GroundTruth`.
 pub const GROUND_TRUTH: &str = "/ground_truth";
+/// An oracle's liquid mask for the image of the same capture stamp (simulation, labelled data):
+/// `foxglove.CompressedImage`, PNG, 8-bit grey, non-zero = liquid. Used instead of the model
+/// when the daemon or replay runs with `--oracle-mask`.
+pub const ORACLE_MASK: &str = "/camera/mask";
 
 /// Replay / daemon outputs.
 pub const MASK: &str = "/pourit/mask";
@@ -42,6 +46,7 @@ pub enum Topic {
     SourcePose,
     TargetPose,
     GroundTruth,
+    OracleMask,
     Mask,
     Cam,
     Overlay,
@@ -52,13 +57,14 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic of the format, inputs first.
-    pub const ALL: [Topic; 12] = [
+    pub const ALL: [Topic; 13] = [
         Topic::Image,
         Topic::Calibration,
         Topic::HandEye,
         Topic::SourcePose,
         Topic::TargetPose,
         Topic::GroundTruth,
+        Topic::OracleMask,
         Topic::Mask,
         Topic::Cam,
         Topic::Overlay,
@@ -79,6 +85,7 @@ impl Topic {
             Topic::SourcePose => SOURCE_POSE,
             Topic::TargetPose => TARGET_POSE,
             Topic::GroundTruth => GROUND_TRUTH,
+            Topic::OracleMask => ORACLE_MASK,
             Topic::Mask => MASK,
             Topic::Cam => CAM,
             Topic::Overlay => OVERLAY,
@@ -91,7 +98,7 @@ impl Topic {
     /// The schema every message on the topic carries (protobuf encoding).
     pub const fn schema_name(self) -> &'static str {
         match self {
-            Topic::Image | Topic::Mask | Topic::Cam => "foxglove.CompressedImage",
+            Topic::Image | Topic::OracleMask | Topic::Mask | Topic::Cam => "foxglove.CompressedImage",
             Topic::Calibration => "foxglove.CameraCalibration",
             Topic::HandEye | Topic::SourcePose | Topic::TargetPose => "foxglove.FrameTransform",
             Topic::Overlay => "foxglove.ImageAnnotations",
@@ -102,9 +109,10 @@ impl Topic {
         }
     }
 
-    /// Read by replay and the daemon (ground truth included: it is scored, not processed).
+    /// Read by replay and the daemon (ground truth included: it is scored, not processed; the
+    /// oracle mask only in `--oracle-mask` runs).
     pub const fn is_input(self) -> bool {
-        matches!(self, Topic::Image | Topic::Calibration | Topic::HandEye | Topic::SourcePose | Topic::TargetPose | Topic::GroundTruth)
+        matches!(self, Topic::Image | Topic::Calibration | Topic::HandEye | Topic::SourcePose | Topic::TargetPose | Topic::GroundTruth | Topic::OracleMask)
     }
 
     /// The topic of a session-file topic name (`None` for topics outside the format).

@@ -13,6 +13,8 @@ pub struct KeyDef {
 }
 
 pub const IMAGE: KeyDef = KeyDef { suffix: "camera/image", input: true };
+/// An oracle's liquid mask (simulation): read only by a daemon started with `--oracle-mask`.
+pub const ORACLE_MASK: KeyDef = KeyDef { suffix: "camera/mask", input: true };
 pub const CALIBRATION: KeyDef = KeyDef { suffix: "camera/calibration", input: true };
 pub const HAND_EYE: KeyDef = KeyDef { suffix: "tf/base_from_camera", input: true };
 pub const SOURCE_POSE: KeyDef = KeyDef { suffix: "pose/source", input: true };
@@ -23,7 +25,7 @@ pub const COMMAND: KeyDef = KeyDef { suffix: "command", input: false };
 pub const OVERLAY: KeyDef = KeyDef { suffix: "overlay", input: false };
 
 /// Every data key (not `alive` / `status`).
-pub const ALL: [KeyDef; 9] = [IMAGE, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_POSE, FEEDBACK, FEEDBACK_JSON, COMMAND, OVERLAY];
+pub const ALL: [KeyDef; 10] = [IMAGE, ORACLE_MASK, CALIBRATION, HAND_EYE, SOURCE_POSE, TARGET_POSE, FEEDBACK, FEEDBACK_JSON, COMMAND, OVERLAY];
 
 /// The liveliness token's suffix.
 pub const ALIVE: &str = "alive";

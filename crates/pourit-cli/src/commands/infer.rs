@@ -111,6 +111,7 @@ pub fn run(args: &InferArgs) -> Result<()> {
         dump(dir, model, &p, args.model.flip_tta)?;
     }
     let Processed { output: out, timings: t, cam, .. } = &p;
+    let cam = cam.as_ref().ok_or_else(|| anyhow::anyhow!("the processor ran no model"))?;
     let crop = cam.geometry.crop;
     let s = &t.pipeline;
     let ms = |ns: u64| ns as f64 / 1e6;
@@ -154,22 +155,23 @@ pub fn run(args: &InferArgs) -> Result<()> {
 /// The intermediate arrays of one processed frame, for parity checks.
 fn dump(dir: &Path, model: &CamModel, p: &Processed, flip_tta: bool) -> Result<()> {
     let (w, h) = p.rgb.dimensions();
-    let crop = p.cam.geometry.crop;
+    let cam = p.cam.as_ref().ok_or_else(|| anyhow::anyhow!("the processor ran no model"))?;
+    let crop = cam.geometry.crop;
     let view = RgbView { width: w, height: h, data: p.rgb.as_raw() };
     let input = model.input_tensor(&view, &crop).map_err(|e| anyhow::anyhow!(e))?;
     files::write_file(&dir.join("input.f32"), &f32_bytes(&input))?;
-    files::write_file(&dir.join("cam_raw.f32"), &f32_bytes(&p.cam.cam.values))?;
-    let image_cam = pourit_core::cam::cam_to_image(&p.cam, w, h)?;
+    files::write_file(&dir.join("cam_raw.f32"), &f32_bytes(&cam.cam.values))?;
+    let image_cam = pourit_core::cam::cam_to_image(cam, w, h)?;
     files::write_file(&dir.join("image_cam.f32"), &f32_bytes(&image_cam.values))?;
     let mask: Vec<u8> = p.output.mask.mask.data.iter().map(|&b| u8::from(b)).collect();
     files::write_file(&dir.join("mask.u8"), &mask)?;
     let index = json!({
         "input": {"file": "input.f32", "shape": [3, model.spec().input_height, model.spec().input_width]},
-        "cam_raw": {"file": "cam_raw.f32", "shape": [p.cam.cam.height, p.cam.cam.width]},
+        "cam_raw": {"file": "cam_raw.f32", "shape": [cam.cam.height, cam.cam.width]},
         "image_cam": {"file": "image_cam.f32", "shape": [h, w]},
         "mask": {"file": "mask.u8", "shape": [h, w]},
         "crop_box": [crop.x0, crop.y0, crop.w, crop.h],
-        "logit": p.cam.logit,
+        "logit": cam.logit,
         "flip_tta": flip_tta,
     });
     files::write_file(&dir.join("dump.json"), serde_json::to_string_pretty(&index)?.as_bytes())

@@ -48,6 +48,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
                     Input::SourcePose { .. } => "source_poses",
                     Input::TargetPose { .. } => "target_poses",
                     Input::GroundTruth(_) => "ground_truth",
+                    Input::OracleMask(_) => "oracle_masks",
                 };
                 *good.entry(k).or_default() += 1;
             }

@@ -110,7 +110,7 @@ fn restamp(topic: Topic, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> 
     let ts = topics::timestamp(stamp_ns).ok_or_else(|| format!("stamp {stamp_ns} ns out of range"))?;
     let mut out = Vec::with_capacity(data.len() + 16);
     let r = match topic {
-        Topic::Image => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+        Topic::Image | Topic::OracleMask => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
             m.timestamp = Some(ts);
             m.encode(&mut out)
         }),
@@ -125,6 +125,11 @@ fn restamp(topic: Topic, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> 
     };
     r?.map_err(|e| e.to_string())?;
     Ok(out)
+}
+
+/// A session topic that has a live input key (the oracle mask included, ground truth not).
+fn live_input(t: Topic) -> bool {
+    Channel::of_topic(t).is_some_and(|c| c.key.input)
 }
 
 /// The runtime's spread of a sample as JSON (`{"n": 0}` when empty).
@@ -148,7 +153,7 @@ pub fn run(args: &PublishArgs) -> Result<()> {
     let messages: Vec<Message> = session
         .messages
         .iter()
-        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| Topic::INPUTS.contains(t)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
+        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
         .collect();
     let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
         return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
@@ -162,7 +167,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
     let keys = args.net.keys();
     let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
     let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
-    for topic in Topic::INPUTS {
+    for topic in Topic::ALL.into_iter().filter(|t| live_input(*t)) {
         let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
         let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Control };
         publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));

@@ -15,7 +15,7 @@ use clap::Args;
 use pourit_core::config::RobotConfig;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::processor::{FrameProcessor, Processed};
+use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver, Processed};
 use pourit_runtime::stats::{RunStats, Summary};
 use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
@@ -51,6 +51,10 @@ pub struct ReplayArgs {
     /// Leave the mask and CAM pictures out of the output session.
     #[arg(long)]
     pub no_images: bool,
+    /// Take each frame's liquid mask from the session's /camera/mask (an oracle's) instead of
+    /// running the model, as `pourit-daemon --oracle-mask` does.
+    #[arg(long)]
+    pub oracle_mask: bool,
 }
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
@@ -103,13 +107,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         None => None,
     };
     let model_cfg = args.config.as_deref().zip(config.as_ref());
-    let model = args.model.load(model_cfg)?;
-    let model_meta = model.spec().metadata.clone();
-    let model_file = model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     // Pictures are encoded on the output thread (below), everything else in the processor.
     let images = !args.no_images;
     let options = OutputOptions::live();
-    let mut processor = FrameProcessor::new(model, params, fallback, options);
+    let (mut processor, model_meta): (FrameProcessor<Box<dyn Perceiver>>, BTreeMap<String, String>) = if args.oracle_mask {
+        let p = FrameProcessor::new(Box::new(NoModel) as Box<dyn Perceiver>, params, fallback, options).with_oracle_masks();
+        (p, [("perception".to_string(), "oracle_mask".to_string())].into())
+    } else {
+        let model = args.model.load(model_cfg)?;
+        let mut meta: BTreeMap<String, String> = model.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        (FrameProcessor::new(Box::new(model) as Box<dyn Perceiver>, params, fallback, options), meta)
+    };
 
     let writer = match &args.out {
         Some(p) => {
@@ -117,9 +126,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             if let Some(text) = &config_text {
                 w.config_text(text)?;
             }
-            let mut mm: BTreeMap<String, String> = model_meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-            mm.insert("file".into(), model_file.clone());
-            w.metadata(metadata::MODEL, mm)?;
+            w.metadata(metadata::MODEL, model_meta)?;
             if let Some(input) = session.metadata.get(metadata::POURIT) {
                 w.metadata(metadata::INPUT, input.clone())?;
             }
