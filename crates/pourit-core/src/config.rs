@@ -256,6 +256,9 @@ impl StageParams {
         if c.feedback_timeout_ms == 0 {
             return Err(bad("control.feedback_timeout_ms", "must be >= 1"));
         }
+        non_negative("control.target_feedforward", c.target_feedforward)?;
+        positive("control.target_velocity_tau_s", c.target_velocity_tau_s)?;
+        non_negative("control.latency_compensation_s", c.latency_compensation_s)?;
         if self.sync.max_pose_skew_ms == 0 {
             return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
         }

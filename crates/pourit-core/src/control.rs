@@ -11,7 +11,13 @@
 //!   `integral_limit_m_s` of velocity contribution;
 //! * |u| <= `max_speed_m_s` (vector norm) and |u - u_prev| <= `max_accel_m_s2` dt;
 //! * fail-safe HOLD: invalid feedback, feedback older than `feedback_timeout_ms`, or no feedback
-//!   at all gives a HOLD command (zero velocity) and resets the integrator.
+//!   at all gives a HOLD command (zero velocity) and resets the integrator;
+//! * optional, for moving targets (both off by default): feed-forward of the target mouth's
+//!   velocity `v_t` (estimated from successive feedback, first-order low-pass with time constant
+//!   `target_velocity_tau_s`), `u += target_feedforward v_t`; and prediction over the loop's
+//!   latency `L` (`latency_compensation_s`: camera, perception and the robot's own delay): the
+//!   error acted on is `e + (v_t - u_prev) L`, where the landing point will be relative to the
+//!   mouth when the command takes effect.
 //!
 //! Time is an input: every call passes `now_ns`.
 
@@ -38,6 +44,13 @@ pub struct ControlParams {
     pub integral_limit_m_s: f64,
     /// Feedback older than this (capture time vs now) gives HOLD (ms). Also the watchdog period.
     pub feedback_timeout_ms: u64,
+    /// Gain on the estimated target-mouth velocity added to the command (0 = off, 1 = full
+    /// feed-forward of a moving target).
+    pub target_feedforward: f64,
+    /// Time constant of the target-velocity low-pass (s).
+    pub target_velocity_tau_s: f64,
+    /// Latency the error is predicted over (s, 0 = off): camera, perception, robot.
+    pub latency_compensation_s: f64,
 }
 
 impl Default for ControlParams {
@@ -50,6 +63,9 @@ impl Default for ControlParams {
             max_accel_m_s2: 0.25,
             integral_limit_m_s: 0.02,
             feedback_timeout_ms: 200,
+            target_feedforward: 0.0,
+            target_velocity_tau_s: 0.15,
+            latency_compensation_s: 0.0,
         }
     }
 }
@@ -131,11 +147,14 @@ pub struct Controller {
     last_output: Vector2<f64>,
     last_time_ns: Option<u64>,
     last_feedback_ns: Option<u64>,
+    /// The last mouth position seen (capture ns, base x/y) and the filtered mouth velocity.
+    last_mouth: Option<(u64, Vector2<f64>)>,
+    mouth_velocity: Vector2<f64>,
 }
 
 impl Controller {
     pub fn new(params: ControlParams) -> Self {
-        Self { params, integral: Vector2::zeros(), last_output: Vector2::zeros(), last_time_ns: None, last_feedback_ns: None }
+        Self { params, integral: Vector2::zeros(), last_output: Vector2::zeros(), last_time_ns: None, last_feedback_ns: None, last_mouth: None, mouth_velocity: Vector2::zeros() }
     }
 
     pub fn params(&self) -> &ControlParams {
@@ -181,11 +200,14 @@ impl Controller {
             }
         };
         self.last_feedback_ns = Some(fb.stamp_ns);
+        let v_target = self.update_mouth_velocity(fb);
         let p = &self.params;
-        let e = if error.norm() <= p.deadband_m { Vector2::zeros() } else { error };
+        let feedforward = v_target * p.target_feedforward;
+        let predicted = error + (v_target - self.last_output) * p.latency_compensation_s;
+        let e = if predicted.norm() <= p.deadband_m { Vector2::zeros() } else { predicted };
         // Unsaturated PI output with the candidate integral.
         let candidate = self.integral + e * (p.ki * dt);
-        let raw = e * p.kp + candidate;
+        let raw = e * p.kp + candidate + feedforward;
         let saturated = raw.norm() > p.max_speed_m_s;
         // Conditional integration: integrate unless saturated and the error pushes further out.
         if !(saturated && e.dot(&raw) > 0.0) {
@@ -194,7 +216,7 @@ impl Controller {
         if self.integral.norm() > p.integral_limit_m_s {
             self.integral *= p.integral_limit_m_s / self.integral.norm();
         }
-        let mut u = e * p.kp + self.integral;
+        let mut u = e * p.kp + self.integral + feedforward;
         if u.norm() > p.max_speed_m_s {
             u *= p.max_speed_m_s / u.norm();
         }
@@ -212,6 +234,31 @@ impl Controller {
             velocity_base_xy: [u.x, u.y],
             error_base_xy: Some([error.x, error.y]),
         }
+    }
+
+    /// The low-passed velocity of the target mouth (base x/y) after this feedback; zero until two
+    /// mouth positions less than the feedback timeout apart were seen, or when both corrections
+    /// are off.
+    fn update_mouth_velocity(&mut self, fb: &Feedback) -> Vector2<f64> {
+        let p = &self.params;
+        if p.target_feedforward == 0.0 && p.latency_compensation_s == 0.0 {
+            return Vector2::zeros();
+        }
+        let Some(m) = fb.mouth_center_base.map(|m| Vector2::new(m[0], m[1])) else {
+            self.last_mouth = None;
+            self.mouth_velocity = Vector2::zeros();
+            return self.mouth_velocity;
+        };
+        match self.last_mouth {
+            Some((t, prev)) if fb.stamp_ns > t && fb.stamp_ns - t <= p.feedback_timeout_ms * 1_000_000 => {
+                let dt = (fb.stamp_ns - t) as f64 * 1e-9;
+                let alpha = dt / (p.target_velocity_tau_s + dt);
+                self.mouth_velocity += ((m - prev) / dt - self.mouth_velocity) * alpha;
+            }
+            _ => self.mouth_velocity = Vector2::zeros(),
+        }
+        self.last_mouth = Some((fb.stamp_ns, m));
+        self.mouth_velocity
     }
 
     /// Watchdog check at `now_ns` without new feedback: HOLD when the last valid feedback is older
@@ -235,6 +282,51 @@ mod tests {
         f.offset_base_xy = Some(offset);
         f.distance_m = Some((offset[0].powi(2) + offset[1].powi(2)).sqrt());
         f
+    }
+
+    /// A target mouth moving at a constant 3 cm/s, a plant that applies each command 3 frames
+    /// (100 ms) late: the mean error over the last 2 s of a 4 s run, without and with the
+    /// moving-target corrections.
+    fn tracking_error(p: ControlParams) -> f64 {
+        let mut c = Controller::new(p);
+        let dt = 1.0 / 30.0;
+        let v_mouth = Vector2::new(0.03, 0.0);
+        let mut mouth = Vector2::new(0.60, 0.10);
+        let mut landing = Vector2::new(0.60, 0.10);
+        let mut queue = std::collections::VecDeque::from(vec![Vector2::zeros(); 3]);
+        let mut errors = Vec::new();
+        for k in 0..120u64 {
+            let now = k * 33_333_333;
+            let off = mouth - landing;
+            let mut f = fb(now, [off.x, off.y]);
+            f.mouth_center_base = Some([mouth.x, mouth.y, 0.8]);
+            let cmd = c.update(now, Some(&f));
+            queue.push_back(Vector2::from(cmd.velocity_base_xy));
+            let applied = queue.pop_front().unwrap_or_default();
+            landing += applied * dt;
+            mouth += v_mouth * dt;
+            errors.push((mouth - landing).norm());
+        }
+        errors[60..].iter().sum::<f64>() / 60.0
+    }
+
+    #[test]
+    fn feedforward_and_latency_prediction_follow_a_moving_target() {
+        let plain = tracking_error(ControlParams::default());
+        let corrected = tracking_error(ControlParams { target_feedforward: 1.0, latency_compensation_s: 0.1, ..ControlParams::default() });
+        eprintln!("mean tracking error: PI {plain:.4} m, with feed-forward and prediction {corrected:.4} m");
+        // PI alone lags a ramp (its integrator is clamped and the deadband freezes it); with the
+        // target's velocity fed forward the remaining error is within the deadband plus 2 mm.
+        assert!(corrected < ControlParams::default().deadband_m + 0.002, "corrected {corrected}");
+        assert!(corrected < 0.5 * plain, "plain {plain}, corrected {corrected}");
+        // Off by default: the default controller ignores the mouth's motion entirely.
+        let mut c = Controller::new(ControlParams::default());
+        let mut f = fb(0, [0.0, 0.0]);
+        f.mouth_center_base = Some([0.0, 0.0, 0.8]);
+        c.update(0, Some(&f));
+        let mut f = fb(33_333_333, [0.0, 0.0]);
+        f.mouth_center_base = Some([0.01, 0.0, 0.8]);
+        assert_eq!(c.update(33_333_333, Some(&f)).velocity_base_xy, [0.0, 0.0]);
     }
 
     /// Closed loop against a plant in which the landing point moves with the commanded velocity
