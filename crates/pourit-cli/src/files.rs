@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Matrix3};
-use pourit_core::config::RobotConfig;
+use pourit_core::config::{LimitsParams, RobotConfig};
 use pourit_core::frames::{camera_matrix_from_text, isometry_from_text};
 use pourit_core::mask::Mask;
 
@@ -29,8 +29,29 @@ pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| input_err(path, format!("cannot read: {e}")))
 }
 
-/// A mask image: any PNG/JPEG, converted to 8-bit grey; non-zero = liquid.
-pub fn read_mask(path: &Path) -> Result<Mask> {
+/// The size an image file's header claims (nothing is decompressed).
+pub fn image_dimensions(path: &Path) -> Result<(u32, u32)> {
+    image::ImageReader::open(path)
+        .map_err(|e| input_err(path, format!("cannot read: {e}")))?
+        .with_guessed_format()
+        .map_err(|e| input_err(path, format!("cannot read: {e}")))?
+        .into_dimensions()
+        .map_err(|e| input_err(path, format!("cannot decode image header: {e}")))
+}
+
+/// Fails naming the file when a `width` x `height` picture is above `limits.max_image_pixels`.
+pub fn check_image_size(path: &Path, (width, height): (u32, u32), limits: &LimitsParams) -> Result<()> {
+    if limits.allows(width, height) {
+        Ok(())
+    } else {
+        Err(input_err(path, format!("{width}x{height} is above limits.max_image_pixels = {}", limits.max_image_pixels)))
+    }
+}
+
+/// A mask image: any PNG/JPEG, converted to 8-bit grey; non-zero = liquid. Its header is checked
+/// against `limits` before it is decoded.
+pub fn read_mask(path: &Path, limits: &LimitsParams) -> Result<Mask> {
+    check_image_size(path, image_dimensions(path)?, limits)?;
     let img = image::open(path).map_err(|e| input_err(path, format!("cannot decode mask image: {e}")))?;
     let grey = img.to_luma8();
     Mask::from_bytes(grey.width(), grey.height(), grey.as_raw()).map_err(|e| input_err(path, e))

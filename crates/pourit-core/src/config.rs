@@ -66,6 +66,30 @@ impl Default for SyncParams {
     }
 }
 
+/// `[limits]`: bounds on what inputs may cost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsParams {
+    /// Largest image (and mask, and calibrated camera) in pixels, width x height: images are
+    /// checked from their header before they are decoded, so a small file that claims a huge
+    /// picture costs nothing.
+    pub max_image_pixels: u64,
+}
+
+impl Default for LimitsParams {
+    fn default() -> Self {
+        // 4096 x 4096: four times a 4K camera's frame.
+        Self { max_image_pixels: 4096 * 4096 }
+    }
+}
+
+impl LimitsParams {
+    /// Whether a `width` x `height` picture is within the limit.
+    pub fn allows(&self, width: u32, height: u32) -> bool {
+        u64::from(width) * u64::from(height) <= self.max_image_pixels
+    }
+}
+
 /// `[model]`: the exported ONNX CAM model and its runtime. Read and validated by pourit-model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -142,6 +166,7 @@ pub struct StageParams {
     pub control: ControlParams,
     pub sync: SyncParams,
     pub pose_health: PoseHealthParams,
+    pub limits: LimitsParams,
 }
 
 /// The whole `robot.toml`.
@@ -168,6 +193,8 @@ pub struct RobotConfig {
     pub sync: SyncParams,
     #[serde(default)]
     pub pose_health: PoseHealthParams,
+    #[serde(default)]
+    pub limits: LimitsParams,
     #[serde(default)]
     pub model: ModelConfig,
     #[serde(default)]
@@ -262,6 +289,9 @@ impl StageParams {
         if self.sync.max_pose_skew_ms == 0 {
             return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
         }
+        if self.limits.max_image_pixels == 0 {
+            return Err(bad("limits.max_image_pixels", "must be >= 1"));
+        }
         let h = &self.pose_health;
         if h.window_frames == 0 {
             return Err(bad("pose_health.window_frames", "must be >= 1"));
@@ -292,6 +322,7 @@ impl RobotConfig {
             control: self.control,
             sync: self.sync,
             pose_health: self.pose_health,
+            limits: self.limits,
         }
     }
 
@@ -313,8 +344,11 @@ impl RobotConfig {
     /// (`[model]`, `[zenoh]`, `[topics]`) are validated by their adapters (pourit-model,
     /// pourit-transport); `pourit_runtime::config` runs every check at load.
     pub fn validate(&self) -> Result<()> {
-        self.calibration()?;
+        let k = self.calibration()?.intrinsics;
         self.stage_params().validate()?;
+        if !self.limits.allows(k.width, k.height) {
+            return Err(bad("camera.width", format!("{}x{} exceeds limits.max_image_pixels = {}", k.width, k.height, self.limits.max_image_pixels)));
+        }
         Ok(())
     }
 }

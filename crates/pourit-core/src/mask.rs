@@ -193,8 +193,14 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
     let Some((u_lo, v_lo, u_hi, v_hi)) = raw.bounding_box() else {
         return empty(EmptyReason::BelowThreshold, 0);
     };
-    let (bw, bh) = (u_hi - u_lo + 1, v_hi - v_lo + 1);
-    let img = GrayImage::from_fn(bw, bh, |x, y| Luma([if raw.get(u_lo + x, v_lo + y) { 255 } else { 0 }]));
+    // A one-pixel background border around the box: imageproc's labelling asserts on images of
+    // a single pixel or a single row/column of set pixels (a one-pixel mask took the pipeline
+    // down), and the border changes no component.
+    let (bw, bh) = (u_hi - u_lo + 3, v_hi - v_lo + 3);
+    let img = GrayImage::from_fn(bw, bh, |x, y| {
+        let inside = (1..bw - 1).contains(&x) && (1..bh - 1).contains(&y);
+        Luma([if inside && raw.get(u_lo + x - 1, v_lo + y - 1) { 255 } else { 0 }])
+    });
     let labels = connected_components(&img, Connectivity::Eight, Luma([0u8]));
     // Per-label area and nearest distance to the neck.
     let n_labels = labels.pixels().map(|l| l.0[0]).max().unwrap_or(0) as usize;
@@ -207,7 +213,7 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
         }
         area[l] += 1;
         if let Some(neck) = neck_uv {
-            let (u, v) = ((u_lo + x) as f64, (v_lo + y) as f64);
+            let (u, v) = ((u_lo + x) as f64 - 1.0, (v_lo + y) as f64 - 1.0);
             let d = ((u - neck.x).powi(2) + (v - neck.y).powi(2)).sqrt();
             if d < nearest[l] {
                 nearest[l] = d;
@@ -237,8 +243,9 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
     }
     let mut data = vec![false; w as usize * h as usize];
     for (x, y, l) in labels.enumerate_pixels() {
+        // Border pixels are background (label 0, never kept), so x, y >= 1 here.
         if keep_label[l.0[0] as usize] {
-            data[(v_lo + y) as usize * w as usize + (u_lo + x) as usize] = true;
+            data[(v_lo + y - 1) as usize * w as usize + (u_lo + x - 1) as usize] = true;
         }
     }
     MaskResult {
@@ -264,6 +271,32 @@ mod tests {
             }
         }
         m
+    }
+
+    /// One pixel, one row, one column, at the corners and edges of small and large masks: every
+    /// such mask is filtered without a panic and keeps exactly its pixels under the `All` rule.
+    #[test]
+    fn tiny_and_thin_masks_do_not_panic() {
+        let all = MaskParams { component_rule: ComponentRule::All, min_component_area_px: 1, ..MaskParams::default() };
+        let near = MaskParams { min_component_area_px: 1, ..MaskParams::default() };
+        for (w, h) in [(1, 1), (1, 2), (2, 1), (3, 3), (64, 48)] {
+            let mut cases: Vec<Vec<(u32, u32)>> = Vec::new();
+            for &(u, v) in &[(0, 0), (w - 1, 0), (0, h - 1), (w - 1, h - 1), (w / 2, h / 2)] {
+                cases.push(vec![(u, v)]);
+            }
+            cases.push((0..w).map(|u| (u, h - 1)).collect());
+            cases.push((0..h).map(|v| (w - 1, v)).collect());
+            for pts in cases {
+                let mut m = Mask::empty(w, h);
+                for &(u, v) in &pts {
+                    m.data[(v * w + u) as usize] = true;
+                }
+                let r = filter_components(&m, None, &all);
+                assert_eq!(r.mask, m, "{w}x{h} {pts:?}");
+                let r = filter_components(&m, Some(Point2::new(0.0, 0.0)), &near);
+                assert!(r.mask.count() <= m.count());
+            }
+        }
     }
 
     #[test]

@@ -181,7 +181,7 @@ pub fn run<P: Perceiver>(shared: Shared, mut processor: FrameProcessor<P>) {
     while let Some(batch) = slot.take() {
         for input in batch.before {
             if let Err(d) = processor.handle(input) {
-                status.bad_message(d.kind(), &"pose dropped");
+                status.bad_message(d.kind(), &d);
             }
         }
         let Some(pending) = batch.image else { continue };

@@ -69,12 +69,23 @@ pub struct SectionError {
     pub reason: String,
 }
 
+/// Most intra-op threads a session may ask for (ONNX Runtime allocates per thread; 100000 took
+/// 1.2 GB and never finished loading).
+pub const MAX_INTRA_THREADS: usize = 256;
+
+/// Checks an intra-op thread count (`key` names the setting: config key or flag).
+pub fn check_threads(key: &'static str, n: usize) -> Result<(), SectionError> {
+    if (1..=MAX_INTRA_THREADS).contains(&n) {
+        Ok(())
+    } else {
+        Err(SectionError { key, reason: format!("must be in 1..={MAX_INTRA_THREADS}, got {n}") })
+    }
+}
+
 /// Validates robot.toml's `[model]` section (the adapter's own settings): the load options it
 /// gives, without the library path (resolved against the config file by the caller).
 pub fn options_from_section(section: &ModelConfig) -> Result<ModelOptions, SectionError> {
-    if section.intra_threads == 0 {
-        return Err(SectionError { key: "model.intra_threads", reason: "must be >= 1".into() });
-    }
+    check_threads("model.intra_threads", section.intra_threads)?;
     let provider = section.execution_provider.parse().map_err(|e: UnknownProvider| SectionError { key: "model.execution_provider", reason: e.to_string() })?;
     Ok(ModelOptions { onnxruntime_lib: None, intra_threads: section.intra_threads, provider, flip_tta: section.flip_tta })
 }
@@ -194,9 +205,18 @@ fn parse_spec(path: &Path, props: &BTreeMap<String, String>) -> Result<ModelSpec
         "letterbox" => Preprocessing::Letterbox,
         "roi" => {
             let d = RoiParams::default();
+            let positive = |k: &str, default: f64| -> Result<f64, ModelError> {
+                let v = num(k, default)?;
+                if v > 0.0 {
+                    Ok(v)
+                } else {
+                    Err(meta_err(path, format!("metadata `{k}` must be > 0, got {v}")))
+                }
+            };
             Preprocessing::Roi(RoiParams {
-                half_extent_m: num("pourit.roi_half_extent_m", d.half_extent_m)?,
-                lambda: num("pourit.roi_lambda", d.lambda)?,
+                half_extent_m: positive("pourit.roi_half_extent_m", d.half_extent_m)?,
+                // DeepIM enlarges the box: a factor below 1 would crop into the stream.
+                lambda: num("pourit.roi_lambda", d.lambda).and_then(|v| if v >= 1.0 { Ok(v) } else { Err(meta_err(path, format!("metadata `pourit.roi_lambda` must be >= 1, got {v}"))) })?,
                 forward_m: num("pourit.roi_forward_m", d.forward_m)?,
                 drop_m: num("pourit.roi_drop_m", d.drop_m)?,
             })
@@ -415,6 +435,8 @@ mod tests {
         assert_eq!(e.key, "model.execution_provider");
         assert!(e.to_string().contains("\"tpu\""), "{e}");
         assert_eq!(options_from_section(&ModelConfig { intra_threads: 0, ..ModelConfig::default() }).unwrap_err().key, "model.intra_threads");
+        assert_eq!(options_from_section(&ModelConfig { intra_threads: 100_000, ..ModelConfig::default() }).unwrap_err().key, "model.intra_threads");
+        assert!(options_from_section(&ModelConfig { intra_threads: MAX_INTRA_THREADS, ..ModelConfig::default() }).is_ok());
     }
 
     fn props(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {
@@ -453,6 +475,9 @@ mod tests {
             ("pourit.std", Some("[1, 0, 1]"), "pourit.std"),
             ("pourit.preprocessing", Some("center"), "pourit.preprocessing"),
             ("pourit.roi_lambda", Some("wide"), "pourit.roi_lambda"),
+            ("pourit.roi_lambda", Some("-5"), "pourit.roi_lambda"),
+            ("pourit.roi_lambda", Some("0.5"), "must be >= 1"),
+            ("pourit.roi_half_extent_m", Some("0"), "pourit.roi_half_extent_m"),
         ];
         for (key, value, needle) in cases {
             let mut p: Vec<(&str, &str)> = good().into_iter().filter(|(k, _)| *k != key).collect();

@@ -70,7 +70,8 @@ pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) 
         opts.provider = p.parse::<Provider>()?;
     }
     if let Some(t) = o.threads {
-        opts.intra_threads = t.max(1);
+        pourit_model::check_threads("--threads", t)?;
+        opts.intra_threads = t;
     }
     opts.flip_tta |= o.flip_tta;
     opts.onnxruntime_lib = o.onnxruntime_lib.clone().or_else(|| {

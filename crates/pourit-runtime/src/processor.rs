@@ -140,6 +140,31 @@ pub struct FrameProcessor<P: Perceiver> {
     pub ground_truth: BTreeMap<u64, GroundTruth>,
 }
 
+/// Why a non-image input was not used (counted by the caller).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Rejection {
+    #[error("pose dropped: {}", .0.kind())]
+    Pose(PoseRejection),
+    #[error("calibration of {width}x{height} ignored: above limits.max_image_pixels = {max_pixels}")]
+    CalibrationTooLarge { width: u32, height: u32, max_pixels: u64 },
+}
+
+impl From<PoseRejection> for Rejection {
+    fn from(p: PoseRejection) -> Self {
+        Rejection::Pose(p)
+    }
+}
+
+impl Rejection {
+    /// The snake_case name used in summaries and the daemon's status.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Rejection::Pose(p) => p.kind(),
+            Rejection::CalibrationTooLarge { .. } => "calibration_too_large",
+        }
+    }
+}
+
 /// Oracle masks kept waiting for their image at most (two seconds at 30 Hz).
 pub const MAX_ORACLE_MASKS: usize = 64;
 
@@ -214,9 +239,14 @@ impl<P: Perceiver> FrameProcessor<P> {
     }
 
     /// Feeds a non-image input. Images go through [`Self::process_image`].
-    pub fn handle(&mut self, input: Input) -> Result<(), PoseRejection> {
+    pub fn handle(&mut self, input: Input) -> Result<(), Rejection> {
         match input {
-            Input::Calibration(k) => self.set_calibration(Some(k), None),
+            Input::Calibration(k) => {
+                if !self.params.limits.allows(k.width, k.height) {
+                    return Err(Rejection::CalibrationTooLarge { width: k.width, height: k.height, max_pixels: self.params.limits.max_image_pixels });
+                }
+                self.set_calibration(Some(k), None)
+            }
             Input::HandEye { base_from_camera, .. } => self.set_calibration(None, Some(base_from_camera)),
             Input::SourcePose { stamp_ns, camera_from_source } => {
                 self.source.push(stamp_ns, camera_from_source)?;
@@ -259,11 +289,15 @@ impl<P: Perceiver> FrameProcessor<P> {
             "png" => image::ImageFormat::Png,
             other => return Err(FrameSkip::CorruptImage { stamp_ns, format: other.into(), reason: "unsupported format (jpeg, png)".into() }),
         };
-        let rgb = image::load_from_memory_with_format(&img.data, fmt)
-            .map_err(|e| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() })?
-            .into_rgb8();
-        let decode_ns = clock.now_ns().saturating_sub(t0);
+        let corrupt = |e: image::ImageError| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() };
+        // The header first: a picture that is not the camera's size is never decompressed.
+        let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&img.data), fmt).into_dimensions().map_err(corrupt)?;
         let k = calibration.intrinsics;
+        if (width, height) != (k.width, k.height) {
+            return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
+        }
+        let rgb = image::load_from_memory_with_format(&img.data, fmt).map_err(corrupt)?.into_rgb8();
+        let decode_ns = clock.now_ns().saturating_sub(t0);
         if rgb.dimensions() != (k.width, k.height) {
             return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
         }
@@ -307,6 +341,10 @@ impl<P: Perceiver> FrameProcessor<P> {
 fn decode_mask(m: &ImageMsg, width: u32, height: u32) -> Result<Mask, String> {
     if m.format != "png" {
         return Err(format!("format {:?}, expected \"png\" (lossless)", m.format));
+    }
+    let (w, h) = image::ImageReader::with_format(std::io::Cursor::new(&m.data), image::ImageFormat::Png).into_dimensions().map_err(|e| e.to_string())?;
+    if (w, h) != (width, height) {
+        return Err(format!("{w}x{h}, but the image is {width}x{height}"));
     }
     let grey = image::load_from_memory_with_format(&m.data, image::ImageFormat::Png).map_err(|e| e.to_string())?.into_luma8();
     if grey.dimensions() != (width, height) {
@@ -396,7 +434,7 @@ mod tests {
         assert_eq!(p.process_image(&small, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
         assert!(p.process_image(&image_at(10), &NoStopwatch).is_ok());
         assert_eq!(p.process_image(&image_at(10), &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
-        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(PoseRejection::NonFinite));
+        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(Rejection::Pose(PoseRejection::NonFinite)));
         // The perceiver ran only for the one good frame.
         assert_eq!(p.perceiver().0, 1);
     }
@@ -441,5 +479,57 @@ mod tests {
         }
         assert_eq!(p.oracle_masks.as_ref().map(|m| m.len()), Some(MAX_ORACLE_MASKS));
         assert_eq!(p.oracle_masks.as_ref().and_then(|m| m.keys().next().copied()), Some(10));
+    }
+
+    /// A PNG signature plus an IHDR chunk (8-bit RGB) for `w` x `h`, with its CRC.
+    fn png_header(w: u32, h: u32) -> Vec<u8> {
+        fn crc32(bytes: &[u8]) -> u32 {
+            let mut c = 0xffff_ffffu32;
+            for &b in bytes {
+                c ^= u32::from(b);
+                for _ in 0..8 {
+                    c = if c & 1 == 1 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+                }
+            }
+            !c
+        }
+        let chunk = |kind: &[u8], body: &[u8]| {
+            let mut c = kind.to_vec();
+            c.extend(body);
+            let mut out = (body.len() as u32).to_be_bytes().to_vec();
+            out.extend(&c);
+            out.extend(crc32(&c).to_be_bytes());
+            out
+        };
+        let mut ihdr = w.to_be_bytes().to_vec();
+        ihdr.extend(h.to_be_bytes());
+        ihdr.extend([8, 2, 0, 0, 0]);
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        out.extend(chunk(b"IHDR", &ihdr));
+        // The start of a compressed stream (never inflated by the header check).
+        out.extend(chunk(b"IDAT", &[0x78, 0x9c, 0, 0, 0, 0]));
+        out
+    }
+
+    /// A small PNG whose header claims a picture far larger than the camera is rejected from the
+    /// header (before any decompression); a calibration above the pixel limit is not accepted.
+    #[test]
+    fn oversized_pictures_and_calibrations_are_refused_before_decoding() {
+        use pourit_core::config::LimitsParams;
+        // 51 bytes: a PNG signature, an IHDR chunk claiming 20000 x 20000 RGB (1.2 GB decoded) and
+        // the start of its data.
+        let bomb = png_header(20_000, 20_000);
+        assert_eq!(image::ImageReader::with_format(std::io::Cursor::new(&bomb), image::ImageFormat::Png).into_dimensions().unwrap(), (20_000, 20_000));
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        let e = p.process_image(&ImageMsg { stamp_ns: 1, format: "png".into(), data: bomb }, &NoStopwatch).unwrap_err();
+        assert!(matches!(e, FrameSkip::WrongImageSize { width: 20_000, height: 20_000, .. }), "{e}");
+        let params = StageParams { limits: LimitsParams { max_image_pixels: 1000 }, ..StageParams::default() };
+        let mut p = FrameProcessor::new(NoLiquid(0), params, None, OutputOptions::default());
+        let big = Intrinsics::new(500.0, 500.0, 16.0, 16.0, 40, 30).unwrap();
+        let e = p.handle(Input::Calibration(big)).unwrap_err();
+        assert_eq!(e.kind(), "calibration_too_large");
+        assert!(e.to_string().contains("40x30"), "{e}");
+        assert!(p.calibration().is_none(), "the calibration was not taken");
+        p.handle(Input::Calibration(calibration().intrinsics)).unwrap();
     }
 }

@@ -43,7 +43,8 @@ fn mean(points: &[[f64; 3]]) -> Option<[f64; 3]> {
 }
 
 pub fn run(args: &LiftArgs) -> Result<()> {
-    let mask = files::read_mask(&args.mask)?;
+    let limits = args.scene.limits()?;
+    let mask = files::read_mask(&args.mask, &limits)?;
     let scene = args.scene.load(&args.mask, mask.width, mask.height)?;
     let camera_from_source = scene.camera_from_source.ok_or_else(|| InputError("--object-pose is required".into()))?;
     let (calibration, params, camera_from_target) = (scene.calibration, scene.params, scene.camera_from_target);

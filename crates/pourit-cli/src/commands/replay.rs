@@ -15,7 +15,7 @@ use clap::Args;
 use pourit_core::config::RobotConfig;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver, Processed};
+use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver, Processed, Rejection};
 use pourit_runtime::stats::{RunStats, Summary};
 use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
@@ -197,8 +197,11 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let Input::Image(img) = input else {
             if let Err(d) = processor.handle(input) {
                 let kind = d.kind();
-                stats.pose_drop(kind);
-                warn(kind, &format!("{}: pose at log time {} ns dropped ({kind})", msg.channel.topic, msg.log_time));
+                match d {
+                    Rejection::Pose(_) => stats.pose_drop(kind),
+                    Rejection::CalibrationTooLarge { .. } => stats.issue(kind),
+                }
+                warn(kind, &format!("{}: message at log time {} ns: {d}", msg.channel.topic, msg.log_time));
             }
             continue;
         };

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::{RobotConfig, StageParams};
+use pourit_core::config::{LimitsParams, RobotConfig, StageParams};
 use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::Isometry3;
 
@@ -41,10 +41,19 @@ pub struct Scene {
 }
 
 impl SceneArgs {
+    /// The input limits: the config's `[limits]`, else the defaults.
+    pub fn limits(&self) -> Result<LimitsParams> {
+        Ok(match &self.config {
+            Some(p) => files::read_config(p)?.limits,
+            None => LimitsParams::default(),
+        })
+    }
+
     /// Reads every file; `image` names the picture whose size the camera must have.
     pub fn load(&self, image: &Path, width: u32, height: u32) -> Result<Scene> {
         let config = self.config.as_deref().map(|p| files::read_config(p).map(|c| (p.to_path_buf(), c))).transpose()?;
         let cfg = config.as_ref().map(|(_, c)| c);
+        files::check_image_size(image, (width, height), &cfg.map(|c| c.limits).unwrap_or_default())?;
         let params = cfg.map(|c| c.stage_params()).unwrap_or_default();
         let intrinsics = match (&self.intrinsics, cfg) {
             (Some(p), _) => Intrinsics::from_matrix(&files::read_camera_matrix(p)?, width, height).map_err(|e| InputError(format!("{}: {e}", p.display())))?,
