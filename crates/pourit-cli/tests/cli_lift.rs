@@ -124,11 +124,56 @@ fn missing_and_malformed_files_exit_2_naming_the_file() {
     let _ = std::fs::remove_dir_all(tmp);
 }
 
+/// The ONNX Runtime library: `ORT_DYLIB_PATH`, else the one the project's .venv wheel ships.
+fn ort_library() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        return Some(PathBuf::from(p));
+    }
+    let lib = repo_root().join(".venv/lib");
+    for py in std::fs::read_dir(lib).ok()?.flatten() {
+        let capi = py.path().join("site-packages/onnxruntime/capi");
+        for f in std::fs::read_dir(capi).into_iter().flatten().flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            if name.starts_with("libonnxruntime.so.") {
+                return Some(f.path());
+            }
+        }
+    }
+    None
+}
+
 #[test]
-fn check_config_accepts_example_and_names_bad_key() {
-    let out = bin().arg("check-config").arg(repo_root().join("config/robot.toml")).output().unwrap();
+fn check_config_loads_what_the_daemon_would_and_names_bad_key() {
+    let Some(ort) = ort_library() else {
+        // Without a runtime library the model cannot load: a named error, exit 2.
+        let out = bin().arg("check-config").arg(repo_root().join("config/robot.toml")).env_remove("ORT_DYLIB_PATH").output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+        return;
+    };
+    let out = bin().arg("check-config").arg(repo_root().join("config/robot.toml")).env("ORT_DYLIB_PATH", &ort).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("sigma = 0.7"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("pourit-lite0.onnx loads"));
+    // A missing model file or Zenoh file is an error naming it, not "valid".
+    let tmp = std::env::temp_dir().join(format!("pourit-cli-cfg-model-{}", std::process::id()));
+    let base = std::fs::read_to_string(repo_root().join("config/robot.toml")).unwrap();
+    let models = repo_root().join("models");
+    let fixed = base.replace("path = \"../models/", &format!("path = \"{}/", models.display()));
+    for (name, text, needle) in [
+        ("nomodel.toml", fixed.replace("pourit-lite0.onnx", "missing.onnx"), "missing.onnx"),
+        ("nozenoh.toml", fixed.replace("config_file = \"\"", "config_file = \"absent.json5\""), "absent.json5"),
+    ] {
+        let p = write(&tmp, name, &text);
+        let out = bin().arg("check-config").arg(&p).env("ORT_DYLIB_PATH", &ort).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(needle), "{name}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(tmp);
+}
+
+#[test]
+fn check_config_names_bad_key() {
     let tmp = std::env::temp_dir().join(format!("pourit-cli-cfg-{}", std::process::id()));
     let text = std::fs::read_to_string(repo_root().join("config/robot.toml")).unwrap().replace("sigma = 0.7", "sigma = 7.0");
     let p = write(&tmp, "robot.toml", &text);

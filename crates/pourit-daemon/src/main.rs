@@ -350,15 +350,23 @@ fn main() -> ExitCode {
         }
     };
     if args.check_config {
-        println!(
-            "{}: valid; camera {}x{}, model {}, keys under {}/{}",
-            args.config.display(),
-            cfg.camera.width,
-            cfg.camera.height,
-            cfg.model.path,
-            cfg.topics.prefix,
-            cfg.topics.robot_id
-        );
+        // What the daemon would load: the Zenoh configuration and (unless oracle masks replace
+        // it) the model with its ONNX Runtime library.
+        let loaded = session_options(&args, &cfg).zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string()))).and_then(|_| {
+            if args.oracle_mask {
+                Ok("oracle masks (no model)".to_string())
+            } else {
+                model(&args, &cfg).map(|m| m.path().display().to_string())
+            }
+        });
+        let perception = match loaded {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return ExitCode::from(2);
+            }
+        };
+        println!("{}: valid; camera {}x{}, perception {perception}, keys under {}/{}", args.config.display(), cfg.camera.width, cfg.camera.height, cfg.topics.prefix, cfg.topics.robot_id);
         return ExitCode::SUCCESS;
     }
     let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {

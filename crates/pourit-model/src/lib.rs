@@ -263,10 +263,10 @@ impl std::fmt::Debug for CamModel {
 impl CamModel {
     /// Loads and validates a model. The runtime library is loaded first if needed.
     pub fn load(path: &Path, opts: &ModelOptions) -> Result<Self, ModelError> {
-        init_runtime(opts.onnxruntime_lib.as_deref())?;
         if !path.is_file() {
             return Err(meta_err(path, "no such file"));
         }
+        init_runtime(opts.onnxruntime_lib.as_deref())?;
         let err = |what: &str, e: &dyn std::fmt::Display| meta_err(path, format!("{what}: {e}"));
         let env = environment().ok_or_else(|| ModelError::Runtime("not initialised".into()))?;
         let mut builder = Session::builder(env).map_err(|e| err("session builder", &e))?;

@@ -6,7 +6,11 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use crate::files::read_config;
+use pourit_runtime::model_source::relative_to;
+use pourit_transport::SessionOptions;
+
+use crate::commands::infer::ModelArgs;
+use crate::files::{read_config, InputError};
 
 #[derive(Debug, Args)]
 pub struct CheckConfigArgs {
@@ -16,6 +20,13 @@ pub struct CheckConfigArgs {
 
 pub fn run(args: &CheckConfigArgs) -> Result<()> {
     let cfg = read_config(&args.config)?;
+    // What the daemon would load: its model with the ONNX Runtime library, and the Zenoh file.
+    let model = ModelArgs::default().load(Some((&args.config, &cfg)))?;
+    if !cfg.zenoh.config_file.is_empty() {
+        let file = relative_to(&args.config, &cfg.zenoh.config_file);
+        SessionOptions { config_file: Some(file), ..SessionOptions::default() }.zenoh_config().map_err(|e| InputError(format!("{}: zenoh.config_file: {e}", args.config.display())))?;
+    }
+    println!("# model {} loads ({})", model.path().display(), model.spec().backbone);
     let effective = toml_like(&serde_json::to_value(&cfg)?);
     println!("# {}: valid. Effective configuration (defaults filled in):", args.config.display());
     print!("{effective}");

@@ -18,7 +18,7 @@ use serde_json::json;
 use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 
-#[derive(Debug, Args)]
+#[derive(Debug, Default, Args)]
 pub struct ModelArgs {
     /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.onnx).
     #[arg(long)]
