@@ -165,7 +165,8 @@ impl Rejection {
     }
 }
 
-/// Oracle masks kept waiting for their image at most (two seconds at 30 Hz).
+/// Oracle masks (and ground-truth records) kept waiting for their image at most (two seconds at
+/// 30 Hz).
 pub const MAX_ORACLE_MASKS: usize = 64;
 
 /// The perceiver of a processor that takes oracle masks and has no model.
@@ -255,6 +256,10 @@ impl<P: Perceiver> FrameProcessor<P> {
             Input::TargetPose { stamp_ns, camera_from_target } => self.target.push(stamp_ns, camera_from_target)?,
             Input::GroundTruth(g) => {
                 self.ground_truth.insert(g.stamp_ns, g);
+                // Bounded: ground truth is looked up for the frame just processed.
+                while self.ground_truth.len() > MAX_ORACLE_MASKS {
+                    self.ground_truth.pop_first();
+                }
             }
             Input::OracleMask(m) => {
                 if let Some(masks) = self.oracle_masks.as_mut() {

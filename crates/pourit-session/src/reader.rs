@@ -56,56 +56,220 @@ impl SessionFile {
     }
 }
 
-/// Reads every message and metadata record it can. A truncated or corrupt file yields what came
+/// Most bytes one record or one decompressed chunk may take: a corrupt length field is an error,
+/// never an allocation (a mutated zstd chunk once asked for 118 TB).
+pub const RECORD_LENGTH_LIMIT: usize = 64 << 20;
+
+/// Messages held back to restore log-time order (files written by live recorders are nearly in
+/// order; a message later than this many others is yielded out of order and counted).
+pub const REORDER_WINDOW: usize = 256;
+
+/// How much is read from the file at once.
+const READ_SIZE: usize = 1 << 20;
+
+/// A message waiting in the reorder window (ordered by log time, then file order).
+struct Pending {
+    log_time: u64,
+    seq: u64,
+    msg: RawMessage,
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, other: &Self) -> bool {
+        (self.log_time, self.seq) == (other.log_time, other.seq)
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Pending {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // Reversed: BinaryHeap is a max-heap, the earliest message comes out first.
+        (other.log_time, other.seq).cmp(&(self.log_time, self.seq))
+    }
+}
+
+/// A session read as a stream: memory is bounded by [`RECORD_LENGTH_LIMIT`] and
+/// [`REORDER_WINDOW`], whatever the file's length. Messages come out in log-time order (within
+/// the window); schemas, channels and metadata are gathered as they pass. A file that is not
+/// MCAP fails on its first 8 bytes; a truncated or corrupt one ends with `read_error` set after
+/// the messages before the damage.
+pub struct SessionReader<R: std::io::Read> {
+    src: R,
+    reader: mcap::sans_io::linear_reader::LinearReader,
+    schemas: BTreeMap<u16, SchemaDef>,
+    channels: BTreeMap<u16, Arc<ChannelInfo>>,
+    window: std::collections::BinaryHeap<Pending>,
+    seq: u64,
+    last_file_log_time: u64,
+    last_yielded: Option<u64>,
+    ended: bool,
+    data_end_seen: bool,
+    /// Metadata records seen so far, by name (a later record of the same name wins).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Why reading stopped early, if it did.
+    pub read_error: Option<String>,
+    /// Messages whose log time is before the previous message's in file order.
+    pub log_time_regressions: usize,
+    /// Messages yielded before an earlier-yielded one (out of order beyond the window).
+    pub yielded_out_of_order: usize,
+    /// Whether the footer was read (the writer finished the file).
+    pub finished: bool,
+}
+
+impl SessionReader<std::io::BufReader<std::fs::File>> {
+    /// Opens a session file.
+    pub fn open(path: &std::path::Path) -> Result<Self, crate::SessionError> {
+        let f = std::fs::File::open(path).map_err(|e| crate::SessionError::File { path: path.display().to_string(), reason: format!("cannot read: {e}") })?;
+        Ok(Self::new(std::io::BufReader::with_capacity(READ_SIZE, f)))
+    }
+}
+
+impl<R: std::io::Read> SessionReader<R> {
+    pub fn new(src: R) -> Self {
+        let options = mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(RECORD_LENGTH_LIMIT);
+        Self {
+            src,
+            reader: mcap::sans_io::linear_reader::LinearReader::new_with_options(options),
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            window: std::collections::BinaryHeap::new(),
+            seq: 0,
+            last_file_log_time: 0,
+            last_yielded: None,
+            ended: false,
+            data_end_seen: false,
+            metadata: BTreeMap::new(),
+            read_error: None,
+            log_time_regressions: 0,
+            yielded_out_of_order: 0,
+            finished: false,
+        }
+    }
+
+    /// The `pourit` metadata's `session_format`, if seen.
+    pub fn session_format(&self) -> Option<&str> {
+        self.metadata.get("pourit").and_then(|m| m.get("session_format")).map(String::as_str)
+    }
+
+    /// Reads records until one message is added to the window or the file ends.
+    fn pull(&mut self) {
+        use mcap::sans_io::linear_reader::LinearReadEvent;
+        while !self.ended {
+            let event = match self.reader.next_event() {
+                None => {
+                    self.ended = true;
+                    return;
+                }
+                Some(Err(e)) => {
+                    // Damage after the data section (in the summary) loses no message: the file
+                    // is then only unfinished. Finished means footer and end magic both read.
+                    if !self.data_end_seen {
+                        self.read_error = Some(e.to_string());
+                    }
+                    self.finished = false;
+                    self.ended = true;
+                    return;
+                }
+                Some(Ok(ev)) => ev,
+            };
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.reader.insert(need.clamp(1, READ_SIZE));
+                    match self.src.read(buf) {
+                        Ok(n) => self.reader.notify_read(n),
+                        Err(e) => {
+                            self.read_error = Some(format!("reading: {e}"));
+                            self.ended = true;
+                            return;
+                        }
+                    }
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            let record = match mcap::parse_record(opcode, data) {
+                Ok(r) => r,
+                Err(e) => {
+                    self.read_error = Some(e.to_string());
+                    self.ended = true;
+                    return;
+                }
+            };
+            match record {
+                mcap::records::Record::Schema { header, data } => {
+                    self.schemas.insert(header.id, SchemaDef { name: header.name, encoding: header.encoding, data: data.into_owned().into() });
+                }
+                mcap::records::Record::Channel(c) => {
+                    let schema = self.schemas.get(&c.schema_id).cloned();
+                    self.channels.insert(c.id, Arc::new(ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema }));
+                }
+                mcap::records::Record::Metadata(md) => {
+                    self.metadata.insert(md.name, md.metadata);
+                }
+                mcap::records::Record::Footer(_) => self.finished = true,
+                mcap::records::Record::DataEnd(_) => self.data_end_seen = true,
+                mcap::records::Record::Message { header, data } => {
+                    let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+                        self.read_error = Some(format!("message on channel {} before its channel record", header.channel_id));
+                        self.ended = true;
+                        return;
+                    };
+                    if header.log_time < self.last_file_log_time {
+                        self.log_time_regressions += 1;
+                    }
+                    self.last_file_log_time = header.log_time;
+                    self.seq += 1;
+                    let msg = RawMessage { channel, log_time: header.log_time, data: data.into_owned() };
+                    self.window.push(Pending { log_time: header.log_time, seq: self.seq, msg });
+                    return;
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Whether a message is waiting to be yielded.
+    pub fn has_pending(&self) -> bool {
+        !self.window.is_empty()
+    }
+
+    /// Reads on until the first message is waiting (or the file ends): the metadata records
+    /// written before the messages (pourit writes its own there) are then in [`Self::metadata`].
+    pub fn peek_start(&mut self) {
+        if self.window.is_empty() {
+            self.pull();
+        }
+    }
+}
+
+impl<R: std::io::Read> Iterator for SessionReader<R> {
+    type Item = RawMessage;
+
+    fn next(&mut self) -> Option<RawMessage> {
+        while !self.ended && self.window.len() < REORDER_WINDOW {
+            self.pull();
+        }
+        let p = self.window.pop()?;
+        if self.last_yielded.is_some_and(|t| p.log_time < t) {
+            self.yielded_out_of_order += 1;
+        }
+        self.last_yielded = Some(p.log_time);
+        Some(p.msg)
+    }
+}
+
+/// Reads every message and metadata record it can from bytes in memory (tests and small files;
+/// the commands stream with [`SessionReader`]). A truncated or corrupt file yields what came
 /// before the damage and a `read_error`; it never panics.
 pub fn read_session(bytes: &[u8]) -> SessionFile {
-    let mut out = SessionFile::default();
-    match mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()) {
-        Err(e) => out.read_error = Some(e.to_string()),
-        Ok(stream) => {
-            let mut channels: BTreeMap<u16, Arc<ChannelInfo>> = BTreeMap::new();
-            let mut last = 0u64;
-            for m in stream {
-                match m {
-                    Ok(m) => {
-                        let info = channels
-                            .entry(m.channel.id)
-                            .or_insert_with(|| {
-                                Arc::new(ChannelInfo {
-                                    topic: m.channel.topic.clone(),
-                                    message_encoding: m.channel.message_encoding.clone(),
-                                    schema: m.channel.schema.as_ref().map(|s| SchemaDef { name: s.name.clone(), encoding: s.encoding.clone(), data: s.data.to_vec().into() }),
-                                })
-                            })
-                            .clone();
-                        if m.log_time < last {
-                            out.log_time_regressions += 1;
-                        }
-                        last = m.log_time;
-                        out.messages.push(RawMessage { channel: info, log_time: m.log_time, data: m.data.into_owned() });
-                    }
-                    Err(e) => {
-                        out.read_error = Some(e.to_string());
-                        break;
-                    }
-                }
-            }
-        }
-    }
-    out.messages.sort_by_key(|m| m.log_time);
-    out.finished = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()) {
-        for r in reader {
-            match r {
-                Ok(mcap::records::Record::Metadata(md)) => {
-                    out.metadata.insert(md.name, md.metadata);
-                }
-                Ok(_) => {}
-                Err(_) => break,
-            }
-        }
-    }
-    out
+    let mut r = SessionReader::new(bytes);
+    let mut messages: Vec<RawMessage> = r.by_ref().collect();
+    messages.sort_by_key(|m| m.log_time);
+    SessionFile { messages, metadata: r.metadata, read_error: r.read_error, log_time_regressions: r.log_time_regressions, finished: r.finished }
 }
 
 #[cfg(test)]

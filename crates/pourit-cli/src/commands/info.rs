@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use pourit_session::inputs::Input;
-use pourit_session::reader::{decode_record, read_session};
+use pourit_session::reader::{decode_record, SessionReader};
 use pourit_session::topics;
 use serde_json::json;
 
@@ -23,17 +23,23 @@ pub struct InfoArgs {
 }
 
 pub fn run(args: &InfoArgs) -> Result<()> {
-    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
-    let s = read_session(&bytes);
-    if s.messages.is_empty() && s.read_error.is_some() {
+    // Streamed: memory does not grow with the file's length.
+    let mut s = SessionReader::open(&args.session).map_err(|e| InputError(e.to_string()))?;
+    s.peek_start();
+    if !s.has_pending() && s.read_error.is_some() {
         return Err(InputError(format!("{}: not a readable MCAP session: {}", args.session.display(), s.read_error.unwrap_or_default())).into());
     }
+    let (mut count, mut t0, mut t1) = (0usize, u64::MAX, 0u64);
     // topic -> (schema, count, first, last)
     let mut channels: BTreeMap<String, (String, usize, u64, u64)> = BTreeMap::new();
     let mut issues: BTreeMap<String, usize> = BTreeMap::new();
     let mut first_issue: BTreeMap<String, String> = BTreeMap::new();
     let mut good: BTreeMap<&'static str, usize> = BTreeMap::new();
-    for m in &s.messages {
+    while let Some(m) = s.next() {
+        count += 1;
+        t0 = t0.min(m.log_time);
+        t1 = t1.max(m.log_time);
+        let m = &m;
         let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_else(|| "(none)".into());
         let e = channels.entry(m.channel.topic.clone()).or_insert((schema, 0, m.log_time, m.log_time));
         e.1 += 1;
@@ -59,7 +65,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             }
         }
     }
-    let (t0, t1) = (s.messages.first().map(|m| m.log_time).unwrap_or(0), s.messages.last().map(|m| m.log_time).unwrap_or(0));
+    let t0 = t0.min(t1);
     let has_config = s.metadata.get("pourit.config").is_some();
     let mut missing = Vec::new();
     for (k, what) in [
@@ -76,7 +82,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let report = json!({
         "file": args.session.display().to_string(),
         "session_format": s.session_format(),
-        "messages": s.messages.len(),
+        "messages": count,
         "start_ns": t0, "end_ns": t1, "duration_s": (t1 - t0) as f64 / 1e9,
         "channels": channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
         "valid_inputs": good,
@@ -92,7 +98,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("{}: session format {}, {} messages over {:.3} s", args.session.display(), s.session_format().unwrap_or("(unknown)"), s.messages.len(), (t1 - t0) as f64 / 1e9);
+    println!("{}: session format {}, {} messages over {:.3} s", args.session.display(), s.session_format().unwrap_or("(unknown)"), count, (t1 - t0) as f64 / 1e9);
     if let Some(e) = &s.read_error {
         println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
     } else if !s.finished {

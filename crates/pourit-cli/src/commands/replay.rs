@@ -19,8 +19,8 @@ use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver, Processed, R
 use pourit_runtime::stats::{RunStats, Summary};
 use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
-use pourit_session::reader::{decode_record, read_session};
-use pourit_session::topics::{self, SchemaDef};
+use pourit_session::reader::{decode_record, SessionReader};
+use pourit_session::topics::SchemaDef;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
@@ -82,24 +82,25 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
     let clock = Monotonic::start();
-    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
-    let session = read_session(&bytes);
-    drop(bytes);
-    if session.messages.is_empty() {
-        let why = session.read_error.clone().unwrap_or_else(|| "it holds no messages".into());
+    // The session streams: memory does not grow with its length. A first look at its start
+    // gives the metadata pourit writes before the messages (format, config, input provenance).
+    let open = || SessionReader::open(&args.session).map_err(|e| InputError(e.to_string()));
+    let mut head = open()?;
+    head.peek_start();
+    if !head.has_pending() {
+        let why = head.read_error.clone().unwrap_or_else(|| "it holds no messages".into());
         return Err(InputError(format!("{}: nothing to replay: {why}", args.session.display())).into());
     }
-    if let Some(e) = &session.read_error {
-        eprintln!("warning: {}: truncated or corrupt after {} complete messages ({e}); replaying those", args.session.display(), session.messages.len());
-    } else if !session.finished {
-        eprintln!("warning: {}: no summary/footer (its writer did not finish); every message was read", args.session.display());
-    }
+    let session = head;
     match session.session_format() {
         Some(v) if v == pourit_session::SESSION_FORMAT.to_string() => {}
         Some(v) => eprintln!("warning: {}: session format {v}, this pourit reads format {}", args.session.display(), pourit_session::SESSION_FORMAT),
         None => eprintln!("warning: {}: no pourit session_format metadata; reading it as format {}", args.session.display(), pourit_session::SESSION_FORMAT),
     }
-    let recorded = session.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml"));
+    let recorded = session.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml")).cloned();
+    let input_meta = session.metadata.get(metadata::POURIT).cloned();
+    drop(session);
+    let recorded = recorded.as_ref();
     let (config, config_text, config_from) = config_source(args, recorded)?;
     let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
     let fallback = match &config {
@@ -127,7 +128,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 w.config_text(text)?;
             }
             w.metadata(metadata::MODEL, model_meta)?;
-            if let Some(input) = session.metadata.get(metadata::POURIT) {
+            if let Some(input) = &input_meta {
                 w.metadata(metadata::INPUT, input.clone())?;
             }
             Some(w)
@@ -148,7 +149,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0 };
 
-    let total_images = session.messages.iter().filter(|m| m.channel.topic == topics::IMAGE).count();
+    let mut session = open()?;
     let progress = std::io::stderr().is_terminal();
     let mut stats = RunStats::default();
     let mut warned: BTreeMap<String, usize> = BTreeMap::new();
@@ -175,12 +176,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         })
         .context("starting the output thread")?;
     let send = |job: Job| tx.send(job).is_ok();
-    for msg in &session.messages {
+    let mut messages = 0usize;
+    for msg in session.by_ref() {
+        messages += 1;
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
             break;
         }
-        let input = match decode_record(msg) {
+        let input = match decode_record(&msg) {
             Ok(Some(i)) => i,
             Ok(None) => continue,
             Err(e) => {
@@ -190,7 +193,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             }
         };
         if let Some(schema) = msg.channel.schema.as_ref() {
-            if !send(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data.clone() }) {
+            if !send(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data }) {
                 break;
             }
         }
@@ -226,7 +229,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             }
         }
         if progress {
-            eprint!("\rreplay: {}/{} frames", stats.images, total_images);
+            eprint!("\rreplay: {} frames", stats.images);
         }
     }
     drop(tx);
@@ -236,6 +239,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         eprint!("\r\x1b[K");
     }
     sink.finish()?;
+    if let Some(e) = &session.read_error {
+        eprintln!("warning: {}: truncated or corrupt after {messages} complete messages ({e}); replayed those", args.session.display());
+    } else if !session.finished && !was_interrupted {
+        eprintln!("warning: {}: no summary/footer (its writer did not finish); every message was read", args.session.display());
+    }
+    if session.yielded_out_of_order > 0 {
+        eprintln!("warning: {}: {} messages more than {} out of log-time order were replayed in file order", args.session.display(), session.yielded_out_of_order, pourit_session::reader::REORDER_WINDOW);
+    }
     let summary = stats.summary();
     print_summary(&summary, wall_s, &args.session, was_interrupted);
     if let Some(p) = &args.summary_json {

@@ -1,0 +1,127 @@
+//! A seeded mutation fuzzer over the session reader and the input decoders: sessions (plain and
+//! zstd- and lz4-compressed, as other tools write them) with random byte changes, length-field
+//! overwrites and cuts. Every case must end in messages and/or a named `read_error`, never a
+//! panic, an abort or an unbounded allocation.
+//!
+//! CI runs `POURIT_FUZZ_CASES` (default 3000) cases; the documented long run is
+//! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-session --test mutation` under
+//! `ulimit -v` (see docs/session-format.md).
+
+use std::collections::BTreeMap;
+
+use pourit_session::reader::{decode_record, read_session};
+use pourit_session::topics::Topic;
+
+/// xorshift64*: a seeded generator, so every failing case is reproducible from its number.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// A small session with every input topic, written with `compression`.
+fn session(compression: Option<mcap::Compression>) -> Vec<u8> {
+    use foxglove::Encode;
+    let mut w = mcap::WriteOptions::new().compression(compression).chunk_size(Some(4096)).create(std::io::Cursor::new(Vec::new())).unwrap();
+    w.write_metadata(&mcap::records::Metadata { name: "pourit".into(), metadata: BTreeMap::from([("session_format".to_string(), "1".to_string())]) }).unwrap();
+    let mut ids = BTreeMap::new();
+    for t in [Topic::Image, Topic::Calibration, Topic::SourcePose, Topic::TargetPose, Topic::HandEye, Topic::OracleMask] {
+        let s = t.schema();
+        let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
+        ids.insert(t, w.add_channel(sid, t.name(), "protobuf", &BTreeMap::new()).unwrap());
+    }
+    let k = pourit_core::camera::Intrinsics::new(100.0, 100.0, 15.5, 11.5, 32, 24).unwrap();
+    let pose = pourit_core::nalgebra::Isometry3::translation(0.0, 0.0, 0.5);
+    let png = pourit_session::outputs::png(32, 24, &[90u8; 32 * 24 * 3], image::ExtendedColorType::Rgb8).unwrap();
+    for i in 0..20u64 {
+        let t = i * 33_333_333;
+        let mut msgs: Vec<(Topic, Vec<u8>)> = vec![
+            (Topic::SourcePose, pourit_session::writer::encode(&pourit_session::outputs::frame_transform(t, "camera", "source", &pose)).unwrap()),
+            (Topic::TargetPose, pourit_session::writer::encode(&pourit_session::outputs::frame_transform(t, "camera", "target", &pose)).unwrap()),
+            (Topic::Image, pourit_session::writer::encode(&pourit_session::outputs::compressed_image(t, "png", png.clone())).unwrap()),
+            (Topic::OracleMask, pourit_session::writer::encode(&pourit_session::outputs::compressed_image(t, "png", png.clone())).unwrap()),
+        ];
+        if i == 0 {
+            let mut c = Vec::new();
+            pourit_session::outputs::calibration(t, &k).encode(&mut c).unwrap();
+            msgs.push((Topic::Calibration, c));
+            msgs.push((Topic::HandEye, pourit_session::writer::encode(&pourit_session::outputs::frame_transform(t, "base", "camera", &pose)).unwrap()));
+        }
+        for (topic, data) in msgs {
+            let header = mcap::records::MessageHeader { channel_id: ids[&topic], sequence: i as u32, log_time: t, publish_time: t };
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    for _ in 0..1 + rng.below(6) {
+        let at = rng.below(b.len());
+        match rng.below(5) {
+            0 => b[at] = rng.next() as u8,
+            1 => b[at] ^= 1 << rng.below(8),
+            // A length-like field: 4 or 8 little-endian bytes, small, huge or all ones.
+            2 | 3 => {
+                let v: u64 = match rng.below(3) {
+                    0 => rng.next() % 64,
+                    1 => rng.next(),
+                    _ => u64::MAX,
+                };
+                let n = if rng.below(2) == 0 { 4 } else { 8 };
+                for (j, byte) in v.to_le_bytes().iter().take(n).enumerate() {
+                    if let Some(x) = b.get_mut(at + j) {
+                        *x = *byte;
+                    }
+                }
+            }
+            _ => b.truncate(at),
+        }
+        if b.is_empty() {
+            break;
+        }
+    }
+    b
+}
+
+#[test]
+fn mutated_sessions_never_panic() {
+    let cases: usize = std::env::var("POURIT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(3000);
+    let originals = [session(None), session(Some(mcap::Compression::Zstd)), session(Some(mcap::Compression::Lz4))];
+    for (k, o) in originals.iter().enumerate() {
+        let s = read_session(o);
+        assert!(s.read_error.is_none() && s.finished, "original {k}: {:?}", s.read_error);
+        assert_eq!(s.messages.len(), 82, "original {k}");
+    }
+    let (mut errors, mut decoded) = (0usize, 0usize);
+    for case in 0..cases {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (case as u64 + 1));
+        let original = &originals[case % originals.len()];
+        let bytes = mutate(&mut rng, original);
+        let result = std::panic::catch_unwind(|| {
+            let s = read_session(&bytes);
+            let ok = s.messages.iter().filter(|m| decode_record(m).is_ok()).count();
+            (s.read_error.is_some(), ok)
+        });
+        match result {
+            Ok((err, ok)) => {
+                errors += usize::from(err);
+                decoded += ok;
+            }
+            Err(_) => panic!("case {case} panicked (reproduce with this case number)"),
+        }
+    }
+    // The mutations do hit: most cases end in a named read error.
+    assert!(errors * 2 > cases, "only {errors} of {cases} cases were errors");
+    assert!(decoded > 0);
+}
