@@ -89,7 +89,11 @@ def live(bins, model, tmp_path_factory):
     classes = _example().message_classes()
     env = dict(os.environ, ORT_DYLIB_PATH=ort_library(), POURIT_LOG="info,zenoh=warn")
     daemon_log = open(tmp / "daemon.log", "w")
-    daemon = subprocess.Popen([str(bins["daemon"]), "--config", str(SAMPLE / "robot.toml"), "--model", str(model), "--listen", endpoint,
+    # Replay takes the session's calibration; for the daemon to see the same inputs it must
+    # accept the calibration published with the session (off by default).
+    config = tmp / "robot.toml"
+    config.write_text((SAMPLE / "robot.toml").read_text() + "\n[zenoh]\naccept_network_calibration = true\n")
+    daemon = subprocess.Popen([str(bins["daemon"]), "--config", str(config), "--model", str(model), "--listen", endpoint,
                                "--no-multicast-scouting", "--record", str(tmp / "live.mcap"), "--threads", "1"], stderr=daemon_log, env=env)
     got: list[tuple[float, str, str, bytes]] = []
     lock = threading.Lock()

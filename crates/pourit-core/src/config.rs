@@ -130,11 +130,15 @@ pub struct ZenohConfig {
     pub listen: Vec<String>,
     /// Multicast scouting (off for loopback tests).
     pub multicast_scouting: bool,
+    /// Use camera calibration and hand-eye messages that arrive over the network (they then win
+    /// over `[camera]` / `[hand_eye]`). Off: any peer could move the robot by publishing a wrong
+    /// hand-eye; the messages are recorded and counted, not used.
+    pub accept_network_calibration: bool,
 }
 
 impl Default for ZenohConfig {
     fn default() -> Self {
-        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: Vec::new(), multicast_scouting: true }
+        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: Vec::new(), multicast_scouting: true, accept_network_calibration: false }
     }
 }
 

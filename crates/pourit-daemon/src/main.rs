@@ -138,6 +138,8 @@ struct Intake {
     clock: Monotonic,
     /// The latest capture stamp seen: the stamp of messages that carry none (calibration).
     last_stamp: Mutex<u64>,
+    /// `zenoh.accept_network_calibration`: use calibration and hand-eye from the network.
+    accept_network_calibration: bool,
 }
 
 impl Intake {
@@ -178,6 +180,9 @@ impl Intake {
         }
         drop(last_stamp);
         match input {
+            Input::Calibration(_) | Input::HandEye { .. } if !self.accept_network_calibration => {
+                self.status.bad_message("network_calibration_ignored", &"calibration/hand-eye from the network is not used (zenoh.accept_network_calibration = false); robot.toml's is");
+            }
             Input::Image(img) => {
                 lock(&self.watchdog).image(img.stamp_ns, received);
                 if self.slot.put_image(img, received) {
@@ -286,7 +291,7 @@ async fn serve<P: Perceiver + Send + 'static>(
     // pipeline thread) and handed to the slot, without a queue or a task wake-up in between.
     let stopped = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = {
-        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock, last_stamp: Mutex::new(0) };
+        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock, last_stamp: Mutex::new(0), accept_network_calibration: cfg.zenoh.accept_network_calibration };
         let stopped = stopped.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {
