@@ -1,0 +1,145 @@
+//! Seeded mutation fuzzing of the frame path's other inputs: image bytes (PNG and JPEG) through
+//! the frame processor's decode path, oracle masks, robot.toml text through the config loader,
+//! and random masks (single pixels, lines, noise) through the whole pipeline with the component
+//! filter. Every case ends in a value or a named error, never a panic.
+//!
+//! `POURIT_FUZZ_CASES` (default 2000 per target) sets the count; the long run is
+//! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-runtime --test mutation`.
+
+use pourit_core::camera::Intrinsics;
+use pourit_core::config::StageParams;
+use pourit_core::frames::{Calibration, ContainerPoses};
+use pourit_core::mask::Mask;
+use pourit_core::nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
+use pourit_runtime::processor::{FrameProcessor, NoModel};
+use pourit_session::inputs::{ImageMsg, Input};
+use pourit_session::outputs::{self, OutputOptions};
+
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+fn cases() -> usize {
+    std::env::var("POURIT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)
+}
+
+fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    for _ in 0..1 + rng.below(4) {
+        if b.is_empty() {
+            break;
+        }
+        let at = rng.below(b.len());
+        match rng.below(4) {
+            0 => b[at] = rng.next() as u8,
+            1 => b[at] ^= 1 << rng.below(8),
+            2 => {
+                for (j, x) in rng.next().to_be_bytes().iter().take(4).enumerate() {
+                    if let Some(y) = b.get_mut(at + j) {
+                        *y = *x;
+                    }
+                }
+            }
+            _ => b.truncate(at),
+        }
+    }
+    b
+}
+
+/// A camera looking along base +x from 1 m up, 32x24.
+fn calibration() -> Calibration {
+    let r = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+    Calibration { intrinsics: Intrinsics::new(100.0, 100.0, 15.5, 11.5, 32, 24).unwrap(), base_from_camera: Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), UnitQuaternion::from_rotation_matrix(&r)) }
+}
+
+#[test]
+fn mutated_images_and_masks_never_panic_the_processor() {
+    let rgb: Vec<u8> = (0..32 * 24 * 3).map(|i| (i * 7 % 251) as u8).collect();
+    let png = outputs::png(32, 24, &rgb, image::ExtendedColorType::Rgb8).unwrap();
+    let jpeg = outputs::jpeg(32, 24, &rgb, 90).unwrap();
+    let grey: Vec<u8> = (0..32 * 24).map(|i| if i % 32 == 16 { 255 } else { 0 }).collect();
+    let mask = outputs::png(32, 24, &grey, image::ExtendedColorType::L8).unwrap();
+    let mut p = FrameProcessor::new(NoModel, StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+    p.handle(Input::SourcePose { stamp_ns: 0, camera_from_source: Isometry3::translation(0.0, 0.0, 0.6) }).unwrap();
+    let (mut ok, mut skipped) = (0usize, 0usize);
+    for case in 0..cases() {
+        let mut rng = Rng(0x5851_f42d_4c95_7f2d ^ (case as u64 + 1));
+        let stamp_ns = (case as u64 + 1) * 1_000_000;
+        let (format, image) = if case % 2 == 0 { ("png", mutate(&mut rng, &png)) } else { ("jpeg", mutate(&mut rng, &jpeg)) };
+        let m = if rng.below(2) == 0 { mutate(&mut rng, &mask) } else { mask.clone() };
+        p.handle(Input::OracleMask(ImageMsg { stamp_ns, format: "png".into(), data: m })).unwrap();
+        match p.process_image(&ImageMsg { stamp_ns, format: format.into(), data: image }, &NoStopwatch) {
+            Ok(_) => ok += 1,
+            Err(_) => skipped += 1,
+        }
+    }
+    assert!(ok > 0 && skipped > 0, "ok {ok}, skipped {skipped}");
+}
+
+#[test]
+fn random_masks_never_panic_the_pipeline() {
+    let cal = calibration();
+    let poses = Some(ContainerPoses { camera_from_source: Isometry3::translation(0.0, 0.0, 0.6), camera_from_target: None });
+    for case in 0..cases() {
+        let mut rng = Rng(0x2545_f491_4f6c_dd1d ^ (case as u64 + 7));
+        let (w, h) = (32u32, 24u32);
+        let mut m = Mask::empty(w, h);
+        match rng.below(4) {
+            // One pixel anywhere (the case that once took the pipeline down).
+            0 => {
+                let i = rng.below(m.data.len());
+                m.data[i] = true;
+            }
+            // A row or a column.
+            1 => {
+                let v = rng.below(h as usize) as u32;
+                (0..w).for_each(|u| m.data[(v * w + u) as usize] = true);
+            }
+            2 => {
+                let u = rng.below(w as usize) as u32;
+                (0..h).for_each(|v| m.data[(v * w + u) as usize] = true);
+            }
+            // Noise of a random density.
+            _ => {
+                let density = rng.below(100);
+                for x in m.data.iter_mut() {
+                    *x = rng.below(100) < density;
+                }
+            }
+        }
+        let mut pipeline = Pipeline::new(cal, StageParams::default()).unwrap();
+        for filter in [false, true] {
+            let input = FrameInput { stamp_ns: case as u64, perception: Perception::Mask { mask: m.clone(), filter }, poses, pose_status: PoseStatus::Fresh };
+            let _ = pipeline.process(input, &NoStopwatch);
+        }
+    }
+}
+
+#[test]
+fn mutated_configs_never_panic_the_loader() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml")).unwrap();
+    assert!(pourit_runtime::config::parse(&text).is_ok());
+    let bytes = text.as_bytes();
+    let mut errors = 0usize;
+    for case in 0..cases() {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (case as u64 + 3));
+        let mutated = mutate(&mut rng, bytes);
+        let Ok(t) = std::str::from_utf8(&mutated) else { continue };
+        if let Err(e) = pourit_runtime::config::parse(t) {
+            errors += 1;
+            assert!(!e.to_string().is_empty());
+        }
+    }
+    assert!(errors > 0);
+}
