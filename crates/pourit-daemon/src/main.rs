@@ -73,6 +73,10 @@ struct Args {
     /// Record inputs and outputs into this session (MCAP, session format v1).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// With --record: close the open chunk and flush the file at least this often (ms), so a
+    /// crash loses at most about this much of the recording.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=60_000))]
+    record_flush_ms: u64,
     /// ONNX model (default: robot.toml's model.path, relative to the file).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -265,7 +269,7 @@ async fn serve<P: Perceiver + Send + 'static>(
     let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
     let (recorder, record) = match &args.record {
         Some(p) => {
-            let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone())?;
+            let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;
             (Some(r), Some(tx))
         }
         None => (None, None),

@@ -3,9 +3,10 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
@@ -39,11 +40,28 @@ pub struct Recorder {
     thread: JoinHandle<Result<u64>>,
 }
 
-fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Receiver<OutMessage>, path: PathBuf) -> Result<u64> {
+/// Writes until every sender is gone. At most every `flush` the open chunk is closed and the
+/// file flushed, so a crash (SIGKILL, power) loses at most about that much of the recording.
+fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Receiver<OutMessage>, path: PathBuf, flush: Duration) -> Result<u64> {
     let mut n = 0u64;
-    for m in rx {
-        w.write(&m).with_context(|| format!("{}: writing", path.display()))?;
-        n += 1;
+    let mut last_flush = Instant::now();
+    let mut dirty = false;
+    loop {
+        let wait = flush.saturating_sub(last_flush.elapsed());
+        match rx.recv_timeout(wait) {
+            Ok(m) => {
+                w.write(&m).with_context(|| format!("{}: writing", path.display()))?;
+                n += 1;
+                dirty = true;
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if dirty && last_flush.elapsed() >= flush {
+            w.flush().with_context(|| format!("{}: flushing", path.display()))?;
+            dirty = false;
+            last_flush = Instant::now();
+        }
     }
     w.finish().with_context(|| format!("{}: finishing", path.display()))?;
     Ok(n)
@@ -51,13 +69,13 @@ fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Recei
 
 impl Recorder {
     /// Creates the file with the session metadata; returns the writer and its sender.
-    pub fn start(path: &Path, config_text: &str, model_meta: BTreeMap<String, String>, status: Arc<Status>) -> Result<(Self, RecordTx)> {
+    pub fn start(path: &Path, config_text: &str, model_meta: BTreeMap<String, String>, status: Arc<Status>, flush: Duration) -> Result<(Self, RecordTx)> {
         let mut w = SessionWriter::create_session(path, "pourit-daemon", &[]).with_context(|| format!("{}: cannot create the recording", path.display()))?;
         w.config_text(config_text)?;
         w.metadata(metadata::MODEL, model_meta)?;
         let (tx, rx) = sync_channel(QUEUE);
         let p = path.to_path_buf();
-        let thread = std::thread::Builder::new().name("recorder".into()).spawn(move || write_loop(w, rx, p)).context("starting the recorder thread")?;
+        let thread = std::thread::Builder::new().name("recorder".into()).spawn(move || write_loop(w, rx, p, flush)).context("starting the recorder thread")?;
         Ok((Self { path: path.to_path_buf(), thread }, RecordTx { tx, status }))
     }
 

@@ -137,6 +137,13 @@ impl<W: Write + Seek> SessionWriter<W> {
         self.write(&OutMessage { topic, log_time, data })
     }
 
+    /// Closes the open chunk and flushes the file: what was written survives a crash (the file
+    /// then has no summary; readers recover every message before the cut).
+    pub fn flush(&mut self) -> Result<(), SessionError> {
+        self.inner.flush()?;
+        Ok(())
+    }
+
     /// Writes the summary and footer; the file is complete after this.
     pub fn finish(mut self) -> Result<W, SessionError> {
         self.inner.finish()?;
