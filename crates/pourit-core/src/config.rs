@@ -118,6 +118,9 @@ impl Default for ModelConfig {
     }
 }
 
+/// The daemon's default listen endpoint (and the CLI network tools' default connect endpoint).
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
 /// `[zenoh]`: transport settings for the daemon. Read and validated by pourit-transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -128,7 +131,7 @@ pub struct ZenohConfig {
     pub mode: String,
     pub connect: Vec<String>,
     pub listen: Vec<String>,
-    /// Multicast scouting (off for loopback tests).
+    /// Multicast scouting (off by default: peers are configured, not discovered).
     pub multicast_scouting: bool,
     /// Use camera calibration and hand-eye messages that arrive over the network (they then win
     /// over `[camera]` / `[hand_eye]`). Off: any peer could move the robot by publishing a wrong
@@ -138,7 +141,9 @@ pub struct ZenohConfig {
 
 impl Default for ZenohConfig {
     fn default() -> Self {
-        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: Vec::new(), multicast_scouting: true, accept_network_calibration: false }
+        // Reachable from this host only, no discovery: other hosts need an explicit listen
+        // endpoint (docs/daemon.md), so the network is never open by default.
+        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: vec![DEFAULT_LISTEN.into()], multicast_scouting: false, accept_network_calibration: false }
     }
 }
 

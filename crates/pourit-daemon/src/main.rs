@@ -64,7 +64,7 @@ struct Args {
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
     #[arg(long)]
     listen: Vec<String>,
-    /// Turn multicast scouting off (loopback tests, routed deployments).
+    /// Turn multicast scouting off (already the default unless robot.toml turns it on).
     #[arg(long)]
     no_multicast_scouting: bool,
     /// Robot id (default: robot.toml's topics.robot_id).

@@ -40,7 +40,10 @@ pub struct NetArgs {
     /// Endpoint to listen on (repeatable).
     #[arg(long)]
     pub listen: Vec<String>,
-    /// Turn multicast scouting off.
+    /// Turn multicast scouting on (off by default; kept for scripts: --no-multicast-scouting).
+    #[arg(long, conflicts_with = "no_multicast_scouting")]
+    pub multicast_scouting: bool,
+    /// Multicast scouting off (the default).
     #[arg(long)]
     pub no_multicast_scouting: bool,
     /// Key prefix.
@@ -52,13 +55,16 @@ pub struct NetArgs {
 }
 
 impl NetArgs {
+    /// The session: the given endpoints, else (without a Zenoh file) the daemon's default
+    /// loopback endpoint; multicast scouting only when asked for.
     pub fn session_options(&self) -> SessionOptions {
+        let unconfigured = self.connect.is_empty() && self.listen.is_empty() && self.zenoh_config.is_none();
         SessionOptions {
             config_file: self.zenoh_config.clone(),
             mode: self.mode.clone(),
-            connect: self.connect.clone(),
+            connect: if unconfigured { vec![pourit_core::config::DEFAULT_LISTEN.to_string()] } else { self.connect.clone() },
             listen: self.listen.clone(),
-            multicast_scouting: self.no_multicast_scouting.then_some(false),
+            multicast_scouting: Some(self.multicast_scouting),
         }
     }
 
