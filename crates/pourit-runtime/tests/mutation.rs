@@ -16,19 +16,9 @@ use pourit_runtime::processor::{FrameProcessor, NoModel};
 use pourit_session::inputs::{ImageMsg, Input};
 use pourit_session::outputs::{self, OutputOptions};
 
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+#[path = "../../pourit-session/tests/support/rng.rs"]
+mod rng;
+use rng::Rng;
 
 fn cases() -> usize {
     std::env::var("POURIT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)

@@ -5,27 +5,16 @@
 //!
 //! CI runs `POURIT_FUZZ_CASES` (default 3000) cases; the documented long run is
 //! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-session --test mutation` under
-//! `ulimit -v` (see docs/session-format.md).
+//! `ulimit -v` (`bash scripts/fuzz.sh`, docs/hardening.md).
 
 use std::collections::BTreeMap;
 
 use pourit_session::reader::{decode_record, read_session};
 use pourit_session::topics::Topic;
 
-/// xorshift64*: a seeded generator, so every failing case is reproducible from its number.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+#[path = "support/rng.rs"]
+mod rng;
+use rng::Rng;
 
 /// A small session with every input topic, written with `compression`.
 fn session(compression: Option<mcap::Compression>) -> Vec<u8> {
