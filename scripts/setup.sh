@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets up everything pourit needs on a fresh machine (toolchains only: Rust via rustup, Python 3.10+):
-#   - the project virtualenv .venv (reused when present) with the training package and its extras;
+#   - the project virtualenv .venv (reused when present) with the training package and its extras,
+#     and the simulator package (python/sim);
 #   - a release build of the Rust workspace.
 # Usage: bash scripts/setup.sh [--no-torch] [--no-build]
 #   --no-torch  skip PyTorch (~5.6 GB with its CUDA libraries; needed for training and its tests)
@@ -32,6 +33,8 @@ extras="reference,test"
 if [ "$torch" = 1 ]; then extras="$extras,torch"; fi
 echo "== installing python/train[$extras] into .venv"
 "$VPY" -m pip install --quiet -e "python/train[$extras]"
+echo "== installing python/sim[test] into .venv (the closed-loop simulator, docs/sim.md)"
+"$VPY" -m pip install --quiet -e "python/sim[test]"
 
 if [ "$build" = 1 ]; then
   echo "== cargo build --release"

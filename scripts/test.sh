@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Sets up and runs every test: Rust (cargo test), the Python package's unit tests
-# (python/train/tests), the end-to-end tests that drive the built binaries (tests/), and the check
+# Sets up and runs every test: Rust (cargo test), the Python packages' unit tests
+# (python/train/tests, python/sim/tests), the end-to-end tests that drive the built binaries (tests/), and the check
 # that the committed skeleton fixtures are scikit-image's output. The real example frames are found
 # through POURIT_EXAMPLES (default ../shared/data/pourit-examples); with POURIT_REQUIRE_EXAMPLES=1
 # their absence is an error instead of a skip (CI sets it).
@@ -34,5 +34,8 @@ export POURIT_CLI="$PWD/target/debug/pourit-cli" POURIT_REQUIRE_RUST=1
 echo "== pytest python/train/tests (unit tests of the Python package)"
 "$VPY" -m pytest python/train/tests -q
 
-echo "== pytest tests (end-to-end on the binaries above: sessions, daemon, parity through target/debug/pourit-cli)"
+echo "== pytest python/sim/tests (unit tests of the simulator: physics, world, loop, recorder, bench)"
+"$VPY" -m pytest python/sim/tests -q
+
+echo "== pytest tests (end-to-end on the binaries above: sessions, daemon, simulator, parity through target/debug/pourit-cli)"
 "$VPY" -m pytest tests -q

@@ -1,0 +1,352 @@
+"""The benchmark: success rates per scenario and perception mode, and the pose-noise sweep.
+
+Episodes run in ``workers`` processes, each with its own rig (Zenoh session on its own loopback
+port, its own robot id, a fresh daemon per episode). Every finished episode is appended to
+``<out>/episodes.jsonl`` at once, keyed by (kind, scenario, perception, noise level, index) and the
+configuration's hash, so an interrupted run resumes where it stopped. The tables are computed
+from that file: ``<out>/bench.json`` and ``<out>/bench.md``, plus ``<out>/noise_sweep.png``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import world
+from .config import SimConfig, config_from_dict
+
+PAPER = {"static": 93.3, "linear": 73.3, "random": 60.0}  # PourIt! Table 4, 15 real-robot attempts each
+GOAL = {"static": 97.0, "linear": 93.0, "random": 85.0}
+
+
+@dataclass(frozen=True)
+class NoiseLevel:
+    rotation_deg: float
+    translation_m: float
+    dropout: float
+
+    @property
+    def label(self) -> str:
+        return f"{self.rotation_deg:g} deg / {self.translation_m * 1000:g} mm / {self.dropout * 100:g} %"
+
+    @property
+    def key(self) -> str:
+        return f"{self.rotation_deg:g}:{self.translation_m:g}:{self.dropout:g}"
+
+
+def parse_levels(text: str) -> list[NoiseLevel]:
+    """'rot_deg:trans_m:dropout,...' -> levels; names the bad item."""
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        parts = item.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"noise level {item!r}: expected rotation_deg:translation_m:dropout")
+        try:
+            r, t, d = (float(p) for p in parts)
+        except ValueError:
+            raise ValueError(f"noise level {item!r}: not numbers") from None
+        if r < 0 or t < 0 or not 0 <= d < 1:
+            raise ValueError(f"noise level {item!r}: need rotation >= 0, translation >= 0, 0 <= dropout < 1")
+        out.append(NoiseLevel(r, t, d))
+    if not out:
+        raise ValueError(f"noise levels {text!r}: none given")
+    return out
+
+
+DEFAULT_LEVELS = "0:0:0,0.5:0.001:0.02,1:0.002:0.05,2:0.004:0.1,4:0.008:0.2"
+
+
+def config_hash(cfg: SimConfig) -> str:
+    return hashlib.sha256(json.dumps(cfg.as_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class Task:
+    kind: str  # "bench" | "sweep"
+    scenario: str
+    perception: str
+    index: int
+    seed: int
+    mode: str = "lockstep"
+    noise: NoiseLevel | None = None
+
+    @property
+    def key(self) -> str:
+        n = self.noise.key if self.noise else "-"
+        return f"{self.kind}|{self.mode}|{self.scenario}|{self.perception}|{n}|{self.seed}|{self.index}"
+
+    @property
+    def cost(self) -> float:
+        """Relative wall time (for ordering: expensive first)."""
+        return {"model": 10.0, "oracle": 2.0, "open-loop": 0.3}[self.perception] * (3.0 if self.mode == "realtime" else 1.0)
+
+
+# -- worker side
+_RIG = None
+
+
+def _worker_init(cfg_dict: dict, workdir: str, counter):
+    global _RIG
+    from .runner import Rig
+
+    with counter.get_lock():
+        wid = counter.value
+        counter.value += 1
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _RIG = (Rig(config_from_dict(cfg_dict), Path(workdir) / f"w{wid}", robot_id=f"sim{wid}"), config_from_dict(cfg_dict), workdir)
+
+
+def _run_task(args) -> dict:
+    task, record_dir = args
+    rig, cfg, _ = _RIG
+    if task.noise is not None:
+        cfg = cfg.replace(noise={"rotation_deg": task.noise.rotation_deg, "translation_m": task.noise.translation_m,
+                                 "dropout": task.noise.dropout})
+    t0 = time.monotonic()
+    try:
+        ep = world.make_episode(task.seed, task.scenario, task.index, cfg)
+        rec = None
+        if record_dir:
+            rec = Path(record_dir) / f"{task.scenario}-{task.perception}-{task.mode}-{task.index:03d}.mcap"
+        res = rig.run(ep, task.perception, mode=task.mode, record=rec, cfg=cfg)
+    except Exception as e:  # one broken episode is reported, not fatal
+        res = {"error": f"{type(e).__name__}: {e}", "success": False}
+    res["key"] = task.key
+    res["task"] = {"kind": task.kind, "scenario": task.scenario, "perception": task.perception, "index": task.index,
+                   "seed": task.seed, "mode": task.mode, "noise": task.noise.__dict__ if task.noise else None}
+    res["task_wall_s"] = time.monotonic() - t0
+    return res
+
+
+def run_tasks(tasks: list[Task], cfg: SimConfig, out: Path, workers: int, record_dir: Path | None = None,
+              progress: bool = True) -> list[dict]:
+    """Run the tasks not yet in ``out/episodes.jsonl`` (same configuration); return every result."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "episodes.jsonl"
+    h = config_hash(cfg)
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by an interruption
+            if r.get("config_hash") == h and "error" not in r:
+                done[r["key"]] = r
+    todo = [t for t in tasks if t.key not in done]
+    todo.sort(key=lambda t: -t.cost)
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="episodes", disable=not progress, smoothing=0.05)
+    results = dict(done)
+    # lockstep episodes on every worker; real-time ones afterwards on one (nothing else running:
+    # on the wall clock the frame rate depends on the free cores)
+    batches = [([t for t in todo if t.mode == "lockstep"], workers), ([t for t in todo if t.mode == "realtime"], 1)]
+    ctx = mp.get_context("spawn")
+    counter = ctx.Value("i", 0)
+    for batch, nw in batches:
+        if not batch:
+            continue
+        with open(path, "a") as f, ctx.Pool(nw, initializer=_worker_init, initargs=(cfg.as_dict(), str(out / "work"), counter)) as pool:
+            for res in pool.imap_unordered(_run_task, [(t, str(record_dir) if record_dir else None) for t in batch]):
+                res["config_hash"] = h
+                f.write(json.dumps(res, sort_keys=True) + "\n")
+                f.flush()
+                results[res["key"]] = res
+                bar.update(1)
+                if "error" in res:
+                    bar.write(f"episode {res['key']} failed: {res['error']}")
+                else:
+                    bar.set_postfix_str(f"{res['task']['scenario']}/{res['task']['perception']}: "
+                                        f"{'ok' if res['success'] else 'spill'} {res['spill_fraction'] * 100:.2f}%")
+    bar.close()
+    return [results[t.key] for t in tasks if t.key in results]
+
+
+# -- statistics
+def wilson(k: int, n: int, z: float = 1.96) -> tuple:
+    """95 % Wilson score interval of a proportion k/n (percent)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    hw = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (100 * max(0.0, c - hw), 100 * min(1.0, c + hw))
+
+
+def _q(xs, q):
+    xs = [x for x in xs if x is not None]
+    return float(np.quantile(xs, q)) if xs else None
+
+
+def summarize(results: list[dict]) -> dict:
+    ok = [r for r in results if "error" not in r]
+    n, k = len(ok), sum(r["success"] for r in ok)
+    lo, hi = wilson(k, n)
+    fl = [r["final_landing_error_m"] for r in ok]
+    return {
+        "episodes": n, "errors": len(results) - n, "successes": k, "success_pct": 100 * k / n if n else None,
+        "success_ci95_pct": [lo, hi],
+        "spill_fraction_median_pct": 100 * _q([r["spill_fraction"] for r in ok], 0.5) if ok else None,
+        "spill_fraction_p90_pct": 100 * _q([r["spill_fraction"] for r in ok], 0.9) if ok else None,
+        "spilled_ml_median": _q([r["spilled_ml"] for r in ok], 0.5),
+        "poured_ml_median": _q([r["poured_ml"] for r in ok], 0.5),
+        "final_landing_error_median_mm": None if _q(fl, 0.5) is None else 1000 * _q(fl, 0.5),
+        "final_landing_error_p90_mm": None if _q(fl, 0.9) is None else 1000 * _q(fl, 0.9),
+        "mean_landing_error_median_mm": None if _q([r["mean_landing_error_m"] for r in ok], 0.5) is None else
+        1000 * _q([r["mean_landing_error_m"] for r in ok], 0.5),
+        "time_to_first_valid_command_median_s": _q([r["time_to_first_valid_command_s"] for r in ok], 0.5),
+        "time_to_first_valid_command_p90_s": _q([r["time_to_first_valid_command_s"] for r in ok], 0.9),
+        "no_valid_command": sum(r["time_to_first_valid_command_s"] is None for r in ok),
+        "perceived_landing_error_median_mm": None if not ok or _q([(r["perceived_landing_error_m"] or {}).get("median") for r in ok], 0.5) is None
+        else 1000 * _q([(r["perceived_landing_error_m"] or {}).get("median") for r in ok], 0.5),
+        "missed_commands": sum(r["missed_commands"] for r in ok),
+        "add_source_median_mm": None if _q([r["add_source_m"] for r in ok], 0.5) is None else 1000 * _q([r["add_source_m"] for r in ok], 0.5),
+        "add_target_median_mm": None if _q([r["add_target_m"] for r in ok], 0.5) is None else 1000 * _q([r["add_target_m"] for r in ok], 0.5),
+        "unhealthy_or_stale_holds": sum(v for r in ok for kk, v in r["hold_reasons"].items()
+                                        if kk.endswith(("STALE_POSE", "UNHEALTHY_POSE", "NO_SOURCE_POSE"))),
+        "wall_s_median": _q([r["wall_s"] for r in ok], 0.5),
+    }
+
+
+def _fmt(x, nd=1, unit=""):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    return f"{x:.{nd}f}{unit}"
+
+
+def tables(results: list[dict], scenarios, perceptions, levels, meta: dict) -> tuple[dict, str]:
+    by = {}
+    for r in results:
+        t = r["task"]
+        by.setdefault((t["kind"], t["mode"], t["scenario"], t["perception"], json.dumps(t["noise"], sort_keys=True)), []).append(r)
+    out = {"meta": meta, "paper_pct": PAPER, "goal_pct": GOAL, "bench": {}, "realtime": {}, "sweep": []}
+    md = [f"# pourit-sim benchmark", "", f"`{meta['command']}`", "",
+          f"seed {meta['seed']}, {meta['episodes']} episodes per scenario and perception mode, camera "
+          f"{meta['rate_hz']:g} Hz lockstep, success = at most {meta['max_spill_pct']:g} % of the poured volume "
+          f"outside the mouth; wall time {meta['wall_s'] / 60:.1f} min on {meta['workers']} workers.", "",
+          "## Success rate (%), lockstep", "",
+          "| scenario | paper (real robot, n=15) | goal | " + " | ".join(perceptions) + " |",
+          "|---|---|---|" + "---|" * len(perceptions)]
+    for sc in scenarios:
+        cells = []
+        for p in perceptions:
+            rs = by.get(("bench", "lockstep", sc, p, "null"), [])
+            s = summarize(rs)
+            out["bench"].setdefault(sc, {})[p] = s
+            cells.append(f"{_fmt(s['success_pct'])} [{_fmt(s['success_ci95_pct'][0], 0)}-{_fmt(s['success_ci95_pct'][1], 0)}] (n={s['episodes']})" if s["episodes"] else "—")
+        md.append(f"| {sc} | {PAPER[sc]} | >= {GOAL[sc]:g} | " + " | ".join(cells) + " |")
+    md += ["", "Brackets: 95 % Wilson interval.", "", "## Details, lockstep", "",
+           "| scenario | perception | spill median / p90 (%) | spilled median (ml) | poured median (ml) | final landing error median / p90 (mm) | flow-weighted landing error median (mm) | first valid command after onset median / p90 (s) | episodes without one | perceived-landing error median (mm) | missed commands |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for sc in scenarios:
+        for p in perceptions:
+            s = out["bench"][sc][p]
+            if not s["episodes"]:
+                continue
+            md.append(f"| {sc} | {p} | {_fmt(s['spill_fraction_median_pct'], 2)} / {_fmt(s['spill_fraction_p90_pct'], 2)} | "
+                      f"{_fmt(s['spilled_ml_median'], 2)} | {_fmt(s['poured_ml_median'], 0)} | "
+                      f"{_fmt(s['final_landing_error_median_mm'])} / {_fmt(s['final_landing_error_p90_mm'])} | "
+                      f"{_fmt(s['mean_landing_error_median_mm'])} | {_fmt(s['time_to_first_valid_command_median_s'], 2)} / "
+                      f"{_fmt(s['time_to_first_valid_command_p90_s'], 2)} | {s['no_valid_command'] if p != 'open-loop' else '—'} | "
+                      f"{_fmt(s['perceived_landing_error_median_mm'])} | {s['missed_commands'] if p != 'open-loop' else '—'} |")
+    rt = [(k, v) for k, v in by.items() if k[0] == "bench" and k[1] == "realtime"]
+    if rt:
+        md += ["", f"## Real-time mode (camera {meta.get('realtime_rate_hz', 0):g} Hz on the wall clock, latest command wins)", "",
+               "| scenario | perception | success (%) | episodes | spill median (%) | final landing error median (mm) | late frames |",
+               "|---|---|---|---|---|---|---|"]
+        for (kind, mode, sc, p, _), rs in sorted(rt):
+            s = summarize(rs)
+            out["realtime"].setdefault(sc, {})[p] = s
+            late = sum(r.get("late_frames", 0) for r in rs if "error" not in r)
+            md.append(f"| {sc} | {p} | {_fmt(s['success_pct'])} [{_fmt(s['success_ci95_pct'][0], 0)}-{_fmt(s['success_ci95_pct'][1], 0)}] | "
+                      f"{s['episodes']} | {_fmt(s['spill_fraction_median_pct'], 2)} | {_fmt(s['final_landing_error_median_mm'])} | {late} |")
+    if levels:
+        sw = [(k, v) for k, v in by.items() if k[0] == "sweep"]
+        sweep_scen = sorted({k[2] for k, _ in sw}, key=lambda s: list(PAPER).index(s))
+        sweep_perc = sorted({k[3] for k, _ in sw})
+        md += ["", f"## Pose-noise sweep ({', '.join(sweep_perc)} perception, lockstep)", "",
+               "Noise per published pose: rotation std per axis / translation std per axis / dropout probability.", "",
+               "| noise | ADD source / target median (mm) | " + " | ".join(f"{sc}: success (%) / final landing error median (mm)" for sc in sweep_scen) +
+               " | pose holds (stale/unhealthy/no pose) |", "|---|---|" + "---|" * len(sweep_scen) + "---|"]
+        for lv in levels:
+            row = {"level": lv.__dict__, "label": lv.label, "scenarios": {}}
+            cells, adds, holds = [], [], 0
+            for sc in sweep_scen:
+                rs = [r for (k, v) in sw if k[2] == sc and k[4] == json.dumps(lv.__dict__, sort_keys=True) for r in v]
+                s = summarize(rs)
+                row["scenarios"][sc] = s
+                cells.append(f"{_fmt(s['success_pct'])} (n={s['episodes']}) / {_fmt(s['final_landing_error_median_mm'])}")
+                adds.append((s["add_source_median_mm"], s["add_target_median_mm"]))
+                holds += s["unhealthy_or_stale_holds"]
+            a_s = _q([a for a, _ in adds], 0.5)
+            a_t = _q([b for _, b in adds], 0.5)
+            row["add_source_median_mm"], row["add_target_median_mm"], row["pose_holds"] = a_s, a_t, holds
+            out["sweep"].append(row)
+            md.append(f"| {lv.label} | {_fmt(a_s, 2)} / {_fmt(a_t, 2)} | " + " | ".join(cells) + f" | {holds} |")
+    return out, "\n".join(md) + "\n"
+
+
+def plot_sweep(sweep: list[dict], path: Path):
+    """Success rate and final landing error against the noise level (PIL only)."""
+    from PIL import Image, ImageDraw
+
+    if not sweep:
+        return
+    W, H = 960, 420
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    colors = {"static": (31, 119, 180), "linear": (255, 127, 14), "random": (44, 160, 44)}
+    scen = [s for s in ("static", "linear", "random") if s in sweep[0]["scenarios"]]
+    n = len(sweep)
+    panels = [("success rate (%)", lambda s: s["success_pct"], 0.0, 100.0),
+              ("final landing error, median (mm)", lambda s: s["final_landing_error_median_mm"], 0.0, None)]
+    pw = (W - 60) // 2
+    for pi, (title, get, ymin, ymax) in enumerate(panels):
+        x0, y0, x1, y1 = 50 + pi * (pw + 20), 40, 50 + pi * (pw + 20) + pw - 30, H - 90
+        vals = [get(row["scenarios"][s]) for row in sweep for s in scen]
+        vals = [v for v in vals if v is not None]
+        top = ymax if ymax is not None else max(1.0, (max(vals) if vals else 1.0) * 1.15)
+        d.rectangle([x0, y0, x1, y1], outline=(0, 0, 0))
+        d.text((x0, 15), title, fill=(0, 0, 0))
+        for gi in range(5):
+            yv = ymin + (top - ymin) * gi / 4
+            yy = y1 - (yv - ymin) / (top - ymin) * (y1 - y0)
+            d.line([x0, yy, x1, yy], fill=(225, 225, 225))
+            d.text((x0 - 40, yy - 6), f"{yv:.0f}", fill=(0, 0, 0))
+        xs = [x0 + 20 + i * (x1 - x0 - 40) / max(1, n - 1) for i in range(n)]
+        for i, row in enumerate(sweep):
+            lv = row["level"]
+            d.text((xs[i] - 25, y1 + 8), f"{lv['rotation_deg']:g}deg", fill=(0, 0, 0))
+            d.text((xs[i] - 25, y1 + 22), f"{lv['translation_m'] * 1000:g}mm", fill=(0, 0, 0))
+            d.text((xs[i] - 25, y1 + 36), f"{lv['dropout'] * 100:g}%", fill=(0, 0, 0))
+        for s in scen:
+            pts = []
+            for i, row in enumerate(sweep):
+                v = get(row["scenarios"][s])
+                if v is not None:
+                    pts.append((xs[i], y1 - (v - ymin) / (top - ymin) * (y1 - y0)))
+            if len(pts) > 1:
+                d.line(pts, fill=colors[s], width=3)
+            for (px, py) in pts:
+                d.ellipse([px - 4, py - 4, px + 4, py + 4], fill=colors[s])
+    lx = 60
+    for s in scen:
+        d.rectangle([lx, H - 25, lx + 14, H - 11], fill=colors[s])
+        d.text((lx + 20, H - 25), s, fill=(0, 0, 0))
+        lx += 110
+    d.text((lx + 20, H - 25), "x: pose noise (rotation std / translation std / dropout)", fill=(0, 0, 0))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img.save(path)

@@ -1,0 +1,182 @@
+"""The lockstep loop against a scripted daemon (no Zenoh, no binaries): which stamp a command
+must carry, when the arm executes it (perception latency + arm latency, analytic), missed
+commands, HOLDs, and the recorded session."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+from pourit_sim import messages as M
+from pourit_sim import world
+from pourit_sim.config import SimConfig
+from pourit_sim.episode import Events, n_frames, run_lockstep, stamp_of
+from pourit_sim.link import Received
+
+SHORT = {"approach_s": 0.2, "aim_s": 0.1, "ramp_s": 0.3, "hold_s": 0.5, "return_s": 0.2, "settle_s": 0.1}
+
+
+def cfg_short(**sections):
+    return SimConfig().replace(pour=SHORT, camera={"oracle_picture": "mask"}, link={"command_wait_s": 0.2, "feedback_wait_s": 0.0},
+                               **sections)
+
+
+class ScriptedLink:
+    """Answers every image with ``answer(stamp_ns)`` (a Command's bytes, or None for silence)."""
+
+    def __init__(self, answer):
+        self.answer = answer
+        self.inbox = []
+        self.put_log = []
+
+    def put(self, kind, payload):
+        self.put_log.append(kind)
+        if kind == "image":
+            stamp = CompressedImage.FromString(payload).timestamp.ToNanoseconds()
+            b = self.answer(stamp)
+            if b is not None:
+                self.inbox.append(Received("command", time.monotonic(), b, M.decode_command(b)))
+
+    def wait_for(self, pred, timeout_s):
+        return any(pred(r) for r in self.inbox)
+
+    def take(self):
+        out, self.inbox = self.inbox, []
+        return out
+
+
+def command(stamp, mode="TRACK", v=(0.0, 0.0), reason=0, invalid=0):
+    C = M.pourit_classes()["Command"]
+    c = C(stamp_ns=stamp, frame_id="base", mode=1 if mode == "TRACK" else 2, hold_reason=reason, invalid_feedback_reason=invalid)
+    c.velocity_base_xy.x, c.velocity_base_xy.y = v
+    return c.SerializeToString()
+
+
+def test_constant_command_moves_the_arm_as_the_latencies_say():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    v = 0.01
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, v=(v, 0.0))))
+    L = cfg.perception.latency_s + cfg.robot.latency_s
+    a = cfg.robot.max_accel_m_s2
+    assert res["arm_final_m"][0] == pytest.approx(v * (ep.duration - L) - v * v / (2 * a), abs=1e-12)
+    assert res["arm_final_m"][1] == pytest.approx(0.0, abs=1e-15)
+    assert res["commands"] == {"track": n_frames(ep, cfg.camera.rate_hz), "hold": 0} and res["missed_commands"] == 0
+    assert res["time_to_first_valid_command_s"] == pytest.approx(-ep.profile.times[1])
+
+
+def test_silence_is_a_missed_command_and_the_arm_stays_put():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: None))
+    assert res["missed_commands"] == n_frames(ep, cfg.camera.rate_hz)
+    assert res["arm_final_m"] == [0.0, 0.0]
+    assert res["time_to_first_valid_command_s"] is None
+
+
+def test_commands_for_other_stamps_are_not_executed():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    # a watchdog-like HOLD stamped elsewhere, and a TRACK for a stamp the frame does not have
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s + 7, v=(0.05, 0.0))))
+    assert res["missed_commands"] == n_frames(ep, cfg.camera.rate_hz) and res["arm_final_m"] == [0.0, 0.0]
+    assert res["late_commands"] == n_frames(ep, cfg.camera.rate_hz)
+
+
+def test_hold_commands_are_counted_by_reason():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, mode="HOLD", reason=3, invalid=1)))
+    assert res["hold_reasons"] == {"INVALID_FEEDBACK:NO_LIQUID": n_frames(ep, cfg.camera.rate_hz)}
+    assert res["arm_final_m"] == [0.0, 0.0]
+
+
+def test_inputs_go_out_poses_first_and_the_oracle_mask_before_the_image():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    link = ScriptedLink(lambda s: None)
+    run_lockstep(ep, cfg, "oracle", link=link)
+    log = link.put_log
+    assert log[:4] == ["target", "source", "mask", "image"]
+    assert "calibration" not in log and "tf" not in log  # the daemon's robot.toml has them
+    assert log.count("image") == n_frames(ep, cfg.camera.rate_hz)
+
+
+def test_pose_gap_publishes_no_pose_for_its_frames():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    link = ScriptedLink(lambda s: command(s, mode="HOLD", reason=3, invalid=7))
+    res = run_lockstep(ep, cfg, "oracle", link=link, events=Events(pose_gap_at_s=0.5, pose_gap_s=0.3))
+    assert res["dropped_poses"] == {"source": 3, "target": 3}
+    assert [round(c["t_s"], 3) for c in res["pose_gap"]["during"]] == [0.5, 0.6, 0.7]
+
+
+def test_open_loop_needs_no_daemon_and_matches_the_world():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "linear", 2, cfg)
+    res = run_lockstep(ep, cfg, "open-loop")
+    s = world.advance(ep, world.initial_state(ep), ep.duration)
+    assert res["poured_ml"] == pytest.approx(s.poured_m3 * 1e6, rel=1e-9)
+    assert res["spilled_ml"] == pytest.approx(s.spilled_m3 * 1e6, rel=1e-9, abs=1e-12)
+
+
+def test_a_link_is_required_for_closed_loop():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    with pytest.raises(ValueError, match="'model' needs a link"):
+        run_lockstep(ep, cfg, "model")
+    with pytest.raises(ValueError, match="'camera'"):
+        run_lockstep(ep, cfg, "camera")
+
+
+def test_recorded_session_is_format_v1(tmp_path):
+    from mcap.reader import make_reader
+
+    from pourit_sim.recorder import SessionRecorder
+    from pourit_sim.runner import episode_robot_toml
+
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    rec = SessionRecorder(tmp_path / "ep.mcap", episode_robot_toml(ep, cfg), ep.summary(), cfg.as_dict())
+    run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, v=(0.001, 0.0))), recorder=rec)
+    rec.close()
+    nf = n_frames(ep, cfg.camera.rate_hz)
+    with open(tmp_path / "ep.mcap", "rb") as f:
+        r = make_reader(f)
+        summ = r.get_summary()
+        topics = {c.topic: (c.message_encoding, summ.schemas[c.schema_id].name) for c in summ.channels.values()}
+        counts = {summ.channels[k].topic: v for k, v in summ.statistics.channel_message_counts.items()}
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+        gt = []
+        times = {}
+        for _, ch, msg in r.iter_messages(log_time_order=False):
+            assert msg.publish_time == msg.log_time
+            times.setdefault(ch.topic, []).append(msg.log_time)
+            if ch.topic == "/ground_truth":
+                gt.append(M.pourit_classes()["GroundTruth"].FromString(msg.data))
+    assert topics["/camera/image"] == ("protobuf", "foxglove.CompressedImage")
+    assert topics["/pose/camera_from_source"] == ("protobuf", "foxglove.FrameTransform")
+    assert topics["/ground_truth"] == ("protobuf", "pourit.v1.GroundTruth")
+    assert topics["/pourit/command"] == ("protobuf", "pourit.v1.Command")
+    for t in ("/camera/image", "/camera/mask", "/pose/camera_from_source", "/pose/camera_from_target", "/ground_truth",
+              "/pourit/command", "/sim/state"):
+        assert counts[t] == nf, t
+        assert times[t] == [stamp_of(k / cfg.camera.rate_hz) for k in range(nf)], t
+    assert counts["/sim/camera/calibration"] == 1 and counts["/sim/tf/base_from_camera"] == 1
+    assert "/camera/calibration" not in counts and "/tf/base_from_camera" not in counts
+    assert meta["pourit"]["session_format"] == "1" and meta["pourit"]["producer"] == "pourit-sim"
+    assert "[control]" in meta["pourit.config"]["robot.toml"]
+    assert json.loads(meta["pourit.sim"]["episode"])["scenario"] == "static"
+    pouring = [g.pouring for g in gt]
+    assert any(pouring) and not pouring[0]
+    g = next(g for g in gt if g.pouring)
+    assert g.HasField("landing_point_base") and g.mouth_radius_m == pytest.approx(ep.mouth_radius)
+    assert g.landing_point_base.z == pytest.approx(ep.mouth_z)
+
+
+def test_stamps_are_capture_times():
+    assert stamp_of(0.0) == 1_000_000_000 and stamp_of(0.1) == 1_100_000_000
+    assert np.diff([stamp_of(k / 10) for k in range(100)]).min() == 100_000_000
