@@ -265,14 +265,15 @@ def tables(results: list[dict], scenarios, perceptions, levels, meta: dict) -> t
     rt = [(k, v) for k, v in by.items() if k[0] == "bench" and k[1] == "realtime"]
     if rt:
         md += ["", f"## Real-time mode (camera {meta.get('realtime_rate_hz', 0):g} Hz on the wall clock, latest command wins)", "",
-               "| scenario | perception | success (%) | episodes | spill median (%) | final landing error median (mm) | late frames |",
+               "| scenario | perception | success (%) | episodes | spill median (%) | final landing error median (mm) | frames captured / skipped |",
                "|---|---|---|---|---|---|---|"]
         for (kind, mode, sc, p, _), rs in sorted(rt):
             s = summarize(rs)
             out["realtime"].setdefault(sc, {})[p] = s
             late = sum(r.get("late_frames", 0) for r in rs if "error" not in r)
+            cap = sum(r.get("frames_captured", 0) for r in rs if "error" not in r)
             md.append(f"| {sc} | {p} | {_fmt(s['success_pct'])} [{_fmt(s['success_ci95_pct'][0], 0)}-{_fmt(s['success_ci95_pct'][1], 0)}] | "
-                      f"{s['episodes']} | {_fmt(s['spill_fraction_median_pct'], 2)} | {_fmt(s['final_landing_error_median_mm'])} | {late} |")
+                      f"{s['episodes']} | {_fmt(s['spill_fraction_median_pct'], 2)} | {_fmt(s['final_landing_error_median_mm'])} | {cap} / {late} |")
     if levels:
         sw = [(k, v) for k, v in by.items() if k[0] == "sweep"]
         sweep_scen = sorted({k[2] for k, _ in sw}, key=lambda s: list(PAPER).index(s))
@@ -305,7 +306,7 @@ def plot_sweep(sweep: list[dict], path: Path):
 
     if not sweep:
         return
-    W, H = 960, 420
+    W, H = 1000, 420
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
     colors = {"static": (31, 119, 180), "linear": (255, 127, 14), "random": (44, 160, 44)}
@@ -313,12 +314,12 @@ def plot_sweep(sweep: list[dict], path: Path):
     n = len(sweep)
     panels = [("success rate (%)", lambda s: s["success_pct"], 0.0, 100.0),
               ("final landing error, median (mm)", lambda s: s["final_landing_error_median_mm"], 0.0, None)]
-    pw = (W - 60) // 2
+    pw = (W - 100) // 2
     for pi, (title, get, ymin, ymax) in enumerate(panels):
-        x0, y0, x1, y1 = 50 + pi * (pw + 20), 40, 50 + pi * (pw + 20) + pw - 30, H - 90
+        x0, y0, x1, y1 = 50 + pi * (pw + 50), 40, 50 + pi * (pw + 50) + pw - 20, H - 90
         vals = [get(row["scenarios"][s]) for row in sweep for s in scen]
         vals = [v for v in vals if v is not None]
-        top = ymax if ymax is not None else max(1.0, (max(vals) if vals else 1.0) * 1.15)
+        top = ymax if ymax is not None else 4.0 * math.ceil(max(1.0, (max(vals) if vals else 1.0) * 1.1) / 4.0)
         d.rectangle([x0, y0, x1, y1], outline=(0, 0, 0))
         d.text((x0, 15), title, fill=(0, 0, 0))
         for gi in range(5):

@@ -75,8 +75,8 @@ def cmd_bench(a) -> int:
     cfg = load_config(a.config)
     scen = _list(a.scenarios, world.SCENARIOS, "scenarios")
     perc = _list(a.perception, PERCEPTIONS, "perception")
-    if a.episodes < 1:
-        raise ConfigError(f"--episodes: must be >= 1, got {a.episodes}")
+    if a.episodes < 0 or (a.episodes == 0 and a.realtime_episodes <= 0 and a.noise_episodes <= 0):
+        raise ConfigError(f"--episodes: must be >= 1 (or 0 with --realtime-episodes or --noise-episodes), got {a.episodes}")
     if a.workers < 1:
         raise ConfigError(f"--workers: must be >= 1, got {a.workers}")
     levels = parse_levels(a.noise_levels) if a.noise_episodes > 0 else []

@@ -11,7 +11,9 @@ lockstep the daemon's wall clock is not the simulated one.
 
 Real-time (``run_realtime``): simulated time is wall time since the start; frames go out at
 ``camera.realtime_rate_hz`` (a frame is published when it is rendered: the render time is the
-camera's latency) and every command, the watchdog's included, reaches the arm when it arrives.
+camera's latency; a tick missed by more than a quarter period is skipped, as a camera drops a
+frame, and counted as late) and every command, the watchdog's included, reaches the arm when it
+arrives.
 
 Perception: ``model`` (the daemon runs the shipped model on the images), ``oracle`` (the daemon
 takes the renderer's ground-truth mask from camera/mask; run it with --oracle-mask), ``open-loop``
@@ -354,14 +356,18 @@ def run_realtime(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
     k = 0
     frame_stamps = set()
     while True:
+        now = time.monotonic() - wall0
+        if now > k * period + 0.25 * period:
+            # a camera does not queue frames it could not deliver: skip to the next tick
+            k_next = int(math.floor(now / period)) + 1
+            late_frames += k_next - k
+            k = k_next
         t_cap = k * period
         if t_cap > ep.duration + 1e-9:
             break
         now = time.monotonic() - wall0
         if now < t_cap:
             time.sleep(t_cap - now)
-        elif now > t_cap + period:
-            late_frames += 1
         # the world at the capture time, with every command that arrived before it
         state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_cap, frame_stamps, perception)
         state = world.advance(ep, state, max(state.t, t_cap))
@@ -383,7 +389,7 @@ def run_realtime(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
         time.sleep(end - now)
     state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, end, frame_stamps, perception)
     state = world.advance(ep, state, max(state.t, end))
-    extra = {"rate_hz": rate, "late_frames": late_frames,
+    extra = {"rate_hz": rate, "late_frames": late_frames, "frames_captured": len(render_s),
              "render_s": {"median": float(np.median(render_s)), "max": float(np.max(render_s))} if render_s else None}
     res = tally.result(state, perception, "realtime", time.monotonic() - wall0, extra)
     return res

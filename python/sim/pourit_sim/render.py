@@ -17,18 +17,22 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image
 
-from pourit_train.geometry import make_T, normalize, project
+from pourit_train.geometry import make_T, normalize
 from pourit_train.render import (
     UP,
+    ARM_BOX_M,
     SceneParams,
+    add_stream,
+    background_layers,
     box_faces,
     camera_effects,
-    composite_liquid,
+    camera_from_arm,
     container_faces,
     draw_faces,
-    rasterize_stream,
     scene_geometry,
-    texture,
+    stream_mask,
+    stream_pixels,
+    target_shadow,
 )
 
 
@@ -46,35 +50,18 @@ class FrameRenderer:
         self._target_faces = container_faces(base.target, style["target_material"], None)
         self._source_faces = container_faces(base.source, style["source_material"],
                                              style["label_rgb"] if style["label_band"] else None)
-        self._arm_faces = box_faces([0.07, 0.07, 0.45], style["arm_rgb"])
+        self._arm_faces = box_faces(ARM_BOX_M, style["arm_rgb"])
 
     def _background_parts(self, params: SceneParams, style: dict):
-        # render_background up to (not including) the target's shadow
-        H, W = params.height, params.width
-        vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
-        rays = np.stack([uu, vv, np.ones_like(uu)], -1) @ np.linalg.inv(params.K).T
-        R_base_from_camera = params.base_from_camera[:3, :3]
-        o = params.base_from_camera[:3, 3]
-        db = rays @ R_base_from_camera.T
-        img = np.zeros((H, W, 3))
-        seed = style["tex_seed"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sw = (params.wall_x - o[0]) / db[..., 0]
-            st = (params.table_z - o[2]) / db[..., 2]
-        pw = o[None, None] + sw[..., None] * db
-        wall = texture(style["wall"], pw[..., 1], pw[..., 2], style["wall_rgb"], seed)
-        img[:] = wall
-        img *= (0.75 + 0.35 * np.clip((pw[..., 2] - params.table_z) / 0.8, 0, 1))[..., None]
-        pt = o[None, None] + st[..., None] * db
-        on_table = (st > 0) & (pt[..., 0] <= params.table_front_x) & (pt[..., 0] >= params.wall_x)
-        tab = texture(style["table"], pt[..., 0], pt[..., 1], style["table_rgb"], seed + 11)
-        below = (~on_table) & (st > 0) & (pt[..., 0] > params.table_front_x)
-        self._wall_img = img
+        # render_background's target-independent layers, on the table pixels only
+        layers = background_layers(params, style)
+        on_table = layers["on_table"]
+        self._wall_img = layers["wall"]
         self._on_table = on_table
-        self._table_xy_on = pt[..., :2][on_table]
-        self._tab_on = tab[on_table]
-        self._below = below
-        self._below_rgb = np.array(style["table_rgb"]) * 0.25
+        self._table_xy_on = layers["table_xy"][on_table]
+        self._tab_on = layers["table"][on_table]
+        self._below = layers["below"]
+        self._below_rgb = layers["below_rgb"]
 
     def _check(self, params: SceneParams):
         if (params.table_z, params.table_front_x, params.wall_x) != self._static or params.target.r_body != self._target_r_body \
@@ -86,9 +73,7 @@ class FrameRenderer:
         self._check(params)
         img = self._wall_img.copy()
         # element for element the same arithmetic as render_background, on the table pixels only
-        d = np.linalg.norm(self._table_xy_on - params.target_xy[None], axis=-1)
-        sh = 1 - 0.45 * np.exp(-np.maximum(d - params.target.r_body * 0.9, 0) ** 2 / (2 * 0.015**2))
-        img[self._on_table] = self._tab_on * sh[..., None]
+        img[self._on_table] = self._tab_on * target_shadow(self._table_xy_on, params)[..., None]
         img[self._below] = self._below_rgb
         return img
 
@@ -106,31 +91,14 @@ class FrameRenderer:
         Rt = np.stack([np.array([1.0, 0, 0]), UP, np.array([0, -1.0, 0])], 1)
         Tt = camera_from_base @ make_T(Rt, geo["base_from_target"][:3, 3])
         draws = [(Tt[2, 3], self._target_faces, Tt, style["target_material"]["kind"] != "glass")]
-        base_from_source = geo["base_from_source"]
-        arm_len = 0.45
-        a_dir = normalize(params.arm_dir)
-        ax = normalize(np.cross(a_dir, UP)) if abs(a_dir[2]) < 0.99 else np.array([1.0, 0, 0])
-        ay = np.cross(a_dir, ax)
-        Rarm = np.stack([ax, ay, a_dir], 1)
-        arm_centre = base_from_source[:3, 3] + a_dir * (arm_len / 2 + params.source.r_body * 0.8)
-        Tarm = camera_from_base @ make_T(Rarm, arm_centre)
+        Tarm = camera_from_arm(params, geo)
         draws.append((Tarm[2, 3] + 0.05, self._arm_faces, Tarm, True))
         draws.append((geo["camera_from_source"][2, 3], self._source_faces, geo["camera_from_source"],
                       style["source_material"]["kind"] != "glass"))
         for _, faces, T, cull in sorted(draws, key=lambda d: -d[0]):
             draw_faces(img, faces, T, params.K, light, ss=ss, cull=cull)
         base = np.asarray(img.reduce(ss), dtype=np.float64) / 255.0
-        mask = np.zeros((H, W), np.uint8)
-        if params.pouring:
-            pts = geo["stream_cam"]
-            ok = pts[:, 2] > 0.05
-            uv = project(params.K, pts[ok])
-            rpx = np.maximum(geo["stream_radius"][ok] * params.K[0, 0] / pts[ok, 2], 0.8)
-            cov, off = rasterize_stream(uv, rpx, H, W)
-            rmap = np.full((H, W), float(np.median(rpx)) if len(rpx) else 1.0)
-            l2 = light[:2] / (np.linalg.norm(light[:2]) + 1e-9)
-            base = composite_liquid(base, cov, off, rmap, style["liquid"], fx_rng, l2)
-            mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
+        base, mask = add_stream(base, params, geo, style, fx_rng, light)
         rgb = camera_effects(base, fx_rng) if effects else (np.clip(base, 0, 1) * 255 + 0.5).astype(np.uint8)
         return rgb, mask, geo
 
@@ -139,12 +107,6 @@ def render_mask(params: SceneParams) -> tuple:
     """The renderer's ground-truth liquid mask (uint8 (H,W), 255 = liquid) and geometry, without
     drawing the picture."""
     geo = scene_geometry(params)
-    mask = np.zeros((params.height, params.width), np.uint8)
-    if params.pouring:
-        pts = geo["stream_cam"]
-        ok = pts[:, 2] > 0.05
-        uv = project(params.K, pts[ok])
-        rpx = np.maximum(geo["stream_radius"][ok] * params.K[0, 0] / pts[ok, 2], 0.8)
-        cov, _ = rasterize_stream(uv, rpx, params.height, params.width)
-        mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
-    return mask, geo
+    if not params.pouring:
+        return np.zeros((params.height, params.width), np.uint8), geo
+    return stream_mask(stream_pixels(params, geo)[0]), geo

@@ -141,7 +141,7 @@ def test_tables_and_plot(tmp_path):
     plot_sweep(summary["sweep"], tmp_path / "sweep.png")
     from PIL import Image
 
-    assert Image.open(tmp_path / "sweep.png").size == (960, 420)
+    assert Image.open(tmp_path / "sweep.png").size == (1000, 420)
 
 
 def test_summary_skips_failed_episodes():

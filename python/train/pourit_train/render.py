@@ -401,7 +401,10 @@ def texture(kind: str, a, b, rgb, seed: int) -> np.ndarray:
     raise ValueError(kind)
 
 
-def render_background(params: SceneParams, style: dict) -> np.ndarray:
+def background_layers(params: SceneParams, style: dict) -> dict:
+    """The background's parts that do not depend on the target: the lit wall image (H,W,3), the
+    table's pixels (``on_table`` mask), their base x/y (``table_xy``, H,W,2) and texture
+    (``table``), and the table's dark front face (``below`` mask, ``below_rgb``)."""
     H, W = params.height, params.width
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
     rays = np.stack([uu, vv, np.ones_like(uu)], -1) @ np.linalg.inv(params.K).T
@@ -422,14 +425,24 @@ def render_background(params: SceneParams, style: dict) -> np.ndarray:
     pt = o[None, None] + st[..., None] * db
     on_table = (st > 0) & (pt[..., 0] <= params.table_front_x) & (pt[..., 0] >= params.wall_x)
     tab = texture(style["table"], pt[..., 0], pt[..., 1], style["table_rgb"], seed + 11)
-    # soft contact shadow of the target
-    d = np.linalg.norm(pt[..., :2] - params.target_xy[None, None], axis=-1)
-    sh = 1 - 0.45 * np.exp(-np.maximum(d - params.target.r_body * 0.9, 0) ** 2 / (2 * 0.015**2))
-    tab = tab * sh[..., None]
-    img[on_table] = tab[on_table]
     # front face of the table below its edge (dark), then the floor
     below = (~on_table) & (st > 0) & (pt[..., 0] > params.table_front_x)
-    img[below] = np.array(style["table_rgb"]) * 0.25
+    return {"wall": img, "on_table": on_table, "table_xy": pt[..., :2], "table": tab, "below": below,
+            "below_rgb": np.array(style["table_rgb"]) * 0.25}
+
+
+def target_shadow(table_xy: np.ndarray, params: SceneParams) -> np.ndarray:
+    """The target's soft contact shadow: the brightness factor at table points ``table_xy`` (...,2)."""
+    d = np.linalg.norm(table_xy - params.target_xy, axis=-1)
+    return 1 - 0.45 * np.exp(-np.maximum(d - params.target.r_body * 0.9, 0) ** 2 / (2 * 0.015**2))
+
+
+def render_background(params: SceneParams, style: dict) -> np.ndarray:
+    layers = background_layers(params, style)
+    img, on_table = layers["wall"], layers["on_table"]
+    tab = layers["table"] * target_shadow(layers["table_xy"], params)[..., None]
+    img[on_table] = tab[on_table]
+    img[layers["below"]] = layers["below_rgb"]
     return img
 
 
@@ -625,15 +638,8 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
     draws.append((Tt[2, 3], container_faces(params.target, style["target_material"], None), Tt,
                   style["target_material"]["kind"] != "glass"))
     # arm: a box from the source container towards arm_dir
-    base_from_source = geo["base_from_source"]
-    arm_len = 0.45
-    a_dir = normalize(params.arm_dir)
-    ax = normalize(np.cross(a_dir, UP)) if abs(a_dir[2]) < 0.99 else np.array([1.0, 0, 0])
-    ay = np.cross(a_dir, ax)
-    Rarm = np.stack([ax, ay, a_dir], 1)
-    arm_centre = base_from_source[:3, 3] + a_dir * (arm_len / 2 + params.source.r_body * 0.8)
-    Tarm = camera_from_base @ make_T(Rarm, arm_centre)
-    draws.append((Tarm[2, 3] + 0.05, box_faces([0.07, 0.07, arm_len], style["arm_rgb"]), Tarm, True))
+    Tarm = camera_from_arm(params, geo)
+    draws.append((Tarm[2, 3] + 0.05, box_faces(ARM_BOX_M, style["arm_rgb"]), Tarm, True))
     draws.append((geo["camera_from_source"][2, 3], container_faces(params.source, style["source_material"],
                   style["label_rgb"] if style["label_band"] else None), geo["camera_from_source"],
                   style["source_material"]["kind"] != "glass"))
@@ -643,23 +649,53 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
     if distractors:
         base = draw_distractors(base, distractors)
     dry = base
-    mask = np.zeros((H, W), np.uint8)
-    if params.pouring:
-        pts = geo["stream_cam"]
-        ok = pts[:, 2] > 0.05
-        uv = project(params.K, pts[ok])
-        rpx = np.maximum(geo["stream_radius"][ok] * params.K[0, 0] / pts[ok, 2], 0.8)
-        cov, off = rasterize_stream(uv, rpx, H, W)
-        # radius map for the refraction (nearest disc radius ~ use local estimate)
-        rmap = np.full((H, W), float(np.median(rpx)) if len(rpx) else 1.0)
-        l2 = light[:2] / (np.linalg.norm(light[:2]) + 1e-9)
-        base = composite_liquid(base, cov, off, rmap, style["liquid"], fx_rng, l2)
-        mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
+    base, mask = add_stream(base, params, geo, style, fx_rng, light)
     twin_rng = copy.deepcopy(fx_rng)
     rgb = camera_effects(base, fx_rng) if effects else (np.clip(base, 0, 1) * 255 + 0.5).astype(np.uint8)
     if twin:
         geo["twin_rgb"] = camera_effects(dry, twin_rng) if effects else (np.clip(dry, 0, 1) * 255 + 0.5).astype(np.uint8)
     return rgb, mask, geo
+
+
+ARM_BOX_M = [0.07, 0.07, 0.45]  # the robot arm drawn as a box: width, depth, length (m)
+
+
+def camera_from_arm(params: SceneParams, geo: dict) -> np.ndarray:
+    """The arm box's pose in the camera: from the source container towards ``params.arm_dir``."""
+    arm_len = ARM_BOX_M[2]
+    a_dir = normalize(params.arm_dir)
+    ax = normalize(np.cross(a_dir, UP)) if abs(a_dir[2]) < 0.99 else np.array([1.0, 0, 0])
+    ay = np.cross(a_dir, ax)
+    R_base_from_arm = np.stack([ax, ay, a_dir], 1)
+    arm_centre = geo["base_from_source"][:3, 3] + a_dir * (arm_len / 2 + params.source.r_body * 0.8)
+    return geo["camera_from_base"] @ make_T(R_base_from_arm, arm_centre)
+
+
+def stream_pixels(params: SceneParams, geo: dict) -> tuple:
+    """The stream's disc coverage (H,W) in [0,1], sub-pixel offsets, and disc radii (px)."""
+    pts = geo["stream_cam"]
+    ok = pts[:, 2] > 0.05
+    uv = project(params.K, pts[ok])
+    rpx = np.maximum(geo["stream_radius"][ok] * params.K[0, 0] / pts[ok, 2], 0.8)
+    cov, off = rasterize_stream(uv, rpx, params.height, params.width)
+    return cov, off, rpx
+
+
+def stream_mask(cov: np.ndarray) -> np.ndarray:
+    """The ground-truth liquid mask (uint8, 255 = liquid) of a stream coverage."""
+    return np.where(cov >= 0.5, 255, 0).astype(np.uint8)
+
+
+def add_stream(base: np.ndarray, params: SceneParams, geo: dict, style: dict, fx_rng: np.random.Generator, light):
+    """The liquid composited over ``base`` (float RGB) and its mask, when the scene pours."""
+    H, W = params.height, params.width
+    if not params.pouring:
+        return base, np.zeros((H, W), np.uint8)
+    cov, off, rpx = stream_pixels(params, geo)
+    # radius map for the refraction (nearest disc radius ~ use local estimate)
+    rmap = np.full((H, W), float(np.median(rpx)) if len(rpx) else 1.0)
+    l2 = light[:2] / (np.linalg.norm(light[:2]) + 1e-9)
+    return composite_liquid(base, cov, off, rmap, style["liquid"], fx_rng, l2), stream_mask(cov)
 
 
 def camera_effects(base: np.ndarray, fx_rng: np.random.Generator) -> np.ndarray:
