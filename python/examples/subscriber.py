@@ -8,6 +8,11 @@ or, with --json, the daemon's JSON mirror `<prefix>/<robot_id>/feedback/json` (n
 
     python python/examples/subscriber.py --connect tcp/127.0.0.1:7447 --count 100
 
+With a secure daemon (docs/hardening.md), pass the client configuration made for this identity;
+it carries the endpoint and the credentials (mutual TLS or username/password):
+
+    python python/examples/subscriber.py --zenoh-config certs/robot-tls.json5 --count 100
+
 A robot controller does the same: act on `command` (mode TRACK: velocity_base_xy in the base frame,
 m/s; mode HOLD: stop correcting), and treat silence longer than the timeout as HOLD too.
 """
@@ -37,14 +42,18 @@ def message_classes(fds_path: Path = FDS) -> dict:
     return {name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"pourit.v1.{name}")) for name in ("Feedback", "Command", "GroundTruth")}
 
 
-def zenoh_config(connect: list[str], listen: list[str], mode: str, multicast: bool) -> zenoh.Config:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
+def zenoh_config(connect: list[str], listen: list[str], mode: str | None, multicast: bool, file: str | None = None) -> zenoh.Config:
+    """A Zenoh JSON5 file (if given: its mode, endpoints and credentials unless overridden), or
+    Zenoh's defaults, with the given settings on top."""
+    conf = zenoh.Config.from_file(file) if file else zenoh.Config()
+    if mode or not file:
+        conf.insert_json5("mode", json.dumps(mode or "peer"))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
+    if multicast or not file:
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
     return conf
 
 
@@ -73,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--connect", action="append", default=[], help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     ap.add_argument("--listen", action="append", default=[])
-    ap.add_argument("--mode", default="peer")
+    ap.add_argument("--mode", default=None, help="peer (default without --zenoh-config), client or router")
+    ap.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 configuration file, e.g. a client configuration with TLS certificates")
     ap.add_argument("--multicast-scouting", action="store_true", help="enable multicast scouting (off by default here)")
     ap.add_argument("--prefix", default="pourit/v1")
     ap.add_argument("--robot-id", default="robot1")
@@ -93,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         except queue.Full:
             pass
 
-    conf = zenoh_config(args.connect, args.listen, args.mode, args.multicast_scouting)
+    conf = zenoh_config(args.connect, args.listen, args.mode, args.multicast_scouting, args.zenoh_config)
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     n = 0
     with zenoh.open(conf) as session:

@@ -137,13 +137,16 @@ pub struct ZenohConfig {
     /// over `[camera]` / `[hand_eye]`). Off: any peer could move the robot by publishing a wrong
     /// hand-eye; the messages are recorded and counted, not used.
     pub accept_network_calibration: bool,
+    /// Security the final Zenoh configuration must provide, else the daemon refuses to start:
+    /// any of "mtls", "usrpwd", "access_control" (checked by pourit-transport).
+    pub require: Vec<String>,
 }
 
 impl Default for ZenohConfig {
     fn default() -> Self {
         // Reachable from this host only, no discovery: other hosts need an explicit listen
         // endpoint (docs/daemon.md), so the network is never open by default.
-        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: vec![DEFAULT_LISTEN.into()], multicast_scouting: false, accept_network_calibration: false }
+        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: vec![DEFAULT_LISTEN.into()], multicast_scouting: false, accept_network_calibration: false, require: Vec::new() }
     }
 }
 

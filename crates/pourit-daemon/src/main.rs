@@ -24,7 +24,7 @@ use pourit_core::pipeline::{Pipeline, Stopwatch};
 use pourit_model::CamModel;
 use pourit_runtime::channels::Channel;
 use pourit_runtime::clock::{wall_ns, Monotonic};
-use pourit_runtime::model_source::{load_model, relative_to, ModelOverrides};
+use pourit_runtime::model_source::{load_model, ModelOverrides};
 use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver};
 use pourit_runtime::watchdog::{reason_name, Watchdog};
 use pourit_session::inputs::{decode, Input, InputIssue};
@@ -115,16 +115,9 @@ fn load_config(path: &Path) -> Result<(RobotConfig, String)> {
     Ok((cfg, text))
 }
 
-fn session_options(args: &Args, cfg: &RobotConfig) -> SessionOptions {
-    let file = args.zenoh_config.clone().or_else(|| (!cfg.zenoh.config_file.is_empty()).then(|| relative_to(&args.config, &cfg.zenoh.config_file)));
-    let from_toml = file.is_none();
-    SessionOptions {
-        mode: args.mode.clone().or_else(|| from_toml.then(|| cfg.zenoh.mode.clone())),
-        connect: if args.connect.is_empty() { cfg.zenoh.connect.clone() } else { args.connect.clone() },
-        listen: if args.listen.is_empty() { cfg.zenoh.listen.clone() } else { args.listen.clone() },
-        multicast_scouting: if args.no_multicast_scouting { Some(false) } else { from_toml.then_some(cfg.zenoh.multicast_scouting) },
-        config_file: file,
-    }
+fn session_options(args: &Args, cfg: &RobotConfig) -> Result<SessionOptions> {
+    let o = pourit_runtime::config::ZenohOverrides { config_file: args.zenoh_config.clone(), mode: args.mode.clone(), connect: args.connect.clone(), listen: args.listen.clone(), no_multicast_scouting: args.no_multicast_scouting };
+    pourit_runtime::config::session_options(&args.config, cfg, &o).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())).into())
 }
 
 fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
@@ -264,7 +257,10 @@ async fn serve<P: Perceiver + Send + 'static>(
 ) -> Result<()> {
     let robot_id = args.robot_id.clone().unwrap_or_else(|| cfg.topics.robot_id.clone());
     let keys = Keys::new(&cfg.topics.prefix, &robot_id);
-    let opts = session_options(&args, &cfg);
+    let opts = session_options(&args, &cfg)?;
+    // Refused here (exit 2) rather than by the session: a configuration that asks for security
+    // it would not get is a configuration error.
+    opts.zenoh_config().map_err(|e| ConfigError(e.to_string()))?;
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
     let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
     let (recorder, record) = match &args.record {
@@ -361,7 +357,7 @@ fn main() -> ExitCode {
     if args.check_config {
         // What the daemon would load: the Zenoh configuration and (unless oracle masks replace
         // it) the model with its ONNX Runtime library.
-        let loaded = session_options(&args, &cfg).zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string()))).and_then(|_| {
+        let loaded = session_options(&args, &cfg).and_then(|o| o.zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string())))).and_then(|_| {
             if args.oracle_mask {
                 Ok("oracle masks (no model)".to_string())
             } else {

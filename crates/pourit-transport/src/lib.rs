@@ -9,6 +9,7 @@
 //! Foxglove messages, `application/json` for the JSON mirror and the status.
 
 pub mod keys;
+pub mod security;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -24,6 +25,10 @@ pub enum TransportError {
     Config { what: String, reason: String },
     #[error("zenoh: {what}: {reason}")]
     Zenoh { what: String, reason: String },
+    /// The configuration asks for security it would not get (or sets TLS certificates next to a
+    /// plain endpoint); the session is not opened.
+    #[error(transparent)]
+    Insecure(#[from] security::Insecure),
 }
 
 fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError {
@@ -86,6 +91,8 @@ pub struct SessionOptions {
     pub listen: Vec<String>,
     /// `None`: the file's (or Zenoh's default) setting.
     pub multicast_scouting: Option<bool>,
+    /// What the final configuration must provide ([`security::check`]).
+    pub require: Vec<security::Requirement>,
 }
 
 fn json5_string_list(items: &[String]) -> Result<String, TransportError> {
@@ -93,7 +100,8 @@ fn json5_string_list(items: &[String]) -> Result<String, TransportError> {
 }
 
 impl SessionOptions {
-    /// The Zenoh configuration these options describe.
+    /// The Zenoh configuration these options describe; refused when it asks for security it
+    /// would not get ([`security::check`]).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, TransportError> {
         let mut config = match &self.config_file {
             Some(p) => zenoh::Config::from_file(p).map_err(|e| TransportError::Config { what: p.display().to_string(), reason: e.to_string() })?,
@@ -115,6 +123,7 @@ impl SessionOptions {
         if let Some(on) = self.multicast_scouting {
             set("scouting/multicast/enabled", on.to_string())?;
         }
+        security::check(&config, &self.require)?;
         Ok(config)
     }
 }

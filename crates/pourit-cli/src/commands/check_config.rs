@@ -6,8 +6,6 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use pourit_runtime::model_source::relative_to;
-use pourit_transport::SessionOptions;
 
 use crate::commands::infer::ModelArgs;
 use crate::files::{read_config, InputError};
@@ -22,10 +20,11 @@ pub fn run(args: &CheckConfigArgs) -> Result<()> {
     let cfg = read_config(&args.config)?;
     // What the daemon would load: its model with the ONNX Runtime library, and the Zenoh file.
     let model = ModelArgs::default().load(Some((&args.config, &cfg)))?;
-    if !cfg.zenoh.config_file.is_empty() {
-        let file = relative_to(&args.config, &cfg.zenoh.config_file);
-        SessionOptions { config_file: Some(file), ..SessionOptions::default() }.zenoh_config().map_err(|e| InputError(format!("{}: zenoh.config_file: {e}", args.config.display())))?;
-    }
+    // The Zenoh configuration the daemon would build, with its security requirements checked.
+    pourit_runtime::config::session_options(&args.config, &cfg, &Default::default())
+        .map_err(|e| InputError(format!("{}: {e}", args.config.display())))?
+        .zenoh_config()
+        .map_err(|e| InputError(format!("{}: [zenoh]: {e}", args.config.display())))?;
     println!("# model {} loads ({})", model.path().display(), model.spec().backbone);
     let effective = toml_like(&serde_json::to_value(&cfg)?);
     println!("# {}: valid. Effective configuration (defaults filled in):", args.config.display());

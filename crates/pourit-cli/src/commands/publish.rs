@@ -65,6 +65,8 @@ impl NetArgs {
             connect: if unconfigured { vec![pourit_core::config::DEFAULT_LISTEN.to_string()] } else { self.connect.clone() },
             listen: self.listen.clone(),
             multicast_scouting: Some(self.multicast_scouting),
+            // The always-on check still applies (TLS certificates next to a plain endpoint).
+            require: Vec::new(),
         }
     }
 
@@ -101,6 +103,11 @@ pub struct PublishArgs {
     /// estimator that fails; prints when the last pose was published (Unix time).
     #[arg(long)]
     pub stop_poses_after: Option<f64>,
+    /// Publish only these inputs (repeatable): camera (image, oracle mask, calibration), pose
+    /// (source and target poses), tf (hand-eye). Default: all. For deployments where the camera
+    /// and the pose estimator are separate identities (docs/hardening.md).
+    #[arg(long, value_enum)]
+    pub only: Vec<InputGroup>,
     /// Measure the transport overhead against the daemon's JSON feedback; print a JSON summary.
     #[arg(long)]
     pub measure: bool,
@@ -133,9 +140,29 @@ fn restamp(topic: Topic, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> 
     Ok(out)
 }
 
-/// A session topic that has a live input key (the oracle mask included, ground truth not).
-fn live_input(t: Topic) -> bool {
-    Channel::of_topic(t).is_some_and(|c| c.key.input)
+/// A group of input keys, by the first chunk of the key suffix (`camera/...`, `pose/...`, `tf/...`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InputGroup {
+    Camera,
+    Pose,
+    Tf,
+}
+
+impl InputGroup {
+    fn holds(self, suffix: &str) -> bool {
+        let head = match self {
+            InputGroup::Camera => "camera/",
+            InputGroup::Pose => "pose/",
+            InputGroup::Tf => "tf/",
+        };
+        suffix.starts_with(head)
+    }
+}
+
+/// A session topic that has a live input key (the oracle mask included, ground truth not) in
+/// one of `only`'s groups (all when empty).
+fn live_input(t: Topic, only: &[InputGroup]) -> bool {
+    Channel::of_topic(t).is_some_and(|c| c.key.input && (only.is_empty() || only.iter().any(|g| g.holds(c.key.suffix))))
 }
 
 /// The runtime's spread of a sample as JSON (`{"n": 0}` when empty).
@@ -159,7 +186,7 @@ pub fn run(args: &PublishArgs) -> Result<()> {
     let messages: Vec<Message> = session
         .messages
         .iter()
-        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
+        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t, &args.only)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
         .collect();
     let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
         return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
@@ -173,7 +200,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
     let keys = args.net.keys();
     let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
     let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
-    for topic in Topic::ALL.into_iter().filter(|t| live_input(*t)) {
+    for topic in Topic::ALL.into_iter().filter(|t| live_input(*t, &args.only)) {
         let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
         let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Control };
         publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
@@ -328,6 +355,24 @@ mod tests {
         assert_eq!(back.timestamp.map(|ts| topics::nanos(&ts)), Some(1_765_700_000_123_456_789));
         assert_eq!((back.translation, back.rotation, back.parent_frame_id.as_str()), (t.translation, t.rotation, "camera"));
         assert!(restamp(Topic::Image, b"\xff\xff\xff", 1).is_err());
+    }
+
+    #[test]
+    fn only_selects_input_groups() {
+        let all = |only: &[InputGroup]| Topic::ALL.into_iter().filter(|t| live_input(*t, only)).collect::<Vec<_>>();
+        let everything = all(&[]);
+        assert!(everything.contains(&Topic::Image) && everything.contains(&Topic::HandEye) && everything.contains(&Topic::SourcePose));
+        assert!(!everything.contains(&Topic::Feedback) && !everything.contains(&Topic::Command));
+        let mut camera = all(&[InputGroup::Camera]);
+        camera.sort_by_key(|t| t.name());
+        assert_eq!(camera, {
+            let mut v = vec![Topic::Image, Topic::OracleMask, Topic::Calibration];
+            v.sort_by_key(|t| t.name());
+            v
+        });
+        let poses = all(&[InputGroup::Pose, InputGroup::Tf]);
+        assert_eq!(poses.len(), 3, "{poses:?}");
+        assert!(poses.iter().all(|t| matches!(t, Topic::SourcePose | Topic::TargetPose | Topic::HandEye)));
     }
 
     #[test]
