@@ -366,22 +366,28 @@ def test_corrupt_image_payload(cli, model, short):
 
 
 def test_wrong_schema(cli, model, short):
+    """A FrameTransform on /camera/image is the wrong schema; a RawImage is a camera image (of the
+    wrong size here, so skipped as such)."""
     tmp, msgs, meta = short
     from mcap.records import Schema
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
     from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
     from mcap_protobuf.schema import build_file_descriptor_set
+    tf = Schema(id=0, name="foxglove.FrameTransform", encoding="protobuf", data=build_file_descriptor_set(FrameTransform).SerializeToString())
     raw = Schema(id=0, name="foxglove.RawImage", encoding="protobuf", data=build_file_descriptor_set(RawImage).SerializeToString())
     cam_channel = next(c for s, c, t, d in msgs if c.topic == "/camera/image")
 
     class Ch:
         topic = cam_channel.topic
 
-    extra = [(raw, Ch, t + 1, RawImage(width=2, height=2, encoding="rgb8", step=6, data=b"\0" * 12).SerializeToString())
-             for s, c, t, d in msgs if c.topic == "/camera/image"][:2]
+    stamps = [t for s, c, t, d in msgs if c.topic == "/camera/image"]
+    extra = [(tf, Ch, t + 1, FrameTransform(parent_frame_id="camera", child_frame_id="x").SerializeToString()) for t in stamps[:2]]
+    extra += [(raw, Ch, t + 2, RawImage(width=2, height=2, encoding="rgb8", step=6, data=b"\0" * 12).SerializeToString()) for t in stamps[2:3]]
     r, s, _ = bad_replay(cli, model, tmp, "schema", msgs + extra, meta)
     assert r.returncode == 0, r.stderr
-    assert s["processed"] == 10 and s["input_issues"] == {"wrong_schema": 2}
-    assert "foxglove.RawImage" in r.stderr and "expected foxglove.CompressedImage" in r.stderr
+    assert s["processed"] == 10 and s["input_issues"] == {"wrong_schema": 2}, s
+    assert s["skipped"] == {"wrong_image_size": 1}, s
+    assert "foxglove.FrameTransform" in r.stderr and "expected foxglove.CompressedImage" in r.stderr
 
 
 def test_missing_calibration(cli, model, short):

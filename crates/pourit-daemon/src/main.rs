@@ -173,7 +173,8 @@ impl Intake {
             *last_stamp = (*last_stamp).max(s);
         }
         if let Some(rec) = &self.record {
-            rec.send(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload });
+            let schema = (r.schema == pourit_session::topics::RAW_IMAGE_SCHEMA).then(pourit_session::topics::raw_image_schema);
+            rec.send_as(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload }, schema);
         }
         drop(last_stamp);
         match input {

@@ -9,6 +9,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use pourit_session::topics::SchemaDef;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 
 use crate::status::Status;
@@ -20,14 +21,20 @@ const QUEUE: usize = 1024;
 /// The sending side (cheap to clone).
 #[derive(Clone)]
 pub struct RecordTx {
-    tx: SyncSender<OutMessage>,
+    tx: SyncSender<(OutMessage, Option<SchemaDef>)>,
     status: Arc<Status>,
 }
 
 impl RecordTx {
-    /// Records a message (at its capture time).
+    /// Records a message (at its capture time) with its topic's schema.
     pub fn send(&self, m: OutMessage) {
-        match self.tx.try_send(m) {
+        self.send_as(m, None)
+    }
+
+    /// Records a message with `schema` when it is not the topic's own (a `foxglove.RawImage` on
+    /// `/camera/image`).
+    pub fn send_as(&self, m: OutMessage, schema: Option<SchemaDef>) {
+        match self.tx.try_send((m, schema)) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.status.record_dropped(),
         }
@@ -42,15 +49,19 @@ pub struct Recorder {
 
 /// Writes until every sender is gone. At most every `flush` the open chunk is closed and the
 /// file flushed, so a crash (SIGKILL, power) loses at most about that much of the recording.
-fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Receiver<OutMessage>, path: PathBuf, flush: Duration) -> Result<u64> {
+fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Receiver<(OutMessage, Option<SchemaDef>)>, path: PathBuf, flush: Duration) -> Result<u64> {
     let mut n = 0u64;
     let mut last_flush = Instant::now();
     let mut dirty = false;
     loop {
         let wait = flush.saturating_sub(last_flush.elapsed());
         match rx.recv_timeout(wait) {
-            Ok(m) => {
-                w.write(&m).with_context(|| format!("{}: writing", path.display()))?;
+            Ok((m, schema)) => {
+                match schema {
+                    Some(s) => w.write_raw(m.topic.name(), &s, m.log_time, &m.data),
+                    None => w.write(&m),
+                }
+                .with_context(|| format!("{}: writing", path.display()))?;
                 n += 1;
                 dirty = true;
             }

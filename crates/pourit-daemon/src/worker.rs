@@ -248,7 +248,7 @@ mod tests {
     use pourit_core::nalgebra::Isometry3;
 
     fn image(stamp_ns: u64) -> ImageMsg {
-        ImageMsg { stamp_ns, format: "jpeg".into(), data: vec![] }
+        ImageMsg { raw: None, stamp_ns, format: "jpeg".into(), data: vec![] }
     }
 
     fn pose(stamp_ns: u64) -> Input {

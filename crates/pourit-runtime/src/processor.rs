@@ -19,7 +19,7 @@ use pourit_core::pipeline::{FrameInput, FrameOutput, Perception, Pipeline, Stage
 use pourit_core::preprocess::RgbView;
 use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory, PoseRejection};
 use pourit_model::{CamModel, Inference, ModelError};
-use pourit_session::inputs::{ImageMsg, Input};
+use pourit_session::inputs::{ImageMsg, Input, RawLayout};
 use pourit_session::outputs::{self, OutputOptions};
 use pourit_session::proto::GroundTruth;
 use pourit_session::writer::OutMessage;
@@ -129,7 +129,10 @@ pub struct FrameProcessor<P: Perceiver> {
     options: OutputOptions,
     intrinsics: Option<Intrinsics>,
     base_from_camera: Option<Isometry3<f64>>,
-    pipeline: Option<Pipeline>,
+    /// The pipeline with the calibration epoch it was built for.
+    pipeline: Option<(u64, Pipeline)>,
+    /// Incremented when the calibration changes.
+    calibration_epoch: u64,
     source: PoseHistory,
     target: PoseHistory,
     health: PoseHealth,
@@ -189,6 +192,7 @@ impl<P: Perceiver> FrameProcessor<P> {
             intrinsics: fallback.map(|c| c.intrinsics),
             base_from_camera: fallback.map(|c| c.base_from_camera),
             pipeline: None,
+            calibration_epoch: 0,
             source: PoseHistory::default(),
             target: PoseHistory::default(),
             health: PoseHealth::new(params.pose_health),
@@ -215,6 +219,10 @@ impl<P: Perceiver> FrameProcessor<P> {
         &self.perceiver
     }
 
+    pub fn perceiver_mut(&mut self) -> &mut P {
+        &mut self.perceiver
+    }
+
     /// Gives the perceiver back (to reuse a loaded model with another calibration).
     pub fn into_perceiver(self) -> P {
         self.perceiver
@@ -234,8 +242,9 @@ impl<P: Perceiver> FrameProcessor<P> {
             self.base_from_camera = Some(t);
         }
         if changed {
-            // A new calibration restarts the pipeline (and its controller).
-            self.pipeline = None;
+            // A new calibration restarts the pipeline (and its controller) at the next frame
+            // decoded under it (frames decoded before still finish with the old one).
+            self.calibration_epoch += 1;
         }
     }
 
@@ -276,11 +285,38 @@ impl<P: Perceiver> FrameProcessor<P> {
 
     /// The watchdog's HOLD at `now_ns`, when feedback is overdue (for frames that were skipped).
     pub fn watchdog(&mut self, now_ns: u64) -> Option<pourit_core::control::Command> {
-        self.pipeline.as_mut()?.watchdog(now_ns)
+        self.watchdog_under(now_ns, self.calibration_epoch)
     }
 
-    /// Processes one image.
+    /// The calibration epoch now (for [`Self::watchdog_under`] when frames are finished later
+    /// than they are decoded).
+    pub fn calibration_epoch(&self) -> u64 {
+        self.calibration_epoch
+    }
+
+    /// [`Self::watchdog`] as it was when the calibration epoch was `epoch`: no pipeline for a
+    /// calibration that has changed since it was built.
+    pub fn watchdog_under(&mut self, now_ns: u64, epoch: u64) -> Option<pourit_core::control::Command> {
+        match self.pipeline.as_mut() {
+            Some((e, p)) if *e == epoch => p.watchdog(now_ns),
+            _ => None,
+        }
+    }
+
+    /// Processes one image: [`Self::decode`], the perceiver, [`Self::finish`].
     pub fn process_image(&mut self, img: &ImageMsg, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
+        let decoded = self.decode(img, clock)?;
+        let inference = match decoded.oracle {
+            Some(_) => None,
+            None => Some(perceive(&mut self.perceiver, &decoded, clock)),
+        };
+        self.finish(decoded, inference, clock)
+    }
+
+    /// The first, sequential part of a frame: checks, decoding, pose pairing (and the oracle
+    /// mask). What it returns can be perceived anywhere ([`perceive`]) and must then be given to
+    /// [`Self::finish`] in the order the images were decoded.
+    pub fn decode(&mut self, img: &ImageMsg, clock: &dyn Stopwatch) -> Result<Decoded, FrameSkip> {
         let stamp_ns = img.stamp_ns;
         let Some(calibration) = self.calibration() else { return Err(FrameSkip::NoCalibration { stamp_ns }) };
         if let Some(prev) = self.last_image_ns {
@@ -289,47 +325,72 @@ impl<P: Perceiver> FrameProcessor<P> {
             }
         }
         let t0 = clock.now_ns();
-        let fmt = match img.format.as_str() {
-            "jpeg" | "jpg" => image::ImageFormat::Jpeg,
-            "png" => image::ImageFormat::Png,
-            other => return Err(FrameSkip::CorruptImage { stamp_ns, format: other.into(), reason: "unsupported format (jpeg, png)".into() }),
-        };
-        let corrupt = |e: image::ImageError| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() };
-        // The header first: a picture that is not the camera's size is never decompressed.
-        let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&img.data), fmt).into_dimensions().map_err(corrupt)?;
         let k = calibration.intrinsics;
-        if (width, height) != (k.width, k.height) {
-            return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
-        }
-        let rgb = image::load_from_memory_with_format(&img.data, fmt).map_err(corrupt)?.into_rgb8();
+        let corrupt_raw = |reason: String| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason };
+        let rgb = match &img.raw {
+            // Raw frames: the layout is checked against the camera before any pixel is touched.
+            Some(layout) => {
+                if (layout.width, layout.height) != (k.width, k.height) {
+                    return Err(FrameSkip::WrongImageSize { stamp_ns, width: layout.width, height: layout.height, cal_width: k.width, cal_height: k.height });
+                }
+                rgb_from_raw(&img.format, layout, &img.data).map_err(corrupt_raw)?
+            }
+            None => {
+                let fmt = match img.format.as_str() {
+                    "jpeg" | "jpg" => image::ImageFormat::Jpeg,
+                    "png" => image::ImageFormat::Png,
+                    other => return Err(FrameSkip::CorruptImage { stamp_ns, format: other.into(), reason: "unsupported format (jpeg, png)".into() }),
+                };
+                let corrupt = |e: image::ImageError| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() };
+                // The header first: a picture that is not the camera's size is never decompressed.
+                let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&img.data), fmt).into_dimensions().map_err(corrupt)?;
+                if (width, height) != (k.width, k.height) {
+                    return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
+                }
+                image::load_from_memory_with_format(&img.data, fmt).map_err(corrupt)?.into_rgb8()
+            }
+        };
         let decode_ns = clock.now_ns().saturating_sub(t0);
         if rgb.dimensions() != (k.width, k.height) {
             return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
         }
         self.last_image_ns = Some(stamp_ns);
-        let pipeline = match &mut self.pipeline {
-            Some(p) => p,
-            empty => empty.insert(Pipeline::new(calibration, self.params).map_err(|source| FrameSkip::Pipeline { stamp_ns, source })?),
-        };
         let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
         let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
-        let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
-        let (perception, cam, preprocess_ns, inference_ns) = match self.oracle_masks.as_mut() {
+        let oracle = match self.oracle_masks.as_mut() {
             Some(masks) => {
                 let t = clock.now_ns();
                 let m = masks.remove(&stamp_ns).ok_or(FrameSkip::NoOracleMask { stamp_ns })?;
                 // Older masks can no longer find their image.
                 masks.retain(|s, _| *s > stamp_ns);
                 let mask = decode_mask(&m, rgb.width(), rgb.height()).map_err(|reason| FrameSkip::BadOracleMask { stamp_ns, reason })?;
-                (Perception::Mask { mask, filter: true }, None, clock.now_ns().saturating_sub(t), 0)
+                Some((mask, clock.now_ns().saturating_sub(t)))
             }
-            None => {
-                let Inference { output, preprocess_ns, inference_ns } = self
-                    .perceiver
-                    .perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
-                    .map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
+            None => None,
+        };
+        Ok(Decoded { stamp_ns, rgb, calibration, calibration_epoch: self.calibration_epoch, pairing, oracle, decode_ns })
+    }
+
+    /// The last, sequential part of a frame: the pipeline (its tracker and controller) and the
+    /// output messages. `inference` is the perceiver's result for `decoded` (`None` with an
+    /// oracle mask). Frames must come in the order [`Self::decode`] returned them.
+    pub fn finish(&mut self, decoded: Decoded, inference: Option<Result<Inference, ModelError>>, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
+        let Decoded { stamp_ns, rgb, calibration, calibration_epoch, pairing, oracle, decode_ns } = decoded;
+        // A calibration that changed since the pipeline was built restarts it (and its controller).
+        if self.pipeline.as_ref().is_some_and(|(epoch, _)| *epoch != calibration_epoch) {
+            self.pipeline = None;
+        }
+        let pipeline = match &mut self.pipeline {
+            Some((_, p)) => p,
+            empty => &mut empty.insert((calibration_epoch, Pipeline::new(calibration, self.params).map_err(|source| FrameSkip::Pipeline { stamp_ns, source })?)).1,
+        };
+        let (perception, cam, preprocess_ns, inference_ns) = match (oracle, inference) {
+            (Some((mask, ns)), _) => (Perception::Mask { mask, filter: true }, None, ns, 0),
+            (None, Some(result)) => {
+                let Inference { output, preprocess_ns, inference_ns } = result.map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
                 (Perception::Cam(output.clone()), Some(output), preprocess_ns, inference_ns)
             }
+            (None, None) => return Err(FrameSkip::Perception { stamp_ns, source: ModelError::Runtime("frame finished without perceiving it".into()) }),
         };
         let output = pipeline
             .process(FrameInput { stamp_ns, perception, poses: pairing.poses, pose_status: pairing.status }, clock)
@@ -340,6 +401,69 @@ impl<P: Perceiver> FrameProcessor<P> {
         let timings = FrameTimings { decode_ns, preprocess_ns, inference_ns, pipeline: output.timings, encode_ns };
         Ok(Processed { rgb, output, pairing, calibration, cam, messages, timings })
     }
+}
+
+/// A decoded frame between [`FrameProcessor::decode`] and [`FrameProcessor::finish`].
+#[derive(Debug, Clone)]
+pub struct Decoded {
+    pub stamp_ns: u64,
+    pub rgb: RgbImage,
+    pub calibration: Calibration,
+    /// Which calibration the frame was decoded under (changes restart the pipeline).
+    calibration_epoch: u64,
+    pub pairing: Pairing,
+    /// The oracle mask and its decoding time (oracle-mask mode).
+    oracle: Option<(Mask, u64)>,
+    pub decode_ns: u64,
+}
+
+impl Decoded {
+    /// Whether the frame needs the perceiver (no oracle mask).
+    pub fn needs_perception(&self) -> bool {
+        self.oracle.is_none()
+    }
+}
+
+/// Runs `perceiver` on a decoded frame: pure in the frame, so frames may be perceived
+/// concurrently by several perceivers (one per thread).
+pub fn perceive<P: Perceiver + ?Sized>(perceiver: &mut P, d: &Decoded, clock: &dyn Stopwatch) -> Result<Inference, ModelError> {
+    let view = RgbView { width: d.rgb.width(), height: d.rgb.height(), data: d.rgb.as_raw() };
+    perceiver.perceive(&view, &d.calibration, d.pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
+}
+
+/// A raw frame (`foxglove.RawImage`) as RGB: `rgb8` is copied row by row, `bgr8`, `rgba8`,
+/// `bgra8` and `mono8` are converted; the stride and the data length are checked first.
+pub fn rgb_from_raw(encoding: &str, layout: &RawLayout, data: &[u8]) -> Result<RgbImage, String> {
+    let bpp: usize = match encoding {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono8" | "8UC1" => 1,
+        other => return Err(format!("unsupported raw encoding {other:?} (rgb8, bgr8, rgba8, bgra8, mono8)")),
+    };
+    let (w, h, step) = (layout.width as usize, layout.height as usize, layout.step as usize);
+    let row = w.checked_mul(bpp).ok_or("width overflows")?;
+    if w == 0 || h == 0 {
+        return Err(format!("{w}x{h} raw image"));
+    }
+    if step < row {
+        return Err(format!("step {step} is less than width x {bpp} = {row} bytes"));
+    }
+    let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or("size overflows")?;
+    if data.len() < need {
+        return Err(format!("{} bytes, a {w}x{h} {encoding} image with step {step} needs {need}", data.len()));
+    }
+    let mut out = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        let r = &data[y * step..y * step + row];
+        match encoding {
+            "rgb8" => out.extend_from_slice(r),
+            "bgr8" => r.chunks_exact(3).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
+            "rgba8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
+            "bgra8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
+            _ => r.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
+        }
+    }
+    RgbImage::from_raw(layout.width, layout.height, out).ok_or_else(|| "raw image buffer size".to_string())
 }
 
 /// An oracle mask message as a mask of the image's size (PNG, any colour type; non-zero = liquid).
@@ -394,11 +518,41 @@ mod tests {
     }
 
     fn image_at(ms: u64) -> ImageMsg {
-        ImageMsg { stamp_ns: ms * 1_000_000, format: "png".into(), data: png_image(32, 24) }
+        ImageMsg { raw: None, stamp_ns: ms * 1_000_000, format: "png".into(), data: png_image(32, 24) }
     }
 
     fn pose() -> Isometry3<f64> {
         Isometry3::translation(0.0, 0.0, 0.5)
+    }
+
+    #[test]
+    fn raw_frames_convert_with_their_stride_and_encoding() {
+        // 2x2 pixels, rows padded to 8 bytes.
+        let layout = RawLayout { width: 2, height: 2, step: 8 };
+        let bgr = [3, 2, 1, 6, 5, 4, 0, 0, 9, 8, 7, 12, 11, 10, 0, 0];
+        assert_eq!(rgb_from_raw("bgr8", &layout, &bgr).unwrap().as_raw(), &vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+        let rgb = [1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12];
+        assert_eq!(rgb_from_raw("rgb8", &layout, &rgb).unwrap().as_raw(), &vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+        let mono = RawLayout { width: 2, height: 1, step: 2 };
+        assert_eq!(rgb_from_raw("mono8", &mono, &[7, 9]).unwrap().as_raw(), &vec![7, 7, 7, 9, 9, 9]);
+        let bgra = RawLayout { width: 1, height: 1, step: 4 };
+        assert_eq!(rgb_from_raw("bgra8", &bgra, &[3, 2, 1, 255]).unwrap().as_raw(), &vec![1, 2, 3]);
+        // Too few bytes, a stride shorter than a row, an unknown encoding, a huge claim.
+        assert!(rgb_from_raw("rgb8", &layout, &rgb[..13]).unwrap_err().contains("needs 14"));
+        assert!(rgb_from_raw("rgb8", &RawLayout { width: 2, height: 2, step: 5 }, &rgb).unwrap_err().contains("step 5"));
+        assert!(rgb_from_raw("yuv422", &layout, &rgb).unwrap_err().contains("unsupported"));
+        assert!(rgb_from_raw("rgb8", &RawLayout { width: u32::MAX, height: u32::MAX, step: u32::MAX }, &rgb).is_err());
+    }
+
+    #[test]
+    fn a_raw_frame_of_the_wrong_size_is_refused_before_conversion() {
+        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        let img = |w: u32, h: u32, n: usize| ImageMsg { raw: Some(RawLayout { width: w, height: h, step: w * 3 }), stamp_ns: 1, format: "rgb8".into(), data: vec![90; n] };
+        assert_eq!(p.process_image(&img(4000, 4000, 10), &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
+        assert_eq!(p.process_image(&img(32, 24, 10), &NoStopwatch).unwrap_err().kind(), "corrupt_image");
+        let ok = p.process_image(&img(32, 24, 32 * 24 * 3), &NoStopwatch).unwrap();
+        assert_eq!(ok.rgb.dimensions(), (32, 24));
+        assert_eq!(p.perceiver().0, 1);
     }
 
     #[test]
@@ -433,9 +587,9 @@ mod tests {
         p.handle(Input::Calibration(calibration().intrinsics)).unwrap();
         assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoCalibration { .. })), "hand-eye still missing");
         p.handle(Input::HandEye { stamp_ns: 0, base_from_camera: base_from_camera() }).unwrap();
-        let corrupt = ImageMsg { stamp_ns: 1, format: "jpeg".into(), data: b"\xff\xd8 nope".to_vec() };
+        let corrupt = ImageMsg { raw: None, stamp_ns: 1, format: "jpeg".into(), data: b"\xff\xd8 nope".to_vec() };
         assert_eq!(p.process_image(&corrupt, &NoStopwatch).unwrap_err().kind(), "corrupt_image");
-        let small = ImageMsg { stamp_ns: 2, format: "png".into(), data: png_image(16, 12) };
+        let small = ImageMsg { raw: None, stamp_ns: 2, format: "png".into(), data: png_image(16, 12) };
         assert_eq!(p.process_image(&small, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
         assert!(p.process_image(&image_at(10), &NoStopwatch).is_ok());
         assert_eq!(p.process_image(&image_at(10), &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
@@ -457,21 +611,21 @@ mod tests {
         assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoOracleMask { stamp_ns: 0 })));
         // A 3-pixel-wide vertical stripe (72 pixels) at the image's stamp.
         let stripe = |u: u32, _: u32| (15..18).contains(&u);
-        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 100_000_000, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
+        p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 100_000_000, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
         let out = p.process_image(&image_at(100), &NoStopwatch).unwrap();
         assert!(out.cam.is_none());
         assert_eq!(out.output.mask.raw_pixels, 72, "the oracle mask entered the mask stage");
         // Wrong size and lossy masks are errors that name the problem.
-        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 200_000_000, format: "png".into(), data: mask_png(16, 12, stripe) })).unwrap();
+        p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 200_000_000, format: "png".into(), data: mask_png(16, 12, stripe) })).unwrap();
         let e = p.process_image(&image_at(200), &NoStopwatch).unwrap_err();
         assert_eq!(e.kind(), "bad_oracle_mask");
         assert!(e.to_string().contains("16x12"), "{e}");
-        p.handle(Input::OracleMask(ImageMsg { stamp_ns: 300_000_000, format: "jpeg".into(), data: vec![1, 2, 3] })).unwrap();
+        p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 300_000_000, format: "jpeg".into(), data: vec![1, 2, 3] })).unwrap();
         assert_eq!(p.process_image(&image_at(300), &NoStopwatch).unwrap_err().kind(), "bad_oracle_mask");
         assert_eq!(p.perceiver().0, 0);
         // Without oracle mode masks are ignored and the perceiver runs.
         let mut q = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
-        q.handle(Input::OracleMask(ImageMsg { stamp_ns: 0, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
+        q.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 0, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
         assert!(q.process_image(&image_at(0), &NoStopwatch).unwrap().cam.is_some());
         assert_eq!(q.perceiver().0, 1);
     }
@@ -480,7 +634,7 @@ mod tests {
     fn waiting_oracle_masks_are_bounded() {
         let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
         for k in 0..(MAX_ORACLE_MASKS as u64 + 10) {
-            p.handle(Input::OracleMask(ImageMsg { stamp_ns: k, format: "png".into(), data: vec![] })).unwrap();
+            p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: k, format: "png".into(), data: vec![] })).unwrap();
         }
         assert_eq!(p.oracle_masks.as_ref().map(|m| m.len()), Some(MAX_ORACLE_MASKS));
         assert_eq!(p.oracle_masks.as_ref().and_then(|m| m.keys().next().copied()), Some(10));
@@ -526,7 +680,7 @@ mod tests {
         let bomb = png_header(20_000, 20_000);
         assert_eq!(image::ImageReader::with_format(std::io::Cursor::new(&bomb), image::ImageFormat::Png).into_dimensions().unwrap(), (20_000, 20_000));
         let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
-        let e = p.process_image(&ImageMsg { stamp_ns: 1, format: "png".into(), data: bomb }, &NoStopwatch).unwrap_err();
+        let e = p.process_image(&ImageMsg { raw: None, stamp_ns: 1, format: "png".into(), data: bomb }, &NoStopwatch).unwrap_err();
         assert!(matches!(e, FrameSkip::WrongImageSize { width: 20_000, height: 20_000, .. }), "{e}");
         let params = StageParams { limits: LimitsParams { max_image_pixels: 1000 }, ..StageParams::default() };
         let mut p = FrameProcessor::new(NoLiquid(0), params, None, OutputOptions::default());

@@ -68,8 +68,8 @@ fn mutated_images_and_masks_never_panic_the_processor() {
         let stamp_ns = (case as u64 + 1) * 1_000_000;
         let (format, image) = if case % 2 == 0 { ("png", mutate(&mut rng, &png)) } else { ("jpeg", mutate(&mut rng, &jpeg)) };
         let m = if rng.below(2) == 0 { mutate(&mut rng, &mask) } else { mask.clone() };
-        p.handle(Input::OracleMask(ImageMsg { stamp_ns, format: "png".into(), data: m })).unwrap();
-        match p.process_image(&ImageMsg { stamp_ns, format: format.into(), data: image }, &NoStopwatch) {
+        p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns, format: "png".into(), data: m })).unwrap();
+        match p.process_image(&ImageMsg { raw: None, stamp_ns, format: format.into(), data: image }, &NoStopwatch) {
             Ok(_) => ok += 1,
             Err(_) => skipped += 1,
         }

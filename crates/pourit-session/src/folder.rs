@@ -163,6 +163,8 @@ pub struct MakeOptions {
     pub rate_hz: f64,
     /// `Some(q)`: re-encode images as JPEG of quality q; `None`: store PNG.
     pub jpeg_quality: Option<u8>,
+    /// Store uncompressed `foxglove.RawImage` (rgb8) frames instead (overrides `jpeg_quality`).
+    pub raw: bool,
     /// robot.toml text to record in the `pourit.config` metadata.
     pub config_text: Option<String>,
 }
@@ -228,6 +230,14 @@ pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts:
         if let Some(gt) = &f.ground_truth {
             w.write(&OutMessage { topic: Topic::GroundTruth, log_time: t, data: prost::Message::encode_to_vec(gt) })?;
             report.ground_truth += 1;
+        }
+        if opts.raw {
+            let m = crate::outputs::raw_image(t, img.width(), img.height(), img.as_raw().to_vec());
+            let data = crate::writer::encode(&m)?;
+            report.image_bytes += data.len();
+            w.write_raw(Topic::Image.name(), &crate::topics::raw_image_schema(), t, &data)?;
+            report.frames += 1;
+            continue;
         }
         let (format, data) = match opts.jpeg_quality {
             Some(q) => ("jpeg", jpeg(img.width(), img.height(), img.as_raw(), q)?),

@@ -4,7 +4,7 @@
 //! problem is an [`InputIssue`] that names the topic and what is wrong; the caller counts it and
 //! goes on.
 
-use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform};
+use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, RawImage};
 use foxglove::Decode;
 use pourit_core::camera::Intrinsics;
 use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
@@ -12,12 +12,23 @@ use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQu
 use crate::proto::GroundTruth;
 use crate::topics::{self, Topic};
 
-/// An image message.
+/// An image message: compressed (`foxglove.CompressedImage`: `format` "png" or "jpeg") or raw
+/// (`foxglove.RawImage`: `format` is the pixel encoding, `raw` the layout).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageMsg {
     pub stamp_ns: u64,
     pub format: String,
     pub data: Vec<u8>,
+    /// The layout of a raw image (`None`: compressed).
+    pub raw: Option<RawLayout>,
+}
+
+/// Width, height and row stride (bytes) of a raw image; its encoding is [`ImageMsg::format`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawLayout {
+    pub width: u32,
+    pub height: u32,
+    pub step: u32,
 }
 
 /// A decoded input.
@@ -92,14 +103,18 @@ pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<
         return Ok(None);
     }
     let expected = topic.schema_name();
-    if schema != expected {
+    if schema != expected && !(topic == Topic::Image && schema == topics::RAW_IMAGE_SCHEMA) {
         return Err(InputIssue::WrongSchema { topic, expected, got: schema.to_string() });
     }
     let undecodable = |e: &dyn std::fmt::Display| InputIssue::Undecodable { topic, log_time, reason: e.to_string() };
     Ok(Some(match topic {
+        Topic::Image if schema == topics::RAW_IMAGE_SCHEMA => {
+            let m = RawImage::decode(data).map_err(|e| undecodable(&e))?;
+            Input::Image(ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.encoding, data: m.data.to_vec(), raw: Some(RawLayout { width: m.width, height: m.height, step: m.step }) })
+        }
         Topic::Image | Topic::OracleMask => {
             let m = CompressedImage::decode(data).map_err(|e| undecodable(&e))?;
-            let img = ImageMsg { stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.format, data: m.data.to_vec() };
+            let img = ImageMsg { raw: None, stamp_ns: stamp_or(m.timestamp.as_ref(), log_time), format: m.format, data: m.data.to_vec() };
             if topic == Topic::Image {
                 Input::Image(img)
             } else {

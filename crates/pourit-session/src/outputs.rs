@@ -82,6 +82,11 @@ pub fn compressed_image(stamp_ns: u64, format: &str, data: Vec<u8>) -> Compresse
     CompressedImage { timestamp: ts(stamp_ns), frame_id: CAMERA_FRAME.into(), data: data.into(), format: format.into() }
 }
 
+/// An uncompressed `rgb8` camera frame (`foxglove.RawImage`, rows packed).
+pub fn raw_image(stamp_ns: u64, width: u32, height: u32, rgb: Vec<u8>) -> foxglove::schemas::RawImage {
+    foxglove::schemas::RawImage { timestamp: ts(stamp_ns), frame_id: CAMERA_FRAME.into(), width, height, encoding: "rgb8".into(), step: width * 3, data: rgb.into() }
+}
+
 /// PNG of an 8-bit grey or RGB buffer (fast, deterministic settings).
 pub fn png(width: u32, height: u32, data: &[u8], colour: ExtendedColorType) -> Result<Vec<u8>, SessionError> {
     let mut out = Vec::new();

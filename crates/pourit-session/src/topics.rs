@@ -2,13 +2,21 @@
 
 use std::borrow::Cow;
 
-use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, ImageAnnotations, SceneUpdate};
+use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, ImageAnnotations, RawImage, SceneUpdate};
 use foxglove::Encode;
 
 use crate::proto::FILE_DESCRIPTOR_SET;
 
-/// Camera images: `foxglove.CompressedImage` (`jpeg` or `png`, RGB), frame [`CAMERA_FRAME`].
+/// Camera images: `foxglove.CompressedImage` (`jpeg` or `png`, RGB) or `foxglove.RawImage`
+/// (`rgb8`, `bgr8`, `rgba8`, `bgra8`, `mono8`: no decoding), frame [`CAMERA_FRAME`].
 pub const IMAGE: &str = "/camera/image";
+/// The other schema `/camera/image` takes: uncompressed frames.
+pub const RAW_IMAGE_SCHEMA: &str = "foxglove.RawImage";
+
+/// The schema record of [`RAW_IMAGE_SCHEMA`].
+pub fn raw_image_schema() -> SchemaDef {
+    foxglove_schema::<RawImage>(RAW_IMAGE_SCHEMA)
+}
 /// Intrinsics: `foxglove.CameraCalibration` (K, width, height; no distortion).
 pub const CALIBRATION: &str = "/camera/calibration";
 /// Hand-eye `base_from_camera`: `foxglove.FrameTransform`, parent `base`, child `camera`.
@@ -95,7 +103,8 @@ impl Topic {
         }
     }
 
-    /// The schema every message on the topic carries (protobuf encoding).
+    /// The schema every message on the topic carries (protobuf encoding); `/camera/image` also
+    /// takes [`RAW_IMAGE_SCHEMA`] (uncompressed frames: no decoding).
     pub const fn schema_name(self) -> &'static str {
         match self {
             Topic::Image | Topic::OracleMask | Topic::Mask | Topic::Cam => "foxglove.CompressedImage",

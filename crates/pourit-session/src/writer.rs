@@ -43,7 +43,9 @@ pub fn encode<T: Encode>(msg: &T) -> Result<Vec<u8>, SessionError> {
 pub struct SessionWriter<W: Write + Seek> {
     inner: mcap::Writer<W>,
     /// topic -> (channel id, next sequence number)
-    channels: BTreeMap<String, (u16, u32)>,
+    /// Channel id and next sequence number by (topic, schema name): a topic that carries two
+    /// schemas (`/camera/image`: compressed and raw) gets a channel for each.
+    channels: BTreeMap<(String, String), (u16, u32)>,
     schemas: BTreeMap<(String, String, Vec<u8>), u16>,
 }
 
@@ -96,7 +98,7 @@ impl<W: Write + Seek> SessionWriter<W> {
     }
 
     fn channel(&mut self, topic: &str, schema: &SchemaDef) -> Result<u16, SessionError> {
-        if let Some((id, _)) = self.channels.get(topic) {
+        if let Some((id, _)) = self.channels.get(&(topic.to_string(), schema.name.clone())) {
             return Ok(*id);
         }
         let key = (schema.name.clone(), schema.encoding.clone(), schema.data.to_vec());
@@ -109,14 +111,14 @@ impl<W: Write + Seek> SessionWriter<W> {
             }
         };
         let id = self.inner.add_channel(schema_id, topic, "protobuf", &BTreeMap::new())?;
-        self.channels.insert(topic.into(), (id, 0));
+        self.channels.insert((topic.into(), schema.name.clone()), (id, 0));
         Ok(id)
     }
 
     /// Writes already-encoded bytes on `topic` with an explicit schema (copying a session's inputs).
     pub fn write_raw(&mut self, topic: &str, schema: &SchemaDef, log_time: u64, data: &[u8]) -> Result<(), SessionError> {
         let channel_id = self.channel(topic, schema)?;
-        let seq = self.channels.get_mut(topic).map(|c| {
+        let seq = self.channels.get_mut(&(topic.to_string(), schema.name.clone())).map(|c| {
             let s = c.1;
             c.1 = c.1.wrapping_add(1);
             s

@@ -82,7 +82,7 @@ pub fn image_message(path: &Path, bytes: Vec<u8>, stamp_ns: u64) -> Result<Image
         Ok(other) => return Err(InputError(format!("{}: {other:?} image; pourit reads PNG and JPEG", path.display())).into()),
         Err(e) => return Err(InputError(format!("{}: cannot decode image: {e}", path.display())).into()),
     };
-    Ok(ImageMsg { stamp_ns, format: format.into(), data: bytes })
+    Ok(ImageMsg { raw: None, stamp_ns, format: format.into(), data: bytes })
 }
 
 pub fn run(args: &InferArgs) -> Result<()> {

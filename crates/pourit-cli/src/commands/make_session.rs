@@ -25,8 +25,12 @@ pub struct MakeSessionArgs {
     #[arg(long, default_value_t = 90)]
     pub jpeg_quality: u8,
     /// Store PNG images instead of JPEG.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "raw")]
     pub png: bool,
+    /// Store uncompressed frames (`foxglove.RawImage`, rgb8), as a camera publishing raw frames
+    /// would: no decoding per frame, about 0.7 MB per 480x480 frame.
+    #[arg(long)]
+    pub raw: bool,
     /// robot.toml to record in the session (replay uses it when given no --config).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -40,7 +44,7 @@ pub fn run(args: &MakeSessionArgs) -> Result<()> {
         }
         None => None,
     };
-    let opts = MakeOptions { rate_hz: args.rate, jpeg_quality: (!args.png).then_some(args.jpeg_quality), config_text };
+    let opts = MakeOptions { rate_hz: args.rate, jpeg_quality: (!args.png).then_some(args.jpeg_quality), raw: args.raw, config_text };
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
     }

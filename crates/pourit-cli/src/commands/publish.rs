@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform};
+use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, RawImage};
 use foxglove::{Decode, Encode};
 use pourit_runtime::channels::Channel;
 use pourit_runtime::clock::wall_ns;
@@ -119,10 +119,14 @@ pub struct PublishArgs {
 }
 
 /// `data` with its timestamp field set to `stamp_ns` (everything else unchanged).
-fn restamp(topic: Topic, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
+fn restamp(topic: Topic, raw: bool, data: &[u8], stamp_ns: u64) -> Result<Vec<u8>, String> {
     let ts = topics::timestamp(stamp_ns).ok_or_else(|| format!("stamp {stamp_ns} ns out of range"))?;
     let mut out = Vec::with_capacity(data.len() + 16);
     let r = match topic {
+        Topic::Image if raw => RawImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
+            m.timestamp = Some(ts);
+            m.encode(&mut out)
+        }),
         Topic::Image | Topic::OracleMask => CompressedImage::decode(data).map_err(|e| e.to_string()).map(|mut m| {
             m.timestamp = Some(ts);
             m.encode(&mut out)
@@ -172,6 +176,8 @@ fn spread(v: &[f64]) -> serde_json::Value {
 
 struct Message {
     topic: Topic,
+    /// A `foxglove.RawImage` on `/camera/image` (published with that schema).
+    raw: bool,
     log_time: u64,
     data: Vec<u8>,
 }
@@ -186,7 +192,7 @@ pub fn run(args: &PublishArgs) -> Result<()> {
     let messages: Vec<Message> = session
         .messages
         .iter()
-        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t, &args.only)).map(|topic| Message { topic, log_time: m.log_time, data: m.data.clone() }))
+        .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t, &args.only)).map(|topic| Message { topic, raw: m.channel.schema.as_ref().is_some_and(|s| s.name == topics::RAW_IMAGE_SCHEMA), log_time: m.log_time, data: m.data.clone() }))
         .collect();
     let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
         return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
@@ -205,6 +211,10 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
         let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Control };
         publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
     }
+    let raw_images = match publishers.iter().any(|(t, _)| *t == Topic::Image) && messages.iter().any(|m| m.raw) {
+        true => Some(transport.publisher(&keys.key(&pourit_transport::keys::IMAGE), Payload::Protobuf(topics::RAW_IMAGE_SCHEMA), Traffic::Bulk).await?),
+        false => None,
+    };
     // stamp -> publish instant of the last images (bounded).
     let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
     let measured: std::sync::Arc<std::sync::Mutex<(Vec<f64>, Vec<f64>, Vec<f64>)>> = Default::default();
@@ -266,7 +276,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             }
             let offset_stamp = m.log_time - t_first + pass * pass_ns;
             let stamp = if args.keep_stamps { t_first + offset_stamp } else { wall_start + ((offset_stamp as f64) / args.rate) as u64 };
-            let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, &m.data, stamp).map_err(|e| InputError(format!("{}: {} at {} ns: {e}", args.session.display(), m.topic, m.log_time)))? };
+            let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, m.raw, &m.data, stamp).map_err(|e| InputError(format!("{}: {} at {} ns: {e}", args.session.display(), m.topic, m.log_time)))? };
             let is_pose = m.topic == Topic::SourcePose || m.topic == Topic::TargetPose;
             if is_pose && poses_stop.is_some_and(|t| Instant::now() >= t) {
                 if let Some(t) = last_pose_unix.take() {
@@ -274,7 +284,13 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
                 }
                 continue;
             }
-            let Some((_, p)) = publishers.iter().find(|(t, _)| *t == m.topic) else { continue };
+            let p = match (&raw_images, m.raw) {
+                (Some(p), true) => p,
+                _ => match publishers.iter().find(|(t, _)| *t == m.topic) {
+                    Some((_, p)) => p,
+                    None => continue,
+                },
+            };
             if m.topic == Topic::Image {
                 if let Ok(mut s) = sent.lock() {
                     s.push_back((stamp, Instant::now()));
@@ -350,11 +366,11 @@ mod tests {
         };
         let mut data = Vec::new();
         t.encode(&mut data).unwrap();
-        let out = restamp(Topic::SourcePose, &data, 1_765_700_000_123_456_789).unwrap();
+        let out = restamp(Topic::SourcePose, false, &data, 1_765_700_000_123_456_789).unwrap();
         let back = FrameTransform::decode(out.as_slice()).unwrap();
         assert_eq!(back.timestamp.map(|ts| topics::nanos(&ts)), Some(1_765_700_000_123_456_789));
         assert_eq!((back.translation, back.rotation, back.parent_frame_id.as_str()), (t.translation, t.rotation, "camera"));
-        assert!(restamp(Topic::Image, b"\xff\xff\xff", 1).is_err());
+        assert!(restamp(Topic::Image, false, b"\xff\xff\xff", 1).is_err());
     }
 
     #[test]

@@ -31,12 +31,12 @@ pub struct RecordArgs {
 }
 
 /// The capture stamp a payload carries (`None`: undecodable, or a message without one).
-fn stamp_of(topic: Topic, data: &[u8]) -> Option<u64> {
+fn stamp_of(topic: Topic, schema: &str, data: &[u8]) -> Option<u64> {
     match topic {
         Topic::Feedback => prost::Message::decode(data).ok().map(|f: proto::Feedback| f.stamp_ns),
         Topic::Command => prost::Message::decode(data).ok().map(|c: proto::Command| c.stamp_ns),
         Topic::Overlay => None,
-        _ => decode(topic, topic.schema_name(), data, 0).ok()??.stamp_ns(),
+        _ => decode(topic, schema, data, 0).ok()??.stamp_ns(),
     }
 }
 
@@ -78,11 +78,12 @@ async fn record(args: &RecordArgs) -> Result<()> {
         };
         let Some(def) = keys.def_of(&r.key) else { continue };
         let Some(topic) = Channel::of_key(def).and_then(|c| c.topic) else { continue };
-        if r.schema != topic.schema_name() || r.encoding != "application/protobuf" {
+        let raw = topic == Topic::Image && r.schema == pourit_session::topics::RAW_IMAGE_SCHEMA;
+        if (r.schema != topic.schema_name() && !raw) || r.encoding != "application/protobuf" {
             *rejected.entry(format!("{}: wrong schema {:?}", def.suffix, r.schema)).or_default() += 1;
             continue;
         }
-        let stamp = match stamp_of(topic, &r.payload) {
+        let stamp = match stamp_of(topic, &r.schema, &r.payload) {
             Some(s) => s,
             None if matches!(topic, Topic::Overlay | Topic::Calibration) => last_stamp,
             None => {
@@ -91,7 +92,11 @@ async fn record(args: &RecordArgs) -> Result<()> {
             }
         };
         last_stamp = last_stamp.max(stamp);
-        w.write(&OutMessage { topic, log_time: stamp, data: r.payload })?;
+        if raw {
+            w.write_raw(topic.name(), &pourit_session::topics::raw_image_schema(), stamp, &r.payload)?;
+        } else {
+            w.write(&OutMessage { topic, log_time: stamp, data: r.payload })?;
+        }
         *counts.entry(topic).or_default() += 1;
     }
     w.finish().with_context(|| format!("{}: finishing", args.out.display()))?;

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
@@ -15,7 +15,9 @@ use clap::Args;
 use pourit_core::config::RobotConfig;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver, Processed, Rejection};
+use pourit_model::{CamModel, Inference, ModelError};
+use pourit_runtime::processor::{perceive, Decoded, FrameProcessor, NoModel, Perceiver, Processed, Rejection};
+use pourit_session::proto::GroundTruth;
 use pourit_runtime::stats::{RunStats, Summary};
 use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
@@ -55,6 +57,11 @@ pub struct ReplayArgs {
     /// running the model, as `pourit-daemon --oracle-mask` does.
     #[arg(long)]
     pub oracle_mask: bool,
+    /// Frames inferred at once, each by its own copy of the model on its own thread (default 1).
+    /// The outputs are written in session order and do not depend on it; each copy uses
+    /// `--threads` intra-op threads, so jobs x threads should not exceed the cores.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub jobs: u16,
 }
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
@@ -111,14 +118,24 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     // Pictures are encoded on the output thread (below), everything else in the processor.
     let images = !args.no_images;
     let options = OutputOptions::live();
-    let (mut processor, model_meta): (FrameProcessor<Box<dyn Perceiver>>, BTreeMap<String, String>) = if args.oracle_mask {
+    // The perceivers: none with oracle masks, else one model per job. With one job the model
+    // runs on this thread; with more, each on a worker thread of its own.
+    let (mut processor, model_meta, mut workers): (FrameProcessor<Box<dyn Perceiver>>, BTreeMap<String, String>, Vec<CamModel>) = if args.oracle_mask {
         let p = FrameProcessor::new(Box::new(NoModel) as Box<dyn Perceiver>, params, fallback, options).with_oracle_masks();
-        (p, [("perception".to_string(), "oracle_mask".to_string())].into())
+        (p, [("perception".to_string(), "oracle_mask".to_string())].into(), Vec::new())
     } else {
         let model = args.model.load(model_cfg)?;
         let mut meta: BTreeMap<String, String> = model.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        (FrameProcessor::new(Box::new(model) as Box<dyn Perceiver>, params, fallback, options), meta)
+        if args.jobs > 1 {
+            let mut models = vec![model];
+            for _ in 1..args.jobs {
+                models.push(args.model.load(model_cfg)?);
+            }
+            (FrameProcessor::new(Box::new(NoModel) as Box<dyn Perceiver>, params, fallback, options), meta, models)
+        } else {
+            (FrameProcessor::new(Box::new(model) as Box<dyn Perceiver>, params, fallback, options), meta, Vec::new())
+        }
     };
 
     let writer = match &args.out {
@@ -149,22 +166,31 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0 };
 
-    let mut session = open()?;
-    let progress = std::io::stderr().is_terminal();
+    let file = std::fs::File::open(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let read_bytes = Arc::new(AtomicU64::new(0));
+    let mut session = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
+    let terminal = std::io::stderr().is_terminal();
+    let bar = progress_bar(terminal, total_bytes);
     let mut stats = RunStats::default();
     let mut warned: BTreeMap<String, usize> = BTreeMap::new();
     let mut warn = |kind: &str, text: &dyn std::fmt::Display| {
         let n = warned.entry(kind.to_string()).or_default();
         *n += 1;
         if *n <= WARN_LIMIT {
-            eprintln!("{}warning: {text}{}", if progress { "\r\x1b[K" } else { "" }, if *n == WARN_LIMIT { " (further ones of this kind are only counted)" } else { "" });
+            let line = format!("warning: {text}{}", if *n == WARN_LIMIT { " (further ones of this kind are only counted)" } else { "" });
+            match &bar {
+                Some(b) => b.suspend(|| eprintln!("{line}")),
+                None => eprintln!("{line}"),
+            }
         }
     };
     let t_start = clock.now_ns();
     let mut was_interrupted = false;
-    // Two stages: this thread decodes, pairs, infers and runs the pipeline; the output thread
-    // encodes pictures and writes, in the order it receives jobs (so the bytes do not depend on
-    // timing). The bounded channel keeps at most a few frames in flight.
+    // Three stages: this thread reads, decodes and pairs (sequential state), the perceivers infer
+    // (here, or on worker threads with --jobs), this thread runs the pipeline on the frames in
+    // decode order, and the output thread encodes pictures and writes. Every output goes through
+    // one queue in session order, so the bytes do not depend on timing or on --jobs.
     let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(4);
     let output = std::thread::Builder::new()
         .name("replay-output".into())
@@ -175,8 +201,11 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             Ok(sink)
         })
         .context("starting the output thread")?;
-    let send = |job: Job| tx.send(job).is_ok();
+    let pool = Pool::start(std::mem::take(&mut workers), clock)?;
+    let mut order = Order::default();
     let mut messages = 0usize;
+    let mut first_stamp: Option<u64> = None;
+    let mut stopped = false;
     for msg in session.by_ref() {
         messages += 1;
         if interrupted.load(Ordering::SeqCst) {
@@ -193,9 +222,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             }
         };
         if let Some(schema) = msg.channel.schema.as_ref() {
-            if !send(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data }) {
-                break;
-            }
+            order.events.push_back(Event::Out(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data }));
         }
         let Input::Image(img) = input else {
             if let Err(d) = processor.handle(input) {
@@ -206,37 +233,60 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 }
                 warn(kind, &format!("{}: message at log time {} ns: {d}", msg.channel.topic, msg.log_time));
             }
+            if !order.drain(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock, false) {
+                stopped = true;
+                break;
+            }
             continue;
         };
         stats.image(img.stamp_ns);
-        match processor.process_image(&img, &clock) {
-            Ok(p) => {
+        let first = *first_stamp.get_or_insert(img.stamp_ns);
+        match processor.decode(&img, &clock) {
+            Ok(d) => {
                 let gt = processor.ground_truth.get(&img.stamp_ns).cloned();
-                stats.frame(&p, gt.as_ref());
-                if !send(Job::Frame(Box::new(p))) {
-                    break;
+                let epoch = processor.calibration_epoch();
+                let seq = order.next_seq();
+                if !d.needs_perception() {
+                    order.ready.insert(seq, (d, None));
+                } else if pool.is_empty() {
+                    let r = perceive(processor.perceiver_mut(), &d, &clock);
+                    order.ready.insert(seq, (d, Some(r)));
+                } else {
+                    if !pool.send(seq, d) {
+                        stopped = true;
+                        break;
+                    }
+                    order.in_flight += 1;
                 }
+                order.events.push_back(Event::Frame { seq, epoch, gt: Box::new(gt) });
             }
             Err(skip) => {
                 stats.skip(skip.kind());
                 warn(skip.kind(), &skip);
-                if let Some(c) = processor.watchdog(img.stamp_ns) {
-                    stats.command(&c);
-                    if !send(Job::Message(pourit_session::outputs::command_message(&c))) {
-                        break;
-                    }
-                }
+                order.events.push_back(Event::Skip { stamp_ns: img.stamp_ns, epoch: processor.calibration_epoch() });
             }
         }
-        if progress {
-            eprint!("\rreplay: {} frames", stats.images);
+        // At most two frames per job in flight: memory stays bounded.
+        let block = order.in_flight >= 2 * pool.len().max(1);
+        if !order.drain(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock, block) {
+            stopped = true;
+            break;
+        }
+        if let Some(b) = &bar {
+            let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
+            b.set_position(read_bytes.load(Ordering::Relaxed));
+            b.set_message(format!("{} frames, {:.2}x real time", stats.images, (img.stamp_ns - first) as f64 / 1e9 / wall_s.max(1e-9)));
         }
     }
+    if !stopped {
+        order.finish(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock);
+    }
     drop(tx);
+    pool.stop()?;
     let sink = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
     let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
-    if progress {
-        eprint!("\r\x1b[K");
+    if let Some(b) = &bar {
+        b.finish_and_clear();
     }
     sink.finish()?;
     if let Some(e) = &session.read_error {
@@ -268,6 +318,187 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         return Err(InputError(format!("{}: no frame could be processed ({why})", args.session.display())).into());
     }
     Ok(())
+}
+
+/// A progress bar on a terminal (by bytes read: frames, x real time, time left), none otherwise.
+fn progress_bar(terminal: bool, total_bytes: u64) -> Option<indicatif::ProgressBar> {
+    if !terminal || total_bytes == 0 {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(total_bytes);
+    let style = indicatif::ProgressStyle::with_template("replay {msg} {wide_bar} {percent:>3}% {elapsed} elapsed, {eta} left").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    bar.set_style(style);
+    Some(bar)
+}
+
+/// A reader that counts the bytes read (for the progress bar).
+struct Counting {
+    inner: std::fs::File,
+    n: Arc<AtomicU64>,
+}
+
+impl std::io::Read for Counting {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let k = self.inner.read(buf)?;
+        self.n.fetch_add(k as u64, Ordering::Relaxed);
+        Ok(k)
+    }
+}
+
+/// The inference workers of `--jobs N` (N > 1): each owns a model; frames go to whichever is
+/// free and come back with their sequence number.
+struct Pool {
+    work: Option<std::sync::mpsc::SyncSender<(u64, Decoded)>>,
+    results: std::sync::mpsc::Receiver<(u64, Decoded, Result<Inference, ModelError>)>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Pool {
+    fn start(models: Vec<CamModel>, clock: Monotonic) -> Result<Self> {
+        let (work_tx, work_rx) = std::sync::mpsc::sync_channel::<(u64, Decoded)>(models.len().max(1));
+        let work_rx = Arc::new(std::sync::Mutex::new(work_rx));
+        let (res_tx, results) = std::sync::mpsc::channel();
+        let mut threads = Vec::new();
+        for (i, mut model) in models.into_iter().enumerate() {
+            let (work_rx, res_tx) = (work_rx.clone(), res_tx.clone());
+            let t = std::thread::Builder::new()
+                .name(format!("replay-infer-{i}"))
+                .spawn(move || loop {
+                    let job = match work_rx.lock() {
+                        Ok(rx) => rx.recv(),
+                        Err(_) => return,
+                    };
+                    let Ok((seq, d)) = job else { return };
+                    let r = perceive(&mut model, &d, &clock);
+                    if res_tx.send((seq, d, r)).is_err() {
+                        return;
+                    }
+                })
+                .context("starting an inference thread")?;
+            threads.push(t);
+        }
+        Ok(Self { work: Some(work_tx), results, threads })
+    }
+
+    fn is_empty(&self) -> bool {
+        self.threads.is_empty()
+    }
+
+    fn len(&self) -> usize {
+        self.threads.len()
+    }
+
+    fn send(&self, seq: u64, d: Decoded) -> bool {
+        self.work.as_ref().is_some_and(|w| w.send((seq, d)).is_ok())
+    }
+
+    fn stop(mut self) -> Result<()> {
+        self.work = None;
+        for t in self.threads.drain(..) {
+            t.join().map_err(|_| anyhow::anyhow!("an inference thread panicked"))?;
+        }
+        Ok(())
+    }
+}
+
+/// What happens next, in session order.
+enum Event {
+    /// Straight to the output thread.
+    Out(Job),
+    /// A decoded frame, finished once perceived.
+    Frame { seq: u64, epoch: u64, gt: Box<Option<GroundTruth>> },
+    /// A skipped image: the watchdog's HOLD, if due, under the calibration of that moment.
+    Skip { stamp_ns: u64, epoch: u64 },
+}
+
+/// The queue between decoding and finishing frames.
+#[derive(Default)]
+struct Order {
+    events: std::collections::VecDeque<Event>,
+    /// Perceived frames by sequence number, waiting for their turn.
+    ready: BTreeMap<u64, (Decoded, Option<Result<Inference, ModelError>>)>,
+    in_flight: usize,
+    seq: u64,
+}
+
+impl Order {
+    fn next_seq(&mut self) -> u64 {
+        self.seq += 1;
+        self.seq
+    }
+
+    /// Runs the events at the front whose frames are perceived (waiting for the front frame
+    /// when `block`); false when the output thread is gone.
+    fn drain(&mut self, processor: &mut FrameProcessor<Box<dyn Perceiver>>, pool: &Pool, stats: &mut RunStats, warn: &mut dyn FnMut(&str, &dyn std::fmt::Display), tx: &std::sync::mpsc::SyncSender<Job>, clock: &Monotonic, mut block: bool) -> bool {
+        loop {
+            while let Ok((seq, d, r)) = pool.results.try_recv() {
+                self.in_flight -= 1;
+                self.ready.insert(seq, (d, Some(r)));
+            }
+            let Some(front) = self.events.front() else { return true };
+            if let Event::Frame { seq, .. } = front {
+                if !self.ready.contains_key(seq) {
+                    if !block || self.in_flight == 0 {
+                        return true;
+                    }
+                    match pool.results.recv() {
+                        Ok((seq, d, r)) => {
+                            self.in_flight -= 1;
+                            self.ready.insert(seq, (d, Some(r)));
+                        }
+                        Err(_) => return false,
+                    }
+                    continue;
+                }
+            }
+            let Some(event) = self.events.pop_front() else { return true };
+            let job = match event {
+                Event::Out(job) => Some(job),
+                Event::Frame { seq, epoch, gt } => {
+                    // Blocking was for the front frame only.
+                    block = false;
+                    let Some((d, r)) = self.ready.remove(&seq) else { return true };
+                    let stamp_ns = d.stamp_ns;
+                    match processor.finish(d, r, clock) {
+                        Ok(p) => {
+                            stats.frame(&p, gt.as_ref().as_ref());
+                            Some(Job::Frame(Box::new(p)))
+                        }
+                        Err(skip) => {
+                            stats.skip(skip.kind());
+                            warn(skip.kind(), &skip);
+                            processor.watchdog_under(stamp_ns, epoch).map(|c| {
+                                stats.command(&c);
+                                Job::Message(pourit_session::outputs::command_message(&c))
+                            })
+                        }
+                    }
+                }
+                Event::Skip { stamp_ns, epoch } => processor.watchdog_under(stamp_ns, epoch).map(|c| {
+                    stats.command(&c);
+                    Job::Message(pourit_session::outputs::command_message(&c))
+                }),
+            };
+            if let Some(job) = job {
+                if tx.send(job).is_err() {
+                    return false;
+                }
+            }
+        }
+    }
+
+    /// Runs every remaining event.
+    fn finish(&mut self, processor: &mut FrameProcessor<Box<dyn Perceiver>>, pool: &Pool, stats: &mut RunStats, warn: &mut dyn FnMut(&str, &dyn std::fmt::Display), tx: &std::sync::mpsc::SyncSender<Job>, clock: &Monotonic) {
+        while !self.events.is_empty() {
+            if !self.drain(processor, pool, stats, warn, tx, clock, true) {
+                return;
+            }
+            if self.in_flight == 0 && self.events.front().is_some_and(|e| matches!(e, Event::Frame { seq, .. } if !self.ready.contains_key(seq))) {
+                // A frame that can no longer arrive (its worker stopped).
+                self.events.pop_front();
+            }
+        }
+    }
 }
 
 /// Work for the output thread.
