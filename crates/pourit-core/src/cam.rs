@@ -233,6 +233,177 @@ pub fn cam_to_image(output: &CamOutput, width: u32, height: u32) -> Result<Image
     Ok(ImageCam { width, height, values })
 }
 
+/// The CAM upsampled to the network input grid, evaluated point by point with exactly the
+/// arithmetic of [`upsample_normalised`] (so every value is bit-identical to its dense one).
+struct InputField<'a> {
+    cam: &'a Cam,
+    xs: AxisTaps,
+    ys: AxisTaps,
+}
+
+/// A run of output indices that share the same two source taps.
+#[derive(Debug, Clone, Copy)]
+struct TapRun {
+    i0: usize,
+    i1: usize,
+    start: usize,
+    end: usize,
+}
+
+fn tap_runs(t: &AxisTaps) -> Vec<TapRun> {
+    let mut runs: Vec<TapRun> = Vec::new();
+    for (k, (&a, &b)) in t.i0.iter().zip(&t.i1).enumerate() {
+        match runs.last_mut() {
+            Some(r) if r.i0 == a as usize && r.i1 == b as usize => r.end = k + 1,
+            _ => runs.push(TapRun { i0: a as usize, i1: b as usize, start: k, end: k + 1 }),
+        }
+    }
+    runs
+}
+
+/// An upper bound of any bilinear combination of values up to `m` (rounding of the weights and
+/// products included), and the matching lower bound.
+fn upper(m: f32) -> f32 {
+    m + m.abs() * 1e-5 + 1e-30
+}
+
+fn lower(m: f32) -> f32 {
+    m - m.abs() * 1e-5 - 1e-30
+}
+
+impl<'a> InputField<'a> {
+    fn new(cam: &'a Cam, out_w: usize, out_h: usize) -> Self {
+        let sx = cam.width as f64 / out_w as f64;
+        let sy = cam.height as f64 / out_h as f64;
+        let xs = AxisTaps::from_positions((0..out_w).map(|x| (x as f64 + 0.5) * sx - 0.5), cam.width);
+        let ys = AxisTaps::from_positions((0..out_h).map(|y| (y as f64 + 0.5) * sy - 0.5), cam.height);
+        Self { cam, xs, ys }
+    }
+
+    /// ReLU of the upsampled CAM at input pixel (x, y).
+    fn relu_at(&self, x: usize, y: usize) -> f32 {
+        let (w, v) = (self.cam.width, &self.cam.values);
+        let (c0, c1, wx0, wx1) = (self.xs.i0[x] as usize, self.xs.i1[x] as usize, self.xs.w0[x], self.xs.w1[x]);
+        let (r0, r1) = (self.ys.i0[y] as usize * w, self.ys.i1[y] as usize * w);
+        let a = v[r0 + c0] * wx0 + v[r0 + c1] * wx1;
+        let b = v[r1 + c0] * wx0 + v[r1 + c1] * wx1;
+        let x = a * self.ys.w0[y] + b * self.ys.w1[y];
+        if x > 0.0 {
+            x
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A block of input pixels sharing four source taps, with the taps' extremes.
+struct Cell {
+    xr: TapRun,
+    yr: TapRun,
+    tap_max: f32,
+    tap_min: f32,
+}
+
+/// The liquid mask `cam_to_image(output) >= sigma`, computed only where it can be true: pixel for
+/// pixel the same as thresholding the dense normalised CAM (tested against it), without building
+/// it. A bilinear value never exceeds its taps, so blocks of the upsampled CAM whose four source
+/// values are all small are skipped; the min-max normalisation's extremes are found by the same
+/// bound (branch and bound over the blocks), and the image pixels evaluated are those whose taps
+/// touch the part of the network grid at or above sigma.
+pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) -> Result<crate::mask::Mask> {
+    let g = &output.geometry;
+    if g.input_width == 0 || g.input_height == 0 {
+        return Err(Error::Shape { what: "CAM geometry", reason: format!("network input size {}x{} must be non-zero", g.input_width, g.input_height) });
+    }
+    let full = *g == CamGeometry::full(width, height);
+    // Thresholds at or below 0 select pixels outside the crop too: the dense path says which.
+    if !(sigma > 1e-3) {
+        let img = cam_to_image(output, width, height)?;
+        return Ok(crate::mask::threshold(&img, sigma));
+    }
+    let field = InputField::new(&output.cam, g.input_width, g.input_height);
+    let (xruns, yruns) = (tap_runs(&field.xs), tap_runs(&field.ys));
+    let (cw, v) = (output.cam.width, &output.cam.values);
+    let mut cells = Vec::with_capacity(xruns.len() * yruns.len());
+    for yr in &yruns {
+        for xr in &xruns {
+            let taps = [v[yr.i0 * cw + xr.i0], v[yr.i0 * cw + xr.i1], v[yr.i1 * cw + xr.i0], v[yr.i1 * cw + xr.i1]];
+            let tap_max = taps.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let tap_min = taps.iter().copied().fold(f32::INFINITY, f32::min);
+            cells.push(Cell { xr: *xr, yr: *yr, tap_max, tap_min });
+        }
+    }
+    fn pixels(c: &Cell) -> impl Iterator<Item = (usize, usize)> {
+        let (xr, yr) = (c.xr, c.yr);
+        (yr.start..yr.end).flat_map(move |y| (xr.start..xr.end).map(move |x| (x, y)))
+    }
+    // The maximum: blocks in decreasing order of their bound, until no block can beat it.
+    let mut order: Vec<usize> = (0..cells.len()).collect();
+    order.sort_by(|&a, &b| cells[b].tap_max.total_cmp(&cells[a].tap_max));
+    let mut hi = 0.0f32;
+    for &i in &order {
+        if upper(cells[i].tap_max) < hi {
+            break;
+        }
+        for (x, y) in pixels(&cells[i]) {
+            hi = hi.max(field.relu_at(x, y));
+        }
+    }
+    // The minimum: 0 when a block is non-positive throughout (every one of its pixels is 0 after
+    // the ReLU), else the same search upwards.
+    let lo = if cells.iter().any(|c| c.tap_max <= 0.0) {
+        0.0f32
+    } else {
+        order.sort_by(|&a, &b| cells[a].tap_min.total_cmp(&cells[b].tap_min));
+        let mut lo = f32::INFINITY;
+        for &i in &order {
+            if lower(cells[i].tap_min) > lo {
+                break;
+            }
+            for (x, y) in pixels(&cells[i]) {
+                lo = lo.min(field.relu_at(x, y));
+            }
+        }
+        lo
+    };
+    let denom = (hi - lo) + MINMAX_EPSILON;
+    let norm = |x: usize, y: usize| (field.relu_at(x, y) - lo) / denom;
+    let mut mask = crate::mask::Mask::empty(width, height);
+    // Candidate blocks: those whose bound reaches sigma (less a margin far above rounding).
+    let reach = sigma - 1e-4;
+    let hot_cells = cells.iter().filter(|c| (upper(c.tap_max) - lo) / denom >= reach);
+    if full {
+        for c in hot_cells {
+            for (x, y) in pixels(c) {
+                if norm(x, y) >= sigma {
+                    mask.data[y * width as usize + x] = true;
+                }
+            }
+        }
+        return Ok(mask);
+    }
+    // Through the crop: the bounding box of the network pixels near or above sigma, then every
+    // image pixel whose taps fall in it, evaluated as crop_resize_map does.
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (usize::MAX, 0usize, usize::MAX, 0usize);
+    for c in hot_cells {
+        for (x, y) in pixels(c) {
+            if norm(x, y) >= reach {
+                (x_lo, x_hi, y_lo, y_hi) = (x_lo.min(x), x_hi.max(x), y_lo.min(y), y_hi.max(y));
+            }
+        }
+    }
+    if x_lo > x_hi {
+        return Ok(mask);
+    }
+    let inv = g.crop.inverse(g.input_width, g.input_height, width, height);
+    crate::preprocess::crop_resize_region(&inv, g.input_width, g.input_height, width as usize, height as usize, (x_lo, x_hi, y_lo, y_hi), norm, |u, v, value| {
+        if value >= sigma {
+            mask.data[v * width as usize + u] = true;
+        }
+    })?;
+    Ok(mask)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -290,6 +461,56 @@ mod tests {
         let at = |x: usize, y: usize| on_input[y * 64 + x];
         let expected = (at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx) * (1.0 - fy) + (at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx) * fy;
         assert!((img.values[200 * 480 + 250] - expected).abs() < 1e-6);
+    }
+
+    /// The sparse mask against thresholding the dense normalised CAM: pixel for pixel equal, over
+    /// random CAMs (streaks, noise, all positive, constant, single spikes), full-frame and crop
+    /// geometries (inside, straddling the border, letterbox) and thresholds.
+    #[test]
+    fn sparse_mask_equals_the_dense_threshold() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (w, h) = (120u32, 90u32);
+        let geometries = [
+            CamGeometry::full(w, h),
+            CamGeometry { input_width: 64, input_height: 64, crop: CropBox { x0: 30.0, y0: 10.0, w: 50.0, h: 50.0 } },
+            CamGeometry { input_width: 48, input_height: 48, crop: CropBox { x0: -20.0, y0: 60.0, w: 70.0, h: 70.0 } },
+            CamGeometry { input_width: 40, input_height: 40, crop: CropBox { x0: 0.0, y0: -15.0, w: 120.0, h: 120.0 } },
+        ];
+        let mut checked = 0;
+        for case in 0..240 {
+            let (cw, ch) = [(2, 2), (4, 3), (8, 8), (15, 11), (1, 5)][case % 5];
+            let kind = (case / 5) % 6;
+            let values: Vec<f32> = (0..cw * ch)
+                .map(|i| {
+                    let (x, y) = ((i % cw) as f64, (i / cw) as f64);
+                    (match kind {
+                        0 => rnd() * 4.0 - 3.0,
+                        1 => rnd() * 2.0 + 0.5,
+                        2 => 1.25,
+                        3 => if i == (case * 7) % (cw * ch) { 5.0 } else { -1.0 },
+                        4 => 3.0 - (x - y * cw as f64 / ch as f64).abs() + rnd() * 0.1,
+                        _ => if rnd() < 0.1 { rnd() * 10.0 } else { -rnd() },
+                    }) as f32
+                })
+                .collect();
+            let cam = Cam::new(cw, ch, values).unwrap();
+            let geometry = geometries[case % geometries.len()];
+            let out = CamOutput { cam, logit: 1.0, geometry };
+            let dense = cam_to_image(&out, w, h).unwrap();
+            for sigma in [0.3f32, 0.5, 0.7, 0.9, 0.999] {
+                let want = crate::mask::threshold(&dense, sigma);
+                let got = mask_at_least(&out, w, h, sigma).unwrap();
+                assert_eq!(got.data, want.data, "case {case} kind {kind} {cw}x{ch} {geometry:?} sigma {sigma}");
+                checked += usize::from(want.count() > 0);
+            }
+        }
+        assert!(checked > 300, "too few non-empty masks to mean anything: {checked}");
     }
 
     #[test]

@@ -161,18 +161,23 @@ pub fn threshold(cam: &ImageCam, sigma: f32) -> Mask {
 /// The gate keeps the frame when `sigmoid(logit) > min_probability`, evaluated as
 /// `logit > ln(p / (1 - p))` so that the default 0.5 is exactly the reference's `logit > 0`.
 pub fn mask_from_cam(cam: &ImageCam, logit: f32, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
-    let q = p.min_probability;
-    let logit_threshold = (q / (1.0 - q)).ln();
-    if !((logit as f64) > logit_threshold) {
-        return MaskResult {
-            mask: Mask::empty(cam.width, cam.height),
-            raw_pixels: 0,
-            components_found: 0,
-            components_kept: 0,
-            empty_reason: Some(EmptyReason::ClassifierNegative),
-        };
+    if !passes_gate(logit, p) {
+        return MaskResult::classifier_negative(cam.width, cam.height);
     }
     filter_components(&threshold(cam, p.sigma as f32), neck_uv, p)
+}
+
+/// The classifier gate: `sigmoid(logit) > min_probability`.
+pub fn passes_gate(logit: f32, p: &MaskParams) -> bool {
+    let q = p.min_probability;
+    (logit as f64) > (q / (1.0 - q)).ln()
+}
+
+impl MaskResult {
+    /// The empty result of a frame the classifier calls liquid-free.
+    pub fn classifier_negative(width: u32, height: u32) -> Self {
+        MaskResult { mask: Mask::empty(width, height), raw_pixels: 0, components_found: 0, components_kept: 0, empty_reason: Some(EmptyReason::ClassifierNegative) }
+    }
 }
 
 /// Connected components (8-connectivity) of a binary mask, the minimum area, and the component rule.

@@ -51,7 +51,7 @@ pub fn draw(image: &RgbImage, out: &FrameOutput, calibration: &Calibration) -> R
     let mut img = image.clone();
     let (w, h) = img.dimensions();
     // Heat map.
-    if let Some(cam) = &out.image_cam {
+    if let Some(cam) = &out.image_cam() {
         if (cam.width, cam.height) == (w, h) {
             for (i, p) in img.pixels_mut().enumerate() {
                 // Outside the network's crop the CAM is exactly 0: leave the picture as it is.

@@ -5,14 +5,14 @@
 use nalgebra::{Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::cam::{cam_to_image, CamOutput, ImageCam};
+use crate::cam::{cam_to_image, mask_at_least, CamOutput, ImageCam};
 use crate::config::StageParams;
 use crate::control::{Command, Controller};
 use crate::error::Result;
 use crate::feedback::{self, Feedback, InvalidReason};
 use crate::frames::{Calibration, ContainerPoses};
 use crate::lift::{lift_all, LiftedSet, StreamPlane};
-use crate::mask::{filter_components, mask_from_cam, EmptyReason, Mask, MaskResult};
+use crate::mask::{filter_components, passes_gate, EmptyReason, Mask, MaskResult};
 use crate::skeleton::Thinner;
 use crate::stream::{polyline, Polyline2};
 
@@ -82,13 +82,22 @@ impl StageTimings {
     }
 }
 
+impl FrameOutput {
+    /// The normalised CAM on image pixels, for pictures (`None` without a CAM).
+    pub fn image_cam(&self) -> Option<ImageCam> {
+        let cam = self.cam.as_ref()?;
+        cam_to_image(cam, self.mask.mask.width, self.mask.mask.height).ok()
+    }
+}
+
 /// Everything the daemon, the CLI and overlays need about one frame.
 #[derive(Debug, Clone)]
 pub struct FrameOutput {
     pub stamp_ns: u64,
     pub liquid_probability: f32,
-    /// The normalised CAM on image pixels (only for CAM input).
-    pub image_cam: Option<ImageCam>,
+    /// The model's CAM output the mask came from (only for CAM input); [`FrameOutput::image_cam`]
+    /// maps it onto the image for pictures.
+    pub cam: Option<CamOutput>,
     pub mask: MaskResult,
     pub skeleton: Mask,
     pub polyline: Option<Polyline2>,
@@ -159,11 +168,16 @@ impl Pipeline {
         // CAM -> mask.
         let (probability, image_cam, mask) = match input.perception {
             Perception::Cam(out) => {
-                let img = cam_to_image(&out, w, h)?;
-                lap(&mut timings.cam_ns);
+                // The image-sized CAM is only built for pictures (FrameOutput::image_cam): the
+                // mask is computed where the CAM can reach the threshold.
                 let prob = out.probability();
-                let m = mask_from_cam(&img, out.logit, neck, &self.params.mask);
-                (prob, Some(img), m)
+                let raw = if passes_gate(out.logit, &self.params.mask) { Some(mask_at_least(&out, w, h, self.params.mask.sigma as f32)?) } else { None };
+                lap(&mut timings.cam_ns);
+                let m = match raw {
+                    Some(raw) => filter_components(&raw, neck, &self.params.mask),
+                    None => MaskResult::classifier_negative(w, h),
+                };
+                (prob, Some(out), m)
             }
             Perception::Mask { mask, filter } => {
                 if mask.width != w || mask.height != h {
@@ -231,7 +245,7 @@ impl Pipeline {
         Ok(FrameOutput {
             stamp_ns: input.stamp_ns,
             liquid_probability: probability,
-            image_cam,
+            cam: image_cam,
             mask,
             skeleton,
             polyline: line,

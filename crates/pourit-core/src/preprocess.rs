@@ -182,6 +182,38 @@ pub fn crop_resize_map(src: &[f32], width: usize, height: usize, b: &CropBox, ou
     Ok(out)
 }
 
+/// [`crop_resize_map`] evaluated only at the output pixels whose source taps touch the source box
+/// `(x_lo, x_hi, y_lo, y_hi)` (inclusive), with the source read through `src(x, y)`: the same
+/// arithmetic, so each value is bit-identical to the dense map's; `each(u, v, value)` receives them.
+pub fn crop_resize_region(
+    b: &CropBox,
+    width: usize,
+    height: usize,
+    out_w: usize,
+    out_h: usize,
+    (x_lo, x_hi, y_lo, y_hi): (usize, usize, usize, usize),
+    src: impl Fn(usize, usize) -> f32,
+    mut each: impl FnMut(usize, usize, f32),
+) -> Result<()> {
+    b.validate()?;
+    if width == 0 || height == 0 {
+        return Err(Error::Shape { what: "map", reason: format!("{width}x{height} map") });
+    }
+    let xs = ZeroPadTaps::new(b.x0, b.w, out_w, width);
+    let ys = ZeroPadTaps::new(b.y0, b.h, out_h, height);
+    let touches = |t: &ZeroPadTaps, k: usize, lo: usize, hi: usize| (t.w0[k] != 0.0 && (lo..=hi).contains(&t.i0[k])) || (t.w1[k] != 0.0 && (lo..=hi).contains(&t.i1[k]));
+    let cols: Vec<usize> = (0..out_w).filter(|&j| touches(&xs, j, x_lo, x_hi)).collect();
+    for i in (0..out_h).filter(|&i| touches(&ys, i, y_lo, y_hi)) {
+        let (wya, wyb) = (ys.w0[i], ys.w1[i]);
+        for &j in &cols {
+            let top = src(xs.i0[j], ys.i0[i]) * xs.w0[j] + src(xs.i1[j], ys.i0[i]) * xs.w1[j];
+            let bot = src(xs.i0[j], ys.i1[i]) * xs.w0[j] + src(xs.i1[j], ys.i1[i]) * xs.w1[j];
+            each(j, i, top * wya + bot * wyb);
+        }
+    }
+    Ok(())
+}
+
 /// An interleaved 8-bit RGB image.
 #[derive(Debug, Clone, Copy)]
 pub struct RgbView<'a> {

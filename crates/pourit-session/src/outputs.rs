@@ -136,7 +136,7 @@ pub fn image_messages(out: &FrameOutput, opts: &OutputOptions) -> Result<Vec<Out
     let grey: Vec<u8> = m.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
     let data = encode(&compressed_image(t, "png", png(m.width, m.height, &grey, ExtendedColorType::L8)?))?;
     msgs.push(OutMessage { topic: Topic::Mask, log_time: t, data });
-    if let Some(cam) = &out.image_cam {
+    if let Some(cam) = &out.image_cam() {
         let rgb: Vec<u8> = cam.values.iter().flat_map(|&v| jet(v)).collect();
         let data = encode(&compressed_image(t, "jpeg", jpeg(cam.width, cam.height, &rgb, opts.cam_jpeg_quality)?))?;
         msgs.push(OutMessage { topic: Topic::Cam, log_time: t, data });
