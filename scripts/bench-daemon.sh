@@ -2,12 +2,13 @@
 # pourit-daemon on loopback: transport overhead (image published -> feedback received, minus the
 # daemon's own receive-to-publish time) at 30 Hz, and a soak with the daemon's resident memory
 # sampled every 5 s. Usage: bash scripts/bench-daemon.sh [SECONDS]   (default 60; the soak goal is 600);
-# POURIT_BENCH_RATE=0.5 publishes at 15 Hz (the daemon then keeps up: overhead without CPU saturation).
+# POURIT_BENCH_RATE=0.5 publishes at 15 Hz (the daemon then keeps up: overhead without CPU saturation);
+# POURIT_MODEL, POURIT_THREADS (default 1) and POURIT_CONFIG (default data/sample/robot.toml) choose the set-up.
 # Results: out/bench-daemon/{overhead.json,rss.tsv,status.json,summary.json}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_RUN="${1:-60}"
-MODEL="${POURIT_MODEL:-models/pourit-lite0.onnx}"
+MODEL="${POURIT_MODEL:-models/pourit-lite0.int8.onnx}"
 [ -f "$MODEL" ] || { echo "model $MODEL not found (set POURIT_MODEL)" >&2; exit 2; }
 if [ -z "${ORT_DYLIB_PATH:-}" ]; then
   ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
@@ -20,7 +21,7 @@ OUT=out/bench-daemon
 mkdir -p "$OUT"
 PORT="${POURIT_BENCH_PORT:-17481}"
 EP="tcp/127.0.0.1:$PORT"
-POURIT_LOG=warn "$BIN/pourit-daemon" --config data/sample/robot.toml --model "$MODEL" --listen "$EP" --no-multicast-scouting \
+POURIT_LOG=warn "$BIN/pourit-daemon" --config "${POURIT_CONFIG:-data/sample/robot.toml}" --model "$MODEL" --listen "$EP" --no-multicast-scouting \
   --threads "${POURIT_THREADS:-1}" 2> "$OUT/daemon.log" &
 DPID=$!
 trap 'kill -TERM $DPID 2>/dev/null || true' EXIT

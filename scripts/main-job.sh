@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: set up (virtualenv with onnxruntime, no torch), build, and replay
 # the shipped sample session (data/sample/session.mcap: a 3 s, 30 Hz synthetic pour) through the
-# live code path with the shipped model (models/pourit-lite0.onnx).
+# live code path with the shipped model (models/pourit-lite0.int8.onnx, the int8 quantisation of
+# models/pourit-lite0.onnx).
 # Writes out/sample_replay.mcap (inputs + outputs, open it in Foxglove), out/sample_feedback.jsonl,
 # overlay pictures in out/sample_overlays/ and out/sample_summary.json, and prints the summary.
 # Also lifts the real example frames' reference masks to 3D (out/lift_*.json) when

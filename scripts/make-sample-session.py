@@ -66,7 +66,7 @@ mouth_center_m = [0.0, 0.0, {tgt["height"] / 2!r}]
 mouth_radius_m = {tgt["mouth_radius"]!r}
 
 [model]
-path = "../../models/pourit-lite0.onnx"
+path = "../../models/pourit-lite0.int8.onnx"
 """
 
 

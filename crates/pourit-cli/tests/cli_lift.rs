@@ -153,14 +153,14 @@ fn check_config_loads_what_the_daemon_would_and_names_bad_key() {
     let out = bin().arg("check-config").arg(repo_root().join("config/robot.toml")).env("ORT_DYLIB_PATH", &ort).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("sigma = 0.7"));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("pourit-lite0.onnx loads"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("pourit-lite0.int8.onnx loads"));
     // A missing model file or Zenoh file is an error naming it, not "valid".
     let tmp = std::env::temp_dir().join(format!("pourit-cli-cfg-model-{}", std::process::id()));
     let base = std::fs::read_to_string(repo_root().join("config/robot.toml")).unwrap();
     let models = repo_root().join("models");
     let fixed = base.replace("path = \"../models/", &format!("path = \"{}/", models.display()));
     for (name, text, needle) in [
-        ("nomodel.toml", fixed.replace("pourit-lite0.onnx", "missing.onnx"), "missing.onnx"),
+        ("nomodel.toml", fixed.replace("pourit-lite0.int8.onnx", "missing.onnx"), "missing.onnx"),
         ("nozenoh.toml", fixed.replace("config_file = \"\"", "config_file = \"absent.json5\""), "absent.json5"),
     ] {
         let p = write(&tmp, name, &text);

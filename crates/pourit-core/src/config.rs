@@ -104,16 +104,21 @@ pub struct ModelConfig {
     pub execution_provider: String,
     /// Horizontal-flip test-time augmentation (max of the CAM and the flipped-back flipped CAM).
     pub flip_tta: bool,
+    /// Whether idle inference threads spin-wait for work (ONNX Runtime's own default) instead of
+    /// sleeping. Off by default: on shared cores the spinning steals CPU from Zenoh and the rest
+    /// of the frame (docs/benchmarks.md).
+    pub spin_wait: bool,
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
         Self {
-            path: "models/pourit-lite0.onnx".into(),
+            path: "models/pourit-lite0.int8.onnx".into(),
             onnxruntime_lib: String::new(),
             intra_threads: 2,
             execution_provider: "cpu".into(),
             flip_tta: false,
+            spin_wait: false,
         }
     }
 }
@@ -471,7 +476,7 @@ mod example_file_tests {
         let c = RobotConfig::from_toml_str(&text).unwrap();
         assert_eq!(c.stage_params(), StageParams::default());
         let ModelConfig { path: model_path, .. } = &c.model;
-        assert_eq!(model_path, "../models/pourit-lite0.onnx");
+        assert_eq!(model_path, "../models/pourit-lite0.int8.onnx");
         assert_eq!(ModelConfig { path: ModelConfig::default().path, ..c.model.clone() }, ModelConfig::default());
         assert_eq!(c.zenoh, ZenohConfig::default());
         assert_eq!(c.topics, TopicsConfig::default());

@@ -87,7 +87,7 @@ pub fn check_threads(key: &'static str, n: usize) -> Result<(), SectionError> {
 pub fn options_from_section(section: &ModelConfig) -> Result<ModelOptions, SectionError> {
     check_threads("model.intra_threads", section.intra_threads)?;
     let provider = section.execution_provider.parse().map_err(|e: UnknownProvider| SectionError { key: "model.execution_provider", reason: e.to_string() })?;
-    Ok(ModelOptions { onnxruntime_lib: None, intra_threads: section.intra_threads, provider, flip_tta: section.flip_tta })
+    Ok(ModelOptions { onnxruntime_lib: None, intra_threads: section.intra_threads, provider, flip_tta: section.flip_tta, spin_wait: section.spin_wait })
 }
 
 /// How the model wants its input cropped.
@@ -125,11 +125,13 @@ pub struct ModelOptions {
     pub provider: Provider,
     /// Horizontal-flip test-time augmentation: CAM = max(cam(x), flip(cam(flip(x)))).
     pub flip_tta: bool,
+    /// Idle intra-op threads spin-wait (ONNX Runtime's default) rather than sleep.
+    pub spin_wait: bool,
 }
 
 impl Default for ModelOptions {
     fn default() -> Self {
-        Self { onnxruntime_lib: None, intra_threads: 2, provider: Provider::Cpu, flip_tta: false }
+        Self { onnxruntime_lib: None, intra_threads: 2, provider: Provider::Cpu, flip_tta: false, spin_wait: false }
     }
 }
 
@@ -272,6 +274,7 @@ impl CamModel {
         let mut builder = Session::builder(env).map_err(|e| err("session builder", &e))?;
         builder = builder.with_intra_threads(opts.intra_threads.max(1)).map_err(|e| err("intra-op threads", &e))?;
         builder = builder.with_inter_threads(1).map_err(|e| err("inter-op threads", &e))?;
+        builder = builder.with_intra_op_spinning(opts.spin_wait).map_err(|e| err("intra-op spinning", &e))?;
         // All graph optimisations, as onnxruntime's Python default (constant folding of the int8
         // weight dequantisation, operator fusion).
         builder = builder

@@ -7,7 +7,7 @@ use pourit_core::config::{ModelConfig, RobotConfig};
 use pourit_model::{options_from_section, CamModel, ModelError, Provider, SectionError, UnknownProvider};
 
 /// The shipped model, relative to the repository root.
-pub const SHIPPED_MODEL: &str = "models/pourit-lite0.onnx";
+pub const SHIPPED_MODEL: &str = "models/pourit-lite0.int8.onnx";
 
 /// Command-line overrides of `[model]` (each `None`/`false`: the config's, else the default).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -17,6 +17,8 @@ pub struct ModelOverrides {
     pub threads: Option<usize>,
     pub provider: Option<String>,
     pub flip_tta: bool,
+    /// Idle inference threads sleep instead of spin-waiting (overrides `model.spin_wait`).
+    pub no_spin_wait: bool,
 }
 
 /// Why the model could not be loaded.
@@ -74,6 +76,7 @@ pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) 
         opts.intra_threads = t;
     }
     opts.flip_tta |= o.flip_tta;
+    opts.spin_wait &= !o.no_spin_wait;
     opts.onnxruntime_lib = o.onnxruntime_lib.clone().or_else(|| {
         let (cfg_path, c) = config?;
         (!c.model.onnxruntime_lib.is_empty()).then(|| relative_to(cfg_path, &c.model.onnxruntime_lib))

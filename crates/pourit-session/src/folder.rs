@@ -182,6 +182,11 @@ pub struct MakeReport {
 /// Builds a session from a frame folder into `out` (the format's input topics, plus ground truth
 /// when the folder has it).
 pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts: &MakeOptions) -> Result<(W, MakeReport), SessionError> {
+    make_session_with_progress(dir, out, opts, &mut |_, _| {})
+}
+
+/// [`make_session`], calling `progress(frames done, frames in the folder)` after each frame.
+pub fn make_session_with_progress<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts: &MakeOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<(W, MakeReport), SessionError> {
     use crate::outputs::{calibration, compressed_image, frame_transform, jpeg, png};
     use crate::topics::{Topic, BASE_FRAME as BASE, CAMERA_FRAME, SOURCE_FRAME, TARGET_FRAME};
     use crate::writer::{OutMessage, SessionWriter};
@@ -202,6 +207,7 @@ pub fn make_session<W: std::io::Write + std::io::Seek>(dir: &Path, out: W, opts:
     let mut last_stamp: Option<u64> = None;
     let mut first_stamp = None;
     for (index, (stem, path)) in frames.iter().enumerate() {
+        progress(index, frames.len());
         let f = read_frame(stem, path, index, opts.rate_hz)?;
         if let Some(prev) = last_stamp {
             if f.stamp_ns <= prev {

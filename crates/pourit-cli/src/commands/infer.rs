@@ -20,7 +20,7 @@ use crate::files::{self, InputError};
 
 #[derive(Debug, Default, Args)]
 pub struct ModelArgs {
-    /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.onnx).
+    /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.int8.onnx).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// ONNX Runtime shared library (default: robot.toml's model.onnxruntime_lib, else ORT_DYLIB_PATH).
@@ -35,6 +35,9 @@ pub struct ModelArgs {
     /// Horizontal-flip test-time augmentation.
     #[arg(long)]
     pub flip_tta: bool,
+    /// Idle inference threads sleep instead of spin-waiting (robot.toml's model.spin_wait = false).
+    #[arg(long)]
+    pub no_spin_wait: bool,
 }
 
 #[derive(Debug, Args)]
@@ -65,7 +68,7 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
 impl ModelArgs {
     /// The overrides these flags give.
     pub fn overrides(&self) -> ModelOverrides {
-        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta }
+        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta, no_spin_wait: self.no_spin_wait }
     }
 
     /// Loads the model from these flags and the config (path relative to the config file).

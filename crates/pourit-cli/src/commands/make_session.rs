@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_session::folder::{make_session, MakeOptions};
+use pourit_session::folder::{make_session_with_progress, MakeOptions};
 use pourit_session::SessionError;
 
 use crate::files::{self, InputError};
@@ -49,7 +49,23 @@ pub fn run(args: &MakeSessionArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create folder", dir.display()))?;
     }
     let file = std::fs::File::create(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let made = make_session(&args.frames, std::io::BufWriter::new(file), &opts);
+    // A progress bar on a terminal (frames, time left), nothing otherwise.
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(0);
+        if let Ok(style) = indicatif::ProgressStyle::with_template("make-session {pos}/{len} frames {wide_bar} {eta} left") {
+            b.set_style(style);
+        }
+        b
+    });
+    let made = make_session_with_progress(&args.frames, std::io::BufWriter::new(file), &opts, &mut |done, total| {
+        if let Some(b) = &bar {
+            b.set_length(total as u64);
+            b.set_position(done as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
     let (_, report) = match made {
         Ok(r) => r,
         Err(e) => {

@@ -1,0 +1,106 @@
+"""pourit-quantize: static int8 QDQ quantisation of the shipped model.
+
+Calibrated on a few frames of the package's own renderer (the ``tiny_synth`` fixture's seen/train
+split, through the CLI's reader), then checked against ground truth that does not come from the
+quantiser: the graph itself (QuantizeLinear / DequantizeLinear nodes, int8 weights behind every
+Conv, no weight Cast left), the input model's metadata, and the fp32 model's own CAM and logit on
+the real example frames (the same crop and normalisation as ``pourit-eval``)."""
+
+import glob
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHIPPED = Path(__file__).resolve().parents[3] / "models" / "pourit-lite0.onnx"
+
+
+@pytest.fixture(scope="module")
+def quantized(tmp_path_factory, tiny_synth):
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime.quantization")
+    if not SHIPPED.exists():
+        pytest.skip(f"{SHIPPED} missing")
+    from pourit_train.quantize import main
+
+    out = tmp_path_factory.mktemp("quant") / "m.int8.onnx"
+    # the dataset root: the CLI finds seen/train.txt below it
+    assert main([str(SHIPPED), "--calib", tiny_synth, "--frames", "6", "--out", str(out)]) == 0
+    return str(out)
+
+
+def real_samples(real_dir):
+    from PIL import Image
+
+    out = []
+    for p in sorted(glob.glob(os.path.join(real_dir, "*_rgb.png"))):
+        stem = p[: -len("_rgb.png")]
+        out.append({"rgb": np.asarray(Image.open(p).convert("RGB")), "K": np.loadtxt(stem + "_camK.txt"),
+                    "camera_from_source": np.loadtxt(stem + "_Tobj2cam.txt"),
+                    "base_from_camera": np.loadtxt(stem + "_Tcam2base.txt")})
+    assert out
+    return out
+
+
+def test_graph_is_qdq_with_int8_conv_weights(quantized):
+    import onnx
+    from onnx import TensorProto
+
+    g = onnx.load(quantized).graph
+    ops = [n.op_type for n in g.node]
+    assert ops.count("QuantizeLinear") > 20 and ops.count("DequantizeLinear") > 40
+    assert "Cast" not in ops  # the export's Cast+Mul weight dequantisation was folded
+    inits = {i.name: i for i in g.initializer}
+    producer = {o: n for n in g.node for o in n.output}
+    convs = [n for n in g.node if n.op_type == "Conv"]
+    assert len(convs) == 53
+    for c in convs:
+        dq = producer[c.input[1]]
+        assert dq.op_type == "DequantizeLinear", c.name
+        w = inits[dq.input[0]]
+        assert w.data_type == TensorProto.INT8, c.name
+        scale = onnx.numpy_helper.to_array(inits[dq.input[1]])
+        assert scale.size == w.dims[0], f"{c.name}: per-channel scales expected"  # one per output channel
+    # activations: uint8, asymmetric, as requested
+    img_q = next(n for n in g.node if n.op_type == "QuantizeLinear" and n.input[0] == "image")
+    assert inits[img_q.input[2]].data_type == TensorProto.UINT8
+
+
+def test_metadata_preserved(quantized):
+    import onnx
+
+    src = {p.key: p.value for p in onnx.load(str(SHIPPED)).metadata_props}
+    q = {p.key: p.value for p in onnx.load(quantized).metadata_props}
+    for k, v in src.items():
+        assert q.get(k) == v, k
+    assert q["pourit.precision"] == "int8"
+    rec = json.loads(q["pourit.quantization"])
+    assert rec["method"] == "minmax" and rec["frames"] == 6 and rec["format"] == "QDQ"
+    assert rec["calibration"]["split"] == "train"
+
+
+def test_cam_and_logit_agree_with_fp32_on_real_frames(quantized, real_dir):
+    from pourit_train.evaluate import OnnxPredictor, infer
+
+    samples = real_samples(real_dir)
+    ref = infer(OnnxPredictor(str(SHIPPED)), samples)
+    got = infer(OnnxPredictor(quantized), samples)
+    for (c0, l0, b0, u0), (c1, l1, b1, u1) in zip(ref, got):
+        assert b0 == b1  # same crop: the int8 model keeps the preprocessing metadata
+        assert np.sign(l0) == np.sign(l1) and l0 > 0
+        # normalised CAM in image pixels, before the class gate
+        assert np.corrcoef(u0.ravel(), u1.ravel())[0, 1] >= 0.98
+        for sigma in (0.5, 0.7):
+            m0, m1 = u0 > sigma, u1 > sigma
+            assert m0.sum() > 200
+            iou = (m0 & m1).sum() / (m0 | m1).sum()
+            assert iou >= 0.9, (sigma, iou)
+
+
+def test_refuses_test_split(tmp_path):
+    from pourit_train.quantize import main
+
+    with pytest.raises(SystemExit):
+        main([str(SHIPPED), "--calib", str(tmp_path), "--split", "test", "--out", str(tmp_path / "x.onnx")])
