@@ -71,6 +71,16 @@ def zconf(endpoint: str):
     return conf
 
 
+def finish(proc, timeout: float):
+    """(returncode, stdout, stderr) of a child process, killed if it runs past `timeout` s."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+    return proc.returncode, out, err
+
+
 def query_status(session) -> dict | None:
     for reply in session.get(f"{BASE}/status", timeout=2.0):
         if reply.ok is not None:
@@ -183,12 +193,7 @@ def live(bins, model, tmp_path_factory):
         daemon.send_signal(signal.SIGTERM)
         out["rc"] = daemon.wait(timeout=30)
         out["term_s"] = time.time() - t_term
-        try:
-            ex_out, ex_err = example.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            example.kill()
-            ex_out, ex_err = example.communicate()
-        out["example"] = (example.returncode, ex_out, ex_err)
+        out["example"] = finish(example, 30)
         sub.undeclare()
     finally:
         if daemon.poll() is None:

@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from rust_tools import REPO, binary, ort_library
-from test_daemon import EXAMPLE, free_port
+from test_daemon import EXAMPLE, finish, free_port
 from test_sessions import SAMPLE, run
 
 zenoh = pytest.importorskip("zenoh")
@@ -167,12 +167,7 @@ def tls(bins, model, tmp_path_factory):
         cam.communicate(timeout=60)
         time.sleep(0.5)
         out["together"] = (s3, status(reader))
-        try:
-            eo, ee = example.communicate(timeout=70)
-        except subprocess.TimeoutExpired:
-            example.kill()
-            eo, ee = example.communicate()
-        out["example"] = (example.returncode, eo, ee)
+        out["example"] = finish(example, 70)
         robot_sub.undeclare()
         robot.close()
         reader.close()
