@@ -395,8 +395,15 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
     if x_lo > x_hi {
         return Ok(mask);
     }
+    // The normalised values of that box and a one-pixel margin (every tap the image pixels
+    // below read), computed once.
+    let (bx0, by0) = (x_lo.saturating_sub(1), y_lo.saturating_sub(1));
+    let (bx1, by1) = ((x_hi + 1).min(g.input_width - 1), (y_hi + 1).min(g.input_height - 1));
+    let bw = bx1 - bx0 + 1;
+    let boxed: Vec<f32> = (by0..=by1).flat_map(|y| (bx0..=bx1).map(move |x| (x, y))).map(|(x, y)| norm(x, y)).collect();
+    let src = |x: usize, y: usize| if (bx0..=bx1).contains(&x) && (by0..=by1).contains(&y) { boxed[(y - by0) * bw + (x - bx0)] } else { norm(x, y) };
     let inv = g.crop.inverse(g.input_width, g.input_height, width, height);
-    crate::preprocess::crop_resize_region(&inv, g.input_width, g.input_height, width as usize, height as usize, (x_lo, x_hi, y_lo, y_hi), norm, |u, v, value| {
+    crate::preprocess::crop_resize_region(&inv, g.input_width, g.input_height, width as usize, height as usize, (x_lo, x_hi, y_lo, y_hi), src, |u, v, value| {
         if value >= sigma {
             mask.data[v * width as usize + u] = true;
         }
