@@ -61,19 +61,25 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
                                 else "last backbone features"),
     }
     if eval_report is not None:
-        ev = {}
-        for k, v in eval_report.get("splits", {}).items():
-            ev[k] = {"miou_mean_0.5_0.7": round(v["model"]["miou_mean_0.5_0.7"], 4),
-                     "miou_0.5": round(v["model"]["sigma_0.5"]["miou"], 4),
-                     "miou_0.7": round(v["model"]["sigma_0.7"]["miou"], 4),
-                     "miou_0.9": round(v["model"]["sigma_0.9"]["miou"], 4),
-                     "cls_f1": round(v["classifier"]["f1"], 4)}
-        if "real_frames_mean_iou" in eval_report:
-            ev["real_frames_iou_vs_reference"] = round(eval_report["real_frames_mean_iou"], 4)
-        md["pourit.eval"] = json.dumps(ev, sort_keys=True)
+        md["pourit.eval"] = json.dumps(eval_summary(eval_report), sort_keys=True)
     if extra:
         md.update({k: str(v) for k, v in extra.items()})
     return md
+
+
+def eval_summary(eval_report: dict) -> dict:
+    """The ``pourit.eval`` metadata of a ``pourit-eval`` report: per split mIoU and F1, and the
+    real frames' mean IoU against the reference masks."""
+    ev = {}
+    for k, v in eval_report.get("splits", {}).items():
+        ev[k] = {"miou_mean_0.5_0.7": round(v["model"]["miou_mean_0.5_0.7"], 4),
+                 "miou_0.5": round(v["model"]["sigma_0.5"]["miou"], 4),
+                 "miou_0.7": round(v["model"]["sigma_0.7"]["miou"], 4),
+                 "miou_0.9": round(v["model"]["sigma_0.9"]["miou"], 4),
+                 "cls_f1": round(v["classifier"]["f1"], 4)}
+    if "real_frames_mean_iou" in eval_report:
+        ev["real_frames_iou_vs_reference"] = round(eval_report["real_frames_mean_iou"], 4)
+    return ev
 
 
 QUANT_MIN_NUMEL = 1024

@@ -159,7 +159,7 @@ def _fold_calibrate_quantize(model, out, reader, method, activations, exclude, p
 
 def quantize(model: str, out: str, reader, method: str = "minmax", activations: str = "uint8",
              exclude: list[str] | None = None, percentile: float = 99.999, calib_desc: dict | None = None,
-             frames: int | None = None, keep_temp: str | None = None) -> dict:
+             frames: int | None = None, keep_temp: str | None = None, eval_report: dict | None = None) -> dict:
     """Fold, preprocess, calibrate and quantise ``model`` into ``out``; -> the
     ``pourit.quantization`` record written into the output's metadata."""
     import onnx
@@ -181,20 +181,39 @@ def quantize(model: str, out: str, reader, method: str = "minmax", activations: 
     if calib_desc:
         rec["calibration"] = calib_desc
     q = onnx.load(out)
-    del q.metadata_props[:]
-    for p in src.metadata_props:
-        q.metadata_props.add(key=p.key, value=p.value)
-    meta = {p.key for p in src.metadata_props}
-    for k, v in (("pourit.precision", "int8"), ("pourit.quantization", json.dumps(rec, sort_keys=True))):
-        if k in meta:
-            for p in q.metadata_props:
-                if p.key == k:
-                    p.value = v
-        else:
-            q.metadata_props.add(key=k, value=v)
+    set_metadata(q, int8_metadata({p.key: p.value for p in src.metadata_props}, rec, eval_report))
     q.doc_string = src.doc_string
     onnx.save(q, out)
     return rec
+
+
+# Keys of the fp32 file that describe that file's weights and accuracy, not the int8 one's.
+FP32_ONLY = ("pourit.weights_packed", "pourit.eval")
+
+
+def int8_metadata(src: dict, rec: dict, eval_report: dict | None = None) -> dict:
+    """The int8 file's metadata: every entry of the fp32 source, except that ``pourit.weights``
+    describes the int8 weights, the fp32 file's packing count and accuracy are dropped (kept as
+    ``pourit.source_eval``), and ``pourit.precision`` / ``pourit.quantization`` are added;
+    ``pourit.eval`` is the int8 model's own when its report is given."""
+    from .export import eval_summary
+
+    md = {k: v for k, v in src.items() if k not in FP32_ONLY}
+    if "pourit.eval" in src:
+        md["pourit.source_eval"] = src["pourit.eval"]
+    md["pourit.weights"] = f"{rec.get('weights', 'int8 per-channel symmetric')} weights, {rec.get('activations', 'uint8')} activations (static {rec.get('format', 'QDQ')} quantisation), int8 compute"
+    md["pourit.precision"] = "int8"
+    md["pourit.quantization"] = json.dumps(rec, sort_keys=True)
+    if eval_report is not None:
+        md["pourit.eval"] = json.dumps(eval_summary(eval_report), sort_keys=True)
+    return md
+
+
+def set_metadata(model, md: dict) -> None:
+    """Replaces an ONNX model's metadata_props by ``md`` (in key order)."""
+    del model.metadata_props[:]
+    for k in sorted(md):
+        model.metadata_props.add(key=k, value=str(md[k]))
 
 
 def main(argv=None):
@@ -209,13 +228,19 @@ def main(argv=None):
     ap.add_argument("--exclude", default="", help="comma separated node names kept in float")
     ap.add_argument("--seed", type=int, default=0, help="frame selection seed")
     ap.add_argument("--out", default=None, help="output (default MODEL with .int8.onnx)")
+    ap.add_argument("--eval-json", default=None,
+                    help="pourit-eval report of this int8 model (from an earlier run: quantisation is deterministic) for its pourit.eval metadata")
     a = ap.parse_args(argv)
     if a.split == "test":
         raise SystemExit("pourit-quantize: calibrating on the test split would leak into the benchmark")
     out = a.out or os.path.splitext(a.model)[0] + ".int8.onnx"
     reader, desc = calibration_reader(a.model, a.calib, a.frames, a.split, a.seed)
+    report = None
+    if a.eval_json:
+        with open(a.eval_json) as f:
+            report = json.load(f)
     rec = quantize(a.model, out, reader, a.method, a.activations, [x for x in a.exclude.split(",") if x],
-                   a.percentile, desc, frames=reader.count)
+                   a.percentile, desc, frames=reader.count, eval_report=report)
     print(json.dumps({"out": out, **rec}, indent=1))
     return 0
 

@@ -73,8 +73,16 @@ def test_metadata_preserved(quantized):
 
     src = {p.key: p.value for p in onnx.load(str(SHIPPED)).metadata_props}
     q = {p.key: p.value for p in onnx.load(quantized).metadata_props}
+    from pourit_train.quantize import FP32_ONLY
+
     for k, v in src.items():
-        assert q.get(k) == v, k
+        if k == "pourit.weights":
+            assert q[k] != v and "int8" in q[k] and "QDQ" in q[k], q[k]
+        elif k in FP32_ONLY:
+            assert k not in q, k  # the fp32 file's own figures
+        else:
+            assert q.get(k) == v, k
+    assert q["pourit.source_eval"] == src["pourit.eval"]
     assert q["pourit.precision"] == "int8"
     rec = json.loads(q["pourit.quantization"])
     assert rec["method"] == "minmax" and rec["frames"] == 6 and rec["format"] == "QDQ"
