@@ -173,7 +173,7 @@ impl Intake {
             *last_stamp = (*last_stamp).max(s);
         }
         if let Some(rec) = &self.record {
-            let schema = (r.schema == pourit_session::topics::RAW_IMAGE_SCHEMA).then(pourit_session::topics::raw_image_schema);
+            let schema = topic.other_schema(&r.schema);
             rec.send_as(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload }, schema);
         }
         drop(last_stamp);

@@ -103,7 +103,7 @@ pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<
         return Ok(None);
     }
     let expected = topic.schema_name();
-    if schema != expected && !(topic == Topic::Image && schema == topics::RAW_IMAGE_SCHEMA) {
+    if !topic.accepts_schema(schema) {
         return Err(InputIssue::WrongSchema { topic, expected, got: schema.to_string() });
     }
     let undecodable = |e: &dyn std::fmt::Display| InputIssue::Undecodable { topic, log_time, reason: e.to_string() };

@@ -118,6 +118,18 @@ impl Topic {
         }
     }
 
+    /// Whether a message with schema `name` may come on this topic: its own schema, and for
+    /// `/camera/image` also [`RAW_IMAGE_SCHEMA`].
+    pub fn accepts_schema(self, name: &str) -> bool {
+        name == self.schema_name() || (self == Topic::Image && name == RAW_IMAGE_SCHEMA)
+    }
+
+    /// The schema record of an accepted schema `name` that is not the topic's own (`None` for the
+    /// topic's own, which [`Topic::schema`] gives).
+    pub fn other_schema(self, name: &str) -> Option<SchemaDef> {
+        (self == Topic::Image && name == RAW_IMAGE_SCHEMA).then(raw_image_schema)
+    }
+
     /// Read by replay and the daemon (ground truth included: it is scored, not processed; the
     /// oracle mask only in `--oracle-mask` runs).
     pub const fn is_input(self) -> bool {

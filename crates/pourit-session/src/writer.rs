@@ -97,9 +97,12 @@ impl<W: Write + Seek> SessionWriter<W> {
         Ok(())
     }
 
-    fn channel(&mut self, topic: &str, schema: &SchemaDef) -> Result<u16, SessionError> {
-        if let Some((id, _)) = self.channels.get(&(topic.to_string(), schema.name.clone())) {
-            return Ok(*id);
+    /// The channel of (topic, schema) and its next sequence number (advanced), created on first use.
+    fn channel(&mut self, topic: &str, schema: &SchemaDef) -> Result<(u16, u32), SessionError> {
+        if let Some((id, seq)) = self.channels.iter_mut().find(|((t, s), _)| t == topic && *s == schema.name).map(|(_, c)| c) {
+            let next = *seq;
+            *seq = seq.wrapping_add(1);
+            return Ok((*id, next));
         }
         let key = (schema.name.clone(), schema.encoding.clone(), schema.data.to_vec());
         let schema_id = match self.schemas.get(&key) {
@@ -111,19 +114,14 @@ impl<W: Write + Seek> SessionWriter<W> {
             }
         };
         let id = self.inner.add_channel(schema_id, topic, "protobuf", &BTreeMap::new())?;
-        self.channels.insert((topic.into(), schema.name.clone()), (id, 0));
-        Ok(id)
+        self.channels.insert((topic.into(), schema.name.clone()), (id, 1));
+        Ok((id, 0))
     }
 
     /// Writes already-encoded bytes on `topic` with an explicit schema (copying a session's inputs).
     pub fn write_raw(&mut self, topic: &str, schema: &SchemaDef, log_time: u64, data: &[u8]) -> Result<(), SessionError> {
-        let channel_id = self.channel(topic, schema)?;
-        let seq = self.channels.get_mut(&(topic.to_string(), schema.name.clone())).map(|c| {
-            let s = c.1;
-            c.1 = c.1.wrapping_add(1);
-            s
-        });
-        let header = mcap::records::MessageHeader { channel_id, sequence: seq.unwrap_or(0), log_time, publish_time: log_time };
+        let (channel_id, sequence) = self.channel(topic, schema)?;
+        let header = mcap::records::MessageHeader { channel_id, sequence, log_time, publish_time: log_time };
         self.inner.write_to_known_channel(&header, data)?;
         Ok(())
     }

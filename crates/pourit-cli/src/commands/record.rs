@@ -78,8 +78,7 @@ async fn record(args: &RecordArgs) -> Result<()> {
         };
         let Some(def) = keys.def_of(&r.key) else { continue };
         let Some(topic) = Channel::of_key(def).and_then(|c| c.topic) else { continue };
-        let raw = topic == Topic::Image && r.schema == pourit_session::topics::RAW_IMAGE_SCHEMA;
-        if (r.schema != topic.schema_name() && !raw) || r.encoding != "application/protobuf" {
+        if !topic.accepts_schema(&r.schema) || r.encoding != "application/protobuf" {
             *rejected.entry(format!("{}: wrong schema {:?}", def.suffix, r.schema)).or_default() += 1;
             continue;
         }
@@ -92,10 +91,9 @@ async fn record(args: &RecordArgs) -> Result<()> {
             }
         };
         last_stamp = last_stamp.max(stamp);
-        if raw {
-            w.write_raw(topic.name(), &pourit_session::topics::raw_image_schema(), stamp, &r.payload)?;
-        } else {
-            w.write(&OutMessage { topic, log_time: stamp, data: r.payload })?;
+        match topic.other_schema(&r.schema) {
+            Some(schema) => w.write_raw(topic.name(), &schema, stamp, &r.payload)?,
+            None => w.write(&OutMessage { topic, log_time: stamp, data: r.payload })?,
         }
         *counts.entry(topic).or_default() += 1;
     }

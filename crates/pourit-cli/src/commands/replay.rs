@@ -411,6 +411,13 @@ enum Event {
     Skip { stamp_ns: u64, epoch: u64 },
 }
 
+/// The watchdog's HOLD for a skipped frame at `stamp_ns`, if due, counted and ready to write.
+fn watchdog_hold(processor: &mut FrameProcessor<Box<dyn Perceiver>>, stats: &mut RunStats, stamp_ns: u64, epoch: u64) -> Option<Job> {
+    let c = processor.watchdog_under(stamp_ns, epoch)?;
+    stats.command(&c);
+    Some(Job::Message(pourit_session::outputs::command_message(&c)))
+}
+
 /// The queue between decoding and finishing frames.
 #[derive(Default)]
 struct Order {
@@ -467,17 +474,11 @@ impl Order {
                         Err(skip) => {
                             stats.skip(skip.kind());
                             warn(skip.kind(), &skip);
-                            processor.watchdog_under(stamp_ns, epoch).map(|c| {
-                                stats.command(&c);
-                                Job::Message(pourit_session::outputs::command_message(&c))
-                            })
+                            watchdog_hold(processor, stats, stamp_ns, epoch)
                         }
                     }
                 }
-                Event::Skip { stamp_ns, epoch } => processor.watchdog_under(stamp_ns, epoch).map(|c| {
-                    stats.command(&c);
-                    Job::Message(pourit_session::outputs::command_message(&c))
-                }),
+                Event::Skip { stamp_ns, epoch } => watchdog_hold(processor, stats, stamp_ns, epoch),
             };
             if let Some(job) = job {
                 if tx.send(job).is_err() {
