@@ -171,6 +171,50 @@ impl Default for TopicsConfig {
     }
 }
 
+/// `[viewer]`: the live view, a Foxglove WebSocket server (docs/viewer.md). Off by default; it
+/// has no authentication. Read and validated by the viewer adapter (pourit-viewer).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViewerConfig {
+    /// Serve the live view (`--viewer ADDR` turns it on too).
+    pub enabled: bool,
+    /// Address and port to listen on.
+    pub bind: String,
+    /// Allow a bind address other than loopback (anyone who reaches the port sees the camera).
+    pub allow_remote: bool,
+    /// Connected viewers at most.
+    pub max_clients: usize,
+    /// Messages waiting for one viewer at most (the oldest are dropped past it).
+    pub client_queue_messages: usize,
+    /// Bytes waiting for one viewer at most (the oldest messages are dropped past it).
+    pub client_queue_bytes: usize,
+    /// Largest message a viewer may send (its subscriptions).
+    pub max_client_message_bytes: usize,
+    /// Time a viewer has to complete the WebSocket handshake (ms).
+    pub handshake_timeout_ms: u64,
+    /// How often the daemon's status goes to `/pourit/status` (ms).
+    pub status_period_ms: u64,
+}
+
+/// The viewer's default address: this host only.
+pub const DEFAULT_VIEWER_BIND: &str = "127.0.0.1:8765";
+
+impl Default for ViewerConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            bind: DEFAULT_VIEWER_BIND.into(),
+            allow_remote: false,
+            max_clients: 4,
+            client_queue_messages: 256,
+            client_queue_bytes: 32 << 20,
+            max_client_message_bytes: 64 << 10,
+            handshake_timeout_ms: 5000,
+            status_period_ms: 1000,
+        }
+    }
+}
+
 /// The processing parameters every stage reads (everything in robot.toml but calibration and adapters).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct StageParams {
@@ -218,6 +262,8 @@ pub struct RobotConfig {
     pub zenoh: ZenohConfig,
     #[serde(default)]
     pub topics: TopicsConfig,
+    #[serde(default)]
+    pub viewer: ViewerConfig,
 }
 
 fn bad(key: &str, reason: impl Into<String>) -> Error {
@@ -480,5 +526,6 @@ mod example_file_tests {
         assert_eq!(ModelConfig { path: ModelConfig::default().path, ..c.model.clone() }, ModelConfig::default());
         assert_eq!(c.zenoh, ZenohConfig::default());
         assert_eq!(c.topics, TopicsConfig::default());
+        assert_eq!(c.viewer, ViewerConfig::default());
     }
 }

@@ -10,6 +10,7 @@
 
 mod recorder;
 mod status;
+mod tap;
 mod worker;
 
 use std::path::{Path, PathBuf};
@@ -34,7 +35,8 @@ use pourit_transport::{Payload, SessionOptions, Traffic, Transport};
 use serde_json::json;
 use tokio::sync::watch;
 
-use crate::recorder::{RecordTx, Recorder};
+use crate::recorder::Recorder;
+use crate::tap::Tap;
 use crate::status::Status;
 use crate::worker::{lock, Outputs, Shared, Slot};
 
@@ -86,6 +88,15 @@ struct Args {
     /// Intra-op threads (default: robot.toml's model.intra_threads).
     #[arg(long)]
     threads: Option<usize>,
+    /// Serve the live view on ADDR (e.g. 127.0.0.1:8765): a Foxglove WebSocket server the
+    /// Foxglove app or Lichtblick connects to (default: robot.toml's [viewer], off). It has NO
+    /// AUTHENTICATION: anyone who reaches the port sees the camera, so an address other than
+    /// loopback also needs --viewer-allow-remote.
+    #[arg(long, value_name = "ADDR")]
+    viewer: Option<String>,
+    /// Allow a --viewer (or viewer.bind) address that other hosts can reach.
+    #[arg(long)]
+    viewer_allow_remote: bool,
     /// Take each frame's liquid mask from the `camera/mask` key (an oracle: a simulator's or a
     /// labeller's ground truth, PNG, paired by capture stamp) instead of running the model; the
     /// mask still goes through the component filter, lifting, feedback and control.
@@ -120,6 +131,48 @@ fn session_options(args: &Args, cfg: &RobotConfig) -> Result<SessionOptions> {
     pourit_runtime::config::session_options(&args.config, cfg, &o).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())).into())
 }
 
+/// The live view's options, `None` when it is off (robot.toml's [viewer] with --viewer's address).
+fn viewer_options(args: &Args, cfg: &RobotConfig) -> Result<Option<pourit_viewer::ServerOptions>> {
+    if args.viewer.is_none() && !cfg.viewer.enabled {
+        return Ok(None);
+    }
+    let mut o = pourit_viewer::options_from_section(&cfg.viewer).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
+    if let Some(a) = &args.viewer {
+        o.bind = pourit_viewer::section::bind_address("--viewer", a, args.viewer_allow_remote || cfg.viewer.allow_remote).map_err(|e| ConfigError(e.to_string()))?;
+    }
+    Ok(Some(o))
+}
+
+/// Starts the live view with robot.toml's calibration and hand-eye as its first (latched)
+/// messages, so a viewer has the tf tree before any frame.
+fn start_viewer(mut o: pourit_viewer::ServerOptions, cfg: &RobotConfig, robot_id: &str, model_meta: &std::collections::BTreeMap<String, String>) -> Result<Arc<pourit_viewer::Viewer>> {
+    use pourit_session::topics::{self, Topic};
+    o.name = "pourit-daemon".into();
+    o.metadata = [("robot_id".to_string(), robot_id.to_string()), ("model".to_string(), model_meta.get("file").cloned().unwrap_or_default())].into();
+    o.latched_topics = vec![topics::CALIBRATION.into(), topics::HAND_EYE.into(), pourit_viewer::STATUS_TOPIC.into()];
+    let viewer = Arc::new(pourit_viewer::Viewer::start(o, &tokio::runtime::Handle::current()).map_err(|e| ConfigError(e.to_string()))?);
+    let cal = cfg.calibration().map_err(|e| ConfigError(e.to_string()))?;
+    let k = pourit_session::outputs::calibration(0, &cal.intrinsics);
+    let tf = pourit_session::outputs::frame_transform(0, topics::BASE_FRAME, topics::CAMERA_FRAME, &cal.base_from_camera);
+    viewer.send(topics::CALIBRATION, &Topic::Calibration.schema(), 0, &pourit_session::writer::encode(&k)?);
+    viewer.send(topics::HAND_EYE, &Topic::HandEye.schema(), 0, &pourit_session::writer::encode(&tf)?);
+    Ok(viewer)
+}
+
+/// Sends the status document to the live view every `period`.
+async fn status_to_viewer(viewer: Arc<pourit_viewer::Viewer>, status: Arc<Status>, period: Duration, mut stop: watch::Receiver<bool>) {
+    let schema = pourit_viewer::status_schema();
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = stop.changed() => break,
+        }
+        viewer.send(pourit_viewer::STATUS_TOPIC, &schema, wall_ns(), status.to_json().to_string().as_bytes());
+    }
+}
+
 fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
     let o = ModelOverrides { model: args.model.clone(), onnxruntime_lib: args.onnxruntime_lib.clone(), threads: args.threads, ..ModelOverrides::default() };
     load_model(&o, Some((&args.config, cfg))).map_err(|e| ConfigError(e.to_string()).into())
@@ -131,7 +184,7 @@ struct Intake {
     slot: Arc<Slot>,
     status: Arc<Status>,
     watchdog: Arc<Mutex<Watchdog>>,
-    record: Option<RecordTx>,
+    tap: Tap,
     clock: Monotonic,
     /// The latest capture stamp seen: the stamp of messages that carry none (calibration).
     last_stamp: Mutex<u64>,
@@ -172,9 +225,9 @@ impl Intake {
         if let Some(s) = stamp {
             *last_stamp = (*last_stamp).max(s);
         }
-        if let Some(rec) = &self.record {
+        if !self.tap.is_empty() {
             let schema = topic.other_schema(&r.schema);
-            rec.send_as(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload }, schema);
+            self.tap.send_as(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload }, schema);
         }
         drop(last_stamp);
         match input {
@@ -197,7 +250,7 @@ impl Intake {
 }
 
 /// Polls the runtime's watchdog every tick and publishes the HOLDs it decides.
-async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: Arc<Status>, clock: Monotonic, record: Option<RecordTx>, mut stop: watch::Receiver<bool>) {
+async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: Arc<Status>, clock: Monotonic, tap: Tap, mut stop: watch::Receiver<bool>) {
     let mut tick = tokio::time::interval(WATCHDOG_TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -210,9 +263,7 @@ async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: A
         if let Err(e) = outputs.command.put(m.data.clone()).await {
             status.bad_message("publish_error", &e);
         }
-        if let Some(r) = &record {
-            r.send(m);
-        }
+        tap.send(&m);
         status.watchdog_hold(&reason_name(&c));
     }
 }
@@ -264,6 +315,7 @@ async fn serve<P: Perceiver + Send + 'static>(
     opts.zenoh_config().map_err(|e| ConfigError(e.to_string()))?;
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
     let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
+    let model_meta_for_viewer = model_meta.clone();
     let (recorder, record) = match &args.record {
         Some(p) => {
             let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;
@@ -271,6 +323,14 @@ async fn serve<P: Perceiver + Send + 'static>(
         }
         None => (None, None),
     };
+    let viewer = match viewer_options(&args, &cfg)? {
+        Some(o) => Some(start_viewer(o, &cfg, &robot_id, &model_meta_for_viewer)?),
+        None => None,
+    };
+    if let Some(v) = &viewer {
+        status.attach_viewer(v.clone());
+    }
+    let tap = Tap { record, viewer: viewer.clone() };
     let publisher = |def: keys::KeyDef, traffic: Traffic| {
         let payload = Channel::of_key(def).and_then(|c| c.schema()).map_or(Payload::Json, Payload::Protobuf);
         let key = keys.key(&def);
@@ -292,7 +352,7 @@ async fn serve<P: Perceiver + Send + 'static>(
     // pipeline thread) and handed to the slot, without a queue or a task wake-up in between.
     let stopped = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = {
-        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock, last_stamp: Mutex::new(0), accept_network_calibration: cfg.zenoh.accept_network_calibration };
+        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), tap: tap.clone(), clock, last_stamp: Mutex::new(0), accept_network_calibration: cfg.zenoh.accept_network_calibration };
         let stopped = stopped.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {
@@ -307,11 +367,12 @@ async fn serve<P: Perceiver + Send + 'static>(
     let alive = transport.liveliness(&keys.alive()).await?;
 
     let worker = {
-        let shared = Shared { slot: slot.clone(), outputs: outputs.clone(), status: status.clone(), watchdog: dog.clone(), record: record.clone(), clock };
+        let shared = Shared { slot: slot.clone(), outputs: outputs.clone(), status: status.clone(), watchdog: dog.clone(), tap: tap.clone(), clock };
         std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(shared, processor)).context("starting the pipeline thread")?
     };
     let (stop_tx, stop_rx) = watch::channel(false);
-    let dog_task = tokio::spawn(watchdog(dog, outputs.clone(), status.clone(), clock, record.clone(), stop_rx));
+    let viewer_task = viewer.clone().map(|v| tokio::spawn(status_to_viewer(v, status.clone(), pourit_viewer::section::status_period(&cfg.viewer), stop_rx.clone())));
+    let dog_task = tokio::spawn(watchdog(dog, outputs.clone(), status.clone(), clock, tap.clone(), stop_rx));
     tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
 
     let sig = shutdown_signal().await?;
@@ -326,7 +387,13 @@ async fn serve<P: Perceiver + Send + 'static>(
     if !matches!(joined, Ok(Ok(()))) {
         tracing::error!("the pipeline thread panicked");
     }
-    drop(record);
+    if let Some(t) = viewer_task {
+        let _ = t.await;
+    }
+    if let Some(v) = &viewer {
+        v.shutdown();
+    }
+    drop(tap);
     drop(alive);
     drop(queryable);
     let (received, processed, dropped) = status.frames();
@@ -358,7 +425,7 @@ fn main() -> ExitCode {
     if args.check_config {
         // What the daemon would load: the Zenoh configuration and (unless oracle masks replace
         // it) the model with its ONNX Runtime library.
-        let loaded = session_options(&args, &cfg).and_then(|o| o.zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string())))).and_then(|_| {
+        let loaded = viewer_options(&args, &cfg).and_then(|_| session_options(&args, &cfg)).and_then(|o| o.zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string())))).and_then(|_| {
             if args.oracle_mask {
                 Ok("oracle masks (no model)".to_string())
             } else {

@@ -63,11 +63,13 @@ pub struct Status {
     model: Value,
     zenoh_id: String,
     inner: Mutex<Inner>,
+    /// The live view, once started: its counters are part of the status.
+    viewer: std::sync::OnceLock<std::sync::Arc<pourit_viewer::Viewer>>,
 }
 
 impl Status {
     pub fn new(clock: Monotonic, robot: String, model: Value, zenoh_id: String) -> Self {
-        Self { clock, started: clock.now_ns(), robot, model, zenoh_id, inner: Mutex::new(Inner { state: "waiting_for_inputs", ..Inner::default() }) }
+        Self { clock, started: clock.now_ns(), robot, model, zenoh_id, inner: Mutex::new(Inner { state: "waiting_for_inputs", ..Inner::default() }), viewer: std::sync::OnceLock::new() }
     }
 
     fn with<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
@@ -76,6 +78,11 @@ impl Status {
             Err(p) => p.into_inner(),
         };
         f(&mut g)
+    }
+
+    /// Includes the live view's counters (clients, messages sent and dropped, refusals).
+    pub fn attach_viewer(&self, viewer: std::sync::Arc<pourit_viewer::Viewer>) {
+        let _ = self.viewer.set(viewer);
     }
 
     pub fn set_state(&self, state: &'static str) {
@@ -173,6 +180,7 @@ impl Status {
     /// The status document.
     pub fn to_json(&self) -> Value {
         let now = self.clock.now_ns();
+        let viewer = self.viewer.get().map(|v| serde_json::to_value(v.stats()).unwrap_or(Value::Null));
         let age_ms = |t: Option<u64>| t.map(|t| now.saturating_sub(t) as f64 / 1e6);
         self.with(|s| {
             let bad: BTreeMap<&str, u64> = s.bad.iter().map(|(k, v)| (k.as_str(), v.count)).collect();
@@ -211,6 +219,7 @@ impl Status {
                 "last_latency_ms": latency,
                 "hold_reason": s.hold_reason,
                 "record_dropped": s.record_dropped,
+                "viewer": viewer,
             })
         })
     }

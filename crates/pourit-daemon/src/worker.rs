@@ -5,7 +5,7 @@
 //! in arrival order. The processing thread takes the waiting image together with the inputs that
 //! arrived before it, so poses are paired exactly as replay pairs them, runs the runtime's
 //! [`FrameProcessor`] (decode -> pair -> infer -> pipeline) and routes its typed outputs to the
-//! publishers and the recorder.
+//! publishers the recorder and the live view.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
@@ -21,7 +21,7 @@ use pourit_session::writer::OutMessage;
 use pourit_transport::Publisher;
 use serde_json::json;
 
-use crate::recorder::RecordTx;
+use crate::tap::Tap;
 use crate::status::{LastLatency, Status};
 
 /// Non-image inputs waiting at most (poses at 30 Hz: over a minute).
@@ -171,13 +171,13 @@ pub struct Shared {
     pub outputs: Arc<Outputs>,
     pub status: Arc<Status>,
     pub watchdog: Arc<Mutex<Watchdog>>,
-    pub record: Option<RecordTx>,
+    pub tap: Tap,
     pub clock: Monotonic,
 }
 
 /// The processing loop; returns when the slot is stopped.
 pub fn run<P: Perceiver>(shared: Shared, mut processor: FrameProcessor<P>) {
-    let Shared { slot, outputs, status, watchdog, record, clock } = shared;
+    let Shared { slot, outputs, status, watchdog, tap, clock } = shared;
     while let Some(batch) = slot.take() {
         for input in batch.before {
             if let Err(d) = processor.handle(input) {
@@ -200,10 +200,8 @@ pub fn run<P: Perceiver>(shared: Shared, mut processor: FrameProcessor<P>) {
                     outputs.put(j, line.to_string().into_bytes(), &status);
                 }
                 let publish_ns = clock.now_ns().saturating_sub(t_pub);
-                if let Some(r) = &record {
-                    for m in &p.messages {
-                        r.send(m.clone());
-                    }
+                for m in &p.messages {
+                    tap.send(m);
                 }
                 let t = p.timings;
                 let latency = LastLatency {
@@ -232,9 +230,7 @@ pub fn run<P: Perceiver>(shared: Shared, mut processor: FrameProcessor<P>) {
                 if let Some(c) = processor.watchdog(img.stamp_ns) {
                     let m = pourit_session::outputs::command_message(&c);
                     outputs.route(&m, &status);
-                    if let Some(r) = &record {
-                        r.send(m);
-                    }
+                    tap.send(&m);
                     status.watchdog_hold("frame_skipped");
                 }
             }

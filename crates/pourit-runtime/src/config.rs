@@ -1,6 +1,7 @@
 //! robot.toml at load: core parses it and checks what core reads; each adapter checks its own
-//! section (`[model]`: pourit-model, `[zenoh]` and `[topics]`: pourit-transport). Every shell
-//! loads its configuration through here, so a file is valid for all or for none.
+//! section (`[model]`: pourit-model, `[zenoh]` and `[topics]`: pourit-transport, `[viewer]`:
+//! pourit-viewer). Every shell loads its configuration through here, so a file is valid for all
+//! or for none.
 
 use std::path::Path;
 
@@ -17,6 +18,8 @@ pub enum ConfigError {
     Model(#[from] pourit_model::SectionError),
     #[error("{0}")]
     Transport(#[from] pourit_transport::SectionError),
+    #[error("{0}")]
+    Viewer(#[from] pourit_viewer::SectionError),
 }
 
 /// Parses and validates robot.toml text: core's sections, then the adapters'.
@@ -33,6 +36,7 @@ pub fn validate_adapters(cfg: &RobotConfig) -> Result<(), ConfigError> {
     pourit_transport::security::check_requirements(&cfg.zenoh.require)?;
     pourit_transport::keys::check_key_part("topics.prefix", &cfg.topics.prefix, false)?;
     pourit_transport::keys::check_key_part("topics.robot_id", &cfg.topics.robot_id, true)?;
+    pourit_viewer::options_from_section(&cfg.viewer)?;
     Ok(())
 }
 

@@ -126,8 +126,10 @@ impl ClientQueue {
 struct ChannelEntry {
     channel: Channel,
     latched: bool,
-    /// The last message of a latched channel: (log time, payload).
-    last: Option<(u64, Vec<u8>)>,
+    /// The channel's last message (log time, payload), sent to each new subscriber: kept always
+    /// for latched channels, for the others while a client is connected (so a client that
+    /// subscribes on a channel's advertisement still gets the message that advertised it).
+    last: Option<(u64, Bytes)>,
 }
 
 struct ClientEntry {
@@ -220,6 +222,11 @@ impl Hub {
             self.subscriptions.fetch_sub(c.subs.len(), Ordering::Relaxed);
             tracing::info!(addr = %c.addr, "viewer: client disconnected");
         }
+        if s.clients.is_empty() {
+            for c in s.channels.iter_mut().filter(|c| !c.latched) {
+                c.last = None;
+            }
+        }
     }
 
     /// Applies a client's subscriptions; problems with single entries (an unknown channel, an id
@@ -304,8 +311,8 @@ impl Hub {
             }
         };
         let entry = &mut channels[idx];
-        if entry.latched {
-            entry.last = Some((log_time_ns, data.to_vec()));
+        if entry.latched || !clients.is_empty() {
+            entry.last = Some((log_time_ns, Bytes::copy_from_slice(data)));
         }
         let channel_id = entry.channel.id;
         for c in clients.values() {

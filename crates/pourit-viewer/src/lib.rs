@@ -18,6 +18,7 @@
 mod client;
 mod hub;
 mod protocol;
+pub mod section;
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -29,6 +30,7 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 
 pub use hub::ViewerStats;
+pub use section::{options_from_section, SectionError};
 use hub::Hub;
 
 /// The WebSocket subprotocol a client must ask for.
@@ -36,6 +38,14 @@ pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 
 /// Schema encoding of JSON channels (their messages are JSON text).
 pub const JSON_SCHEMA_ENCODING: &str = "jsonschema";
+
+/// The status channel of the daemon and replay: their status document as JSON.
+pub const STATUS_TOPIC: &str = "/pourit/status";
+
+/// The schema of [`STATUS_TOPIC`] (JSON; the document is described in docs/daemon.md).
+pub fn status_schema() -> SchemaDef {
+    SchemaDef { name: "pourit.v1.Status".into(), encoding: JSON_SCHEMA_ENCODING.into(), data: std::borrow::Cow::Borrowed(br#"{"type":"object","title":"pourit.v1.Status"}"#) }
+}
 
 /// How the server runs (every field documented with its default in docs/viewer.md).
 #[derive(Debug, Clone)]
@@ -147,6 +157,12 @@ impl Viewer {
     pub fn shutdown(&self) {
         let _ = self.stop.send(true);
         self.hub.close_all();
+    }
+}
+
+impl std::fmt::Debug for Viewer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Viewer").field("local_addr", &self.local_addr).finish_non_exhaustive()
     }
 }
 

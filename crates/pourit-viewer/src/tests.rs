@@ -56,7 +56,7 @@ async fn until(f: impl Fn() -> bool) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_sees_advertised_channels_and_gets_what_it_subscribed() {
     let v = start(ServerOptions { latched_topics: vec!["/cal".into()], ..ServerOptions::default() });
-    // Before any client: the latched message is kept, the other is not queued anywhere.
+    // Before any client: the latched message is kept, the other is not kept anywhere.
     v.send("/cal", &schema("a.Cal"), 5, b"calibration");
     v.send("/img", &schema("a.Img"), 6, b"lost");
     let mut ws = connect(&v, Some(SUBPROTOCOL)).await.unwrap();
@@ -87,12 +87,19 @@ async fn a_client_sees_advertised_channels_and_gets_what_it_subscribed() {
         Message::Binary(b) => assert_eq!(&b[..], [&[1u8, 11, 0, 0, 0, 7, 0, 0, 0, 0, 0, 0, 0][..], b"frame"].concat()),
         other => panic!("{other:?}"),
     }
-    // A new channel is advertised when first used.
-    v.send("/new", &schema("a.New"), 8, b"x");
+    // A new channel is advertised when first used, and a subscription on its advertisement gets
+    // the message that advertised it.
+    v.send("/new", &schema("a.New"), 8, b"first");
     let adv = next_json(&mut ws).await;
     assert_eq!((adv["channels"][0]["id"].as_u64(), adv["channels"][0]["topic"].as_str()), (Some(3), Some("/new")));
+    ws.send(Message::text(r#"{"op":"subscribe","subscriptions":[{"id":13,"channelId":3}]}"#)).await.unwrap();
+    match next(&mut ws).await {
+        Message::Binary(b) => assert_eq!(&b[..], [&[1u8, 13, 0, 0, 0, 8, 0, 0, 0, 0, 0, 0, 0][..], b"first"].concat()),
+        other => panic!("{other:?}"),
+    }
+    until(|| v.subscriptions() == 3).await;
     ws.send(Message::text(r#"{"op":"unsubscribe","subscriptionIds":[11]}"#)).await.unwrap();
-    until(|| v.subscriptions() == 1).await;
+    until(|| v.subscriptions() == 2).await;
     let s = v.stats();
     assert_eq!((s.clients_connected, s.channels, s.messages_dropped), (1, 3, 0));
 }
