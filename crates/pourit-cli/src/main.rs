@@ -5,6 +5,7 @@
 
 mod commands;
 mod files;
+mod live_view;
 
 use std::process::ExitCode;
 

@@ -62,6 +62,23 @@ pub struct ReplayArgs {
     /// `--threads` intra-op threads, so jobs x threads should not exceed the cores.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
     pub jobs: u16,
+    /// Serve the replay live on ADDR (e.g. 127.0.0.1:8765) to the Foxglove app or Lichtblick
+    /// (Foxglove WebSocket protocol): camera, overlay, 3D scene, tf, feedback, command, status,
+    /// paced by --rate. It has NO AUTHENTICATION: an address other than loopback also needs
+    /// --viewer-allow-remote. Output files are the same with or without it.
+    #[arg(long, value_name = "ADDR")]
+    pub viewer: Option<String>,
+    /// Allow a --viewer address that other hosts can reach.
+    #[arg(long, requires = "viewer")]
+    pub viewer_allow_remote: bool,
+    /// With --viewer: session time per wall-clock time (1 = as recorded, 0.5 = half speed, 0 = as
+    /// fast as possible).
+    #[arg(long, default_value_t = 1.0, requires = "viewer")]
+    pub rate: f64,
+    /// With --viewer: wait up to this many seconds for a viewer to connect before starting
+    /// (0 = start at once).
+    #[arg(long, default_value_t = 300.0, requires = "viewer")]
+    pub viewer_wait_s: f64,
 }
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
@@ -164,7 +181,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if let Some(d) = &args.overlays {
         std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create folder", d.display()))?;
     }
-    let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0 };
+    let view = match &args.viewer {
+        Some(addr) => {
+            if !(args.viewer_wait_s.is_finite() && args.viewer_wait_s >= 0.0) {
+                return Err(InputError(format!("--viewer-wait-s must be a finite number >= 0, got {}", args.viewer_wait_s)).into());
+            }
+            let section = config.as_ref().map(|c| c.viewer.clone()).unwrap_or_default();
+            let req = crate::live_view::ViewRequest { addr, allow_remote: args.viewer_allow_remote, rate: args.rate, wait: std::time::Duration::from_secs_f64(args.viewer_wait_s), section: &section, session: args.session.display().to_string() };
+            Some(crate::live_view::LiveView::start(req, interrupted.clone())?)
+        }
+        None => None,
+    };
+    let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0, view };
 
     let file = std::fs::File::open(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
     let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -519,29 +547,41 @@ struct Sink {
     overlays: Option<PathBuf>,
     images: bool,
     frames: usize,
+    view: Option<crate::live_view::LiveView>,
 }
 
 impl Sink {
     fn handle(&mut self, job: Job) -> Result<()> {
         match job {
             Job::Raw { topic, schema, log_time, data } => {
+                if let Some(v) = self.view.as_mut() {
+                    v.pace(log_time);
+                    v.send(&topic, &schema, log_time, &data);
+                }
                 if let Some(w) = self.writer.as_mut() {
                     w.write_raw(&topic, &schema, log_time, &data)?;
                 }
             }
             Job::Message(m) => {
+                if let Some(v) = self.view.as_mut() {
+                    v.pace(m.log_time);
+                    v.send(m.topic.name(), &m.topic.schema(), m.log_time, &m.data);
+                }
                 if let Some(w) = self.writer.as_mut() {
                     w.write(&m)?;
                 }
             }
             Job::Frame(p) => {
-                if let Some(w) = self.writer.as_mut() {
-                    if self.images {
-                        for m in pourit_session::outputs::image_messages(&p.output, &OutputOptions::default())? {
-                            w.write(&m)?;
-                        }
+                let pictures = if self.images && (self.writer.is_some() || self.view.is_some()) { pourit_session::outputs::image_messages(&p.output, &OutputOptions::default())? } else { Vec::new() };
+                if let Some(v) = self.view.as_mut() {
+                    v.pace(p.output.stamp_ns);
+                    for m in pictures.iter().chain(&p.messages) {
+                        v.send(m.topic.name(), &m.topic.schema(), m.log_time, &m.data);
                     }
-                    for m in &p.messages {
+                    v.frame_done();
+                }
+                if let Some(w) = self.writer.as_mut() {
+                    for m in pictures.iter().chain(&p.messages) {
                         w.write(m)?;
                     }
                 }
@@ -560,6 +600,9 @@ impl Sink {
     }
 
     fn finish(self) -> Result<()> {
+        if let Some(v) = self.view {
+            v.finish();
+        }
         if let Some(w) = self.writer {
             w.finish().context("finishing the output session")?;
         }
