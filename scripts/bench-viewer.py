@@ -114,16 +114,16 @@ def main():
 
     summary = {
         "seconds_per_run": a.seconds, "rounds": a.rounds, "threads": a.threads, "model": Path(a.model).name,
-        "daemon_ms": {k: {"median_of_p50": med(k, "daemon_ms", "p50"), "median_of_p99": med(k, "daemon_ms", "p99")} for k in runs},
+        "daemon_ms": {k: {"median_of_median": med(k, "daemon_ms", "median"), "median_of_p99": med(k, "daemon_ms", "p99")} for k in runs},
         "feedback_matched": {k: [m.get("feedback_matched") for m in runs[k]] for k in runs},
         "images_published": {k: [m.get("images_published") for m in runs[k]] for k in runs},
         "viewer_feedback": [m.get("viewer_feedback") for m in runs["one"]],
         "stalled": {"seconds": a.stall, "rss_mb_before": base, "rss_mb_max": max(r for _, r in samples), "rss_mb_last": samples[-1][1],
                     "rss_mb_samples": samples, "daemon_ms": stalled_measure["daemon_ms"], "viewer": viewer_stats},
     }
-    p50 = summary["daemon_ms"]
-    summary["ratio_p50_one_vs_none"] = p50["one"]["median_of_p50"] / p50["none"]["median_of_p50"]
-    summary["ratio_p99_one_vs_none"] = p50["one"]["median_of_p99"] / p50["none"]["median_of_p99"]
+    dm = summary["daemon_ms"]
+    summary["ratio_median_one_vs_none"] = dm["one"]["median_of_median"] / dm["none"]["median_of_median"]
+    summary["ratio_p99_one_vs_none"] = dm["one"]["median_of_p99"] / dm["none"]["median_of_p99"]
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps({k: v for k, v in summary.items() if k != "stalled"} | {"stalled": {k: v for k, v in summary["stalled"].items() if k != "rss_mb_samples"}}, indent=2))
 

@@ -81,6 +81,20 @@ def finish(proc, timeout: float):
     return proc.returncode, out, err
 
 
+def wait_alive(session, daemon, log_path, timeout: float = 60):
+    """Waits for the daemon's liveliness token (it has declared its subscribers); fails with its
+    log if it exits."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and daemon.poll() is None:
+        try:
+            if any(r.ok is not None for r in session.liveliness().get(f"{BASE}/alive", timeout=1.0)):
+                break
+        except zenoh.ZError:
+            pass
+        time.sleep(0.2)
+    assert daemon.poll() is None, log_path.read_text()
+
+
 def query_status(session) -> dict | None:
     for reply in session.get(f"{BASE}/status", timeout=2.0):
         if reply.ok is not None:
@@ -115,15 +129,7 @@ def live(bins, model, tmp_path_factory):
     out = {"tmp": tmp, "endpoint": endpoint, "classes": classes}
     session = zenoh.open(zconf(endpoint))
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and daemon.poll() is None:
-            try:
-                if any(r.ok is not None for r in session.liveliness().get(f"{BASE}/alive", timeout=1.0)):
-                    break
-            except zenoh.ZError:
-                pass
-            time.sleep(0.2)
-        assert daemon.poll() is None, (tmp / "daemon.log").read_text()
+        wait_alive(session, daemon, tmp / "daemon.log")
         sub = session.declare_subscriber(f"{BASE}/**", on_sample)
         example = subprocess.Popen([sys.executable, str(EXAMPLE), "--connect", endpoint, "--count", "200", "--duration", "90"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(1.5)  # watchdog HOLDs before any input

@@ -17,12 +17,13 @@ import signal
 import socket
 import subprocess
 import time
+import tomllib
 
 import pytest
 
 from foxglove_ws import FoxgloveClient, wait_for
-from rust_tools import ort_library
-from test_daemon import BASE, bins, finish, free_port, publish, zconf  # noqa: F401 - bins is a fixture
+from rust_tools import REPO, ort_library
+from test_daemon import bins, finish, free_port, publish, wait_alive, zconf  # noqa: F401 - bins is a fixture
 from test_sessions import SAMPLE, run
 
 pytest.importorskip("websockets")
@@ -55,10 +56,13 @@ def client_payloads(c: FoxgloveClient) -> dict[tuple[str, str], list[bytes]]:
     return {(t, by_topic[t]): [p for _, p in msgs] for t, msgs in c.messages.items()}
 
 
-def test_replay_serves_every_message_of_its_output(bins, model, tmp_path):
+@pytest.fixture(scope="module")
+def replayed(bins, model, tmp_path_factory):
+    """A replay at twice real time with the client connected from the start."""
+    tmp_path = tmp_path_factory.mktemp("viewer-replay")
     port = free_port()
     env = dict(os.environ, ORT_DYLIB_PATH=ort_library())
-    common = ["replay", str(SAMPLE / "session.mcap"), "--model", str(model), "--threads", "1"]
+    common = ["replay", str(SAMPLE / "session.mcap"), "--config", str(SAMPLE / "robot.toml"), "--model", str(model), "--threads", "1"]
     proc = subprocess.Popen([str(bins["cli"]), *common, "--out", str(tmp_path / "v.mcap"), "--viewer", f"127.0.0.1:{port}", "--rate", "2", "--viewer-wait-s", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
@@ -71,6 +75,11 @@ def test_replay_serves_every_message_of_its_output(bins, model, tmp_path):
     assert rc == 0, err
     assert client.closed.wait(20), "the server did not close the connection at the end"
     client.stop()
+    return {"client": client, "tmp": tmp_path, "common": common, "stderr": err}
+
+
+def test_replay_serves_every_message_of_its_output(replayed, bins):
+    client, tmp_path, common, err = replayed["client"], replayed["tmp"], replayed["common"], replayed["stderr"]
     assert "viewer: " in err and " dropped" in err, err
     assert client.server_info["name"] == "pourit-cli replay" and client.server_info["capabilities"] == []
 
@@ -87,7 +96,27 @@ def test_replay_serves_every_message_of_its_output(bins, model, tmp_path):
     feedback = client.decode("/pourit/feedback")
     assert [f.stamp_ns for f in feedback] == sorted(f.stamp_ns for f in feedback)
     scenes = client.decode("/pourit/scene")
-    assert all(len(s.entities) >= 1 for s in scenes)
+    assert len(scenes) == len(feedback)
+    # The scene shows what the feedback says (decoded independently from its own channel): the
+    # landing point, and the mouth rim as a horizontal circle of the configured radius.
+    radius = tomllib.loads((SAMPLE / "robot.toml").read_text())["target"]["mouth_radius_m"]
+    checked = 0
+    for fb, scene in zip(feedback, scenes):
+        (e,) = scene.entities
+        assert e.frame_id == "base"
+        if not fb.HasField("mouth_center_base"):
+            continue
+        c = fb.mouth_center_base
+        (rim,) = [ln for ln in e.lines if ln.type == ln.LINE_LOOP]
+        assert len(rim.points) == 48
+        for p in rim.points:
+            assert abs(((p.x - c.x) ** 2 + (p.y - c.y) ** 2) ** 0.5 - radius) < 1e-9 and abs(p.z - c.z) < 1e-12
+        if fb.HasField("landing_point_base"):
+            lp = fb.landing_point_base
+            assert any(abs(s.pose.position.x - lp.x) < 1e-9 and abs(s.pose.position.y - lp.y) < 1e-9 and abs(s.pose.position.z - lp.z) < 1e-9 for s in e.spheres)
+            checked += 1
+        assert len(e.spheres) <= 4 + 300
+    assert checked >= 10, checked
     tfs = client.decode("/tf/base_from_camera")
     assert {(t.parent_frame_id, t.child_frame_id) for t in tfs} == {("base", "camera")}
     last = json.loads(status[-1])
@@ -97,6 +126,47 @@ def test_replay_serves_every_message_of_its_output(bins, model, tmp_path):
     r = run(bins["cli"], *common, "--out", tmp_path / "plain.mcap")
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "plain.mcap").read_bytes() == (tmp_path / "v.mcap").read_bytes()
+
+
+def test_the_layout_opens_served_channels_and_existing_fields(replayed):
+    """docs/foxglove-layout.json names only channels replay serves, and every plotted path is a
+    field of the channel's advertised schema."""
+    client = replayed["client"]
+    layout = json.loads((REPO / "docs/foxglove-layout.json").read_text())
+    served = {c["topic"] for c in client.channels.values()}
+    named = set()
+    fields = []
+    for pid, cfg in layout["configById"].items():
+        mode = cfg.get("imageMode", {})
+        named |= {t for t in (mode.get("imageTopic"), mode.get("calibrationTopic")) if t}
+        named |= set(mode.get("annotations", {})) | set(cfg.get("topics", {}))
+        if "topicPath" in cfg:
+            named.add(cfg["topicPath"])
+        for p in cfg.get("paths", []):
+            topic, _, path = p["value"].partition(".")
+            named.add(topic)
+            fields.append((topic, path.split(".")))
+    assert named <= served, named - served
+    # Every panel in the configuration is placed in the layout tree.
+    placed = set()
+
+    def walk(node):
+        if isinstance(node, str):
+            placed.add(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert placed == set(layout["configById"])
+    for topic, path in fields:
+        msg = client.decode(topic)[0]
+        d = msg.DESCRIPTOR
+        for part in path:
+            assert part in d.fields_by_name, (topic, path)
+            f = d.fields_by_name[part]
+            d = f.message_type
+            assert (d is None) == (part == path[-1]), (topic, path)
 
 
 def test_replay_refuses_a_remote_viewer_address_without_allow(bins, model, tmp_path):
@@ -116,15 +186,7 @@ def test_daemon_serves_the_live_pour_and_disconnects_garbage(bins, model, tmp_pa
                                "--record", str(tmp_path / "live.mcap"), "--threads", "1", "--viewer", f"127.0.0.1:{port}"], stderr=log, env=env)
     session = zenoh.open(zconf(endpoint))
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and daemon.poll() is None:
-            try:
-                if any(r.ok is not None for r in session.liveliness().get(f"{BASE}/alive", timeout=1.0)):
-                    break
-            except zenoh.ZError:
-                pass
-            time.sleep(0.2)
-        assert daemon.poll() is None, (tmp_path / "daemon.log").read_text()
+        wait_alive(session, daemon, tmp_path / "daemon.log")
         url = f"ws://127.0.0.1:{port}"
         whole = FoxgloveClient(url).start()
         # robot.toml's calibration and hand-eye are there before any frame.

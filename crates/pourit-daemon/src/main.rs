@@ -159,16 +159,26 @@ fn start_viewer(mut o: pourit_viewer::ServerOptions, cfg: &RobotConfig, robot_id
     Ok(viewer)
 }
 
+/// An interval that skips missed ticks (a late tick is not made up in a burst).
+fn ticker(period: Duration) -> tokio::time::Interval {
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tick
+}
+
+/// Waits for the next tick; `false` once `stop` fires.
+async fn next_tick(tick: &mut tokio::time::Interval, stop: &mut watch::Receiver<bool>) -> bool {
+    tokio::select! {
+        _ = tick.tick() => true,
+        _ = stop.changed() => false,
+    }
+}
+
 /// Sends the status document to the live view every `period`.
 async fn status_to_viewer(viewer: Arc<pourit_viewer::Viewer>, status: Arc<Status>, period: Duration, mut stop: watch::Receiver<bool>) {
     let schema = pourit_viewer::status_schema();
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = stop.changed() => break,
-        }
+    let mut tick = ticker(period);
+    while next_tick(&mut tick, &mut stop).await {
         viewer.send(pourit_viewer::STATUS_TOPIC, &schema, wall_ns(), status.to_json().to_string().as_bytes());
     }
 }
@@ -251,13 +261,8 @@ impl Intake {
 
 /// Polls the runtime's watchdog every tick and publishes the HOLDs it decides.
 async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: Arc<Status>, clock: Monotonic, tap: Tap, mut stop: watch::Receiver<bool>) {
-    let mut tick = tokio::time::interval(WATCHDOG_TICK);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = stop.changed() => break,
-        }
+    let mut tick = ticker(WATCHDOG_TICK);
+    while next_tick(&mut tick, &mut stop).await {
         let Some(c) = lock(&shared).poll(clock.now_ns(), wall_ns()) else { continue };
         let m = command_message(&c);
         if let Err(e) = outputs.command.put(m.data.clone()).await {

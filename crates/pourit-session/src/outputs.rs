@@ -20,6 +20,11 @@ use crate::topics::{self, Topic, CAMERA_FRAME};
 use crate::writer::{encode, OutMessage};
 use crate::SessionError;
 
+/// Lifted mask points drawn in the 3D scene at most (evenly thinned).
+pub const SCENE_MASK_POINTS: usize = 300;
+/// Segments of the mouth rim circle in the 3D scene.
+pub const MOUTH_CIRCLE_SEGMENTS: usize = 48;
+
 /// Which outputs to produce besides feedback and command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct OutputOptions {
@@ -200,6 +205,28 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
         }
         if let Some(p) = fb.lowest_point_base {
             entity.spheres.push(sphere(p, 0.008, colour(1.0, 0.5, 0.0, 1.0)));
+        }
+        // The lifted mask (evenly thinned to at most SCENE_MASK_POINTS) and the mouth rim as the
+        // feedback tests it: a horizontal circle at the mouth centre.
+        let mask = &out.mask_points.points;
+        let stride = mask.len().div_ceil(SCENE_MASK_POINTS).max(1);
+        entity.spheres.extend(mask.iter().step_by(stride).map(|p| sphere(p.base, 0.003, colour(0.3, 0.8, 1.0, 0.8))));
+        if let Some(c) = fb.mouth_center_base {
+            entity.lines.push(LinePrimitive {
+                r#type: line_primitive::Type::LineLoop as i32,
+                pose: None,
+                thickness: 0.003,
+                scale_invariant: false,
+                points: (0..MOUTH_CIRCLE_SEGMENTS)
+                    .map(|i| {
+                        let a = std::f64::consts::TAU * i as f64 / MOUTH_CIRCLE_SEGMENTS as f64;
+                        Point3 { x: c[0] + out.mouth_radius_m * a.cos(), y: c[1] + out.mouth_radius_m * a.sin(), z: c[2] }
+                    })
+                    .collect(),
+                color: colour(0.2, 0.4, 1.0, 1.0),
+                colors: vec![],
+                indices: vec![],
+            });
         }
         msgs.push(OutMessage { topic: Topic::Scene, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity] })? });
     }
