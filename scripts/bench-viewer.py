@@ -5,7 +5,9 @@
 - resident memory of the daemon while a viewer subscribes to everything and then stops reading for
   STALL seconds (sampled every second), and the drops the daemon counted.
 
-Usage: .venv/bin/python scripts/bench-viewer.py [--seconds 30] [--rounds 2] [--stall 60]
+Usage: .venv/bin/python scripts/bench-viewer.py [--seconds 30] [--rounds 2] [--stall 60] [--session S] [--viewers N]
+(--session: e.g. a copy with raw rgb8 frames from scripts/make-raw-session.py; --viewers: how many
+reading viewers the "with" runs have, default 1.)
 Needs the release binaries (cargo build --release -p pourit-cli -p pourit-daemon) and the test
 extra (websockets). Results: out/bench-viewer/summary.json.
 """
@@ -41,7 +43,8 @@ def rss_mb(pid: int) -> float:
 
 
 class Daemon:
-    def __init__(self, out: Path, model: str, threads: int):
+    def __init__(self, out: Path, model: str, threads: int, session: Path):
+        self.session = session
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.port = free_port()
         self.log = open(out / "daemon.log", "w")
@@ -53,7 +56,7 @@ class Daemon:
         assert self.proc.poll() is None, (out / "daemon.log").read_text()
 
     def publish(self, seconds: float, out_json: Path):
-        subprocess.run([str(REPO / "target/release/pourit-cli"), "publish", str(REPO / "data/sample/session.mcap"), "--loop", "--duration", str(seconds),
+        subprocess.run([str(REPO / "target/release/pourit-cli"), "publish", str(self.session), "--loop", "--duration", str(seconds),
                         "--connect", self.endpoint, "--no-multicast-scouting", "--measure", "--measure-json", str(out_json)],
                        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         return json.loads(out_json.read_text())
@@ -72,23 +75,26 @@ def main():
     ap.add_argument("--model", default=str(REPO / "models/pourit-lite0.int8.onnx"))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=str(REPO / "out/bench-viewer"))
+    ap.add_argument("--session", default=str(REPO / "data/sample/session.mcap"), help="the session published in a loop (its frames must fit data/sample/robot.toml)")
+    ap.add_argument("--viewers", type=int, default=1, help="reading viewers during the 'with' runs")
     a = ap.parse_args()
     if not os.environ.get("ORT_DYLIB_PATH"):
         os.environ["ORT_DYLIB_PATH"] = sorted(glob.glob(str(REPO / ".venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.*")))[0]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    d = Daemon(out, a.model, a.threads)
+    d = Daemon(out, a.model, a.threads, Path(a.session))
     url = f"ws://127.0.0.1:{d.port}"
-    runs = {"none": [], "one": []}
+    runs = {"none": [], "with": []}
     try:
         for r in range(a.rounds):
-            for kind in ("none", "one"):
-                client = FoxgloveClient(url).start() if kind == "one" else None
+            for kind in ("none", "with"):
+                clients = [FoxgloveClient(url).start() for _ in range(a.viewers)] if kind == "with" else []
                 m = d.publish(a.seconds, out / f"{kind}-{r}.json")
-                if client:
+                for client in clients:
                     client.stop()
-                    m["viewer_feedback"] = client.count("/pourit/feedback")
-                    m["viewer_images"] = client.count("/camera/image")
+                if clients:
+                    m["viewer_feedback"] = [c.count("/pourit/feedback") for c in clients]
+                    m["viewer_images"] = [c.count("/camera/image") for c in clients]
                 runs[kind].append(m)
                 print(kind, r, "daemon ms", m["daemon_ms"], file=sys.stderr)
         # The stalled viewer.
@@ -96,7 +102,7 @@ def main():
         stalled = FoxgloveClient(url, read=False).start()
         samples = []
         t0 = time.monotonic()
-        pub = subprocess.Popen([str(REPO / "target/release/pourit-cli"), "publish", str(REPO / "data/sample/session.mcap"), "--loop", "--duration", str(a.stall),
+        pub = subprocess.Popen([str(REPO / "target/release/pourit-cli"), "publish", str(d.session), "--loop", "--duration", str(a.stall),
                                 "--connect", d.endpoint, "--no-multicast-scouting", "--measure", "--measure-json", str(out / "stalled.json")],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while pub.poll() is None:
@@ -114,16 +120,17 @@ def main():
 
     summary = {
         "seconds_per_run": a.seconds, "rounds": a.rounds, "threads": a.threads, "model": Path(a.model).name,
+        "session": Path(a.session).name, "viewers": a.viewers,
         "daemon_ms": {k: {"median_of_median": med(k, "daemon_ms", "median"), "median_of_p99": med(k, "daemon_ms", "p99")} for k in runs},
         "feedback_matched": {k: [m.get("feedback_matched") for m in runs[k]] for k in runs},
         "images_published": {k: [m.get("images_published") for m in runs[k]] for k in runs},
-        "viewer_feedback": [m.get("viewer_feedback") for m in runs["one"]],
+        "viewer_feedback": [m.get("viewer_feedback") for m in runs["with"]],
         "stalled": {"seconds": a.stall, "rss_mb_before": base, "rss_mb_max": max(r for _, r in samples), "rss_mb_last": samples[-1][1],
                     "rss_mb_samples": samples, "daemon_ms": stalled_measure["daemon_ms"], "viewer": viewer_stats},
     }
     dm = summary["daemon_ms"]
-    summary["ratio_median_one_vs_none"] = dm["one"]["median_of_median"] / dm["none"]["median_of_median"]
-    summary["ratio_p99_one_vs_none"] = dm["one"]["median_of_p99"] / dm["none"]["median_of_p99"]
+    summary["ratio_median_with_vs_none"] = dm["with"]["median_of_median"] / dm["none"]["median_of_median"]
+    summary["ratio_p99_with_vs_none"] = dm["with"]["median_of_p99"] / dm["none"]["median_of_p99"]
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps({k: v for k, v in summary.items() if k != "stalled"} | {"stalled": {k: v for k, v in summary["stalled"].items() if k != "rss_mb_samples"}}, indent=2))
 

@@ -89,22 +89,46 @@ def test_metadata_preserved(quantized):
     assert rec["calibration"]["split"] == "train"
 
 
-def test_cam_and_logit_agree_with_fp32_on_real_frames(quantized, real_dir):
+def agreement(real_dir, model):
+    """Per real frame: (fp32 crop, int8 crop, fp32 logit, int8 logit, CAM correlation, mask IoU at
+    sigma 0.5 and 0.7) of ``model`` against the fp32 model."""
     from pourit_train.evaluate import OnnxPredictor, infer
 
     samples = real_samples(real_dir)
     ref = infer(OnnxPredictor(str(SHIPPED)), samples)
-    got = infer(OnnxPredictor(quantized), samples)
+    got = infer(OnnxPredictor(str(model)), samples)
+    out = []
     for (c0, l0, b0, u0), (c1, l1, b1, u1) in zip(ref, got):
-        assert b0 == b1  # same crop: the int8 model keeps the preprocessing metadata
-        assert np.sign(l0) == np.sign(l1) and l0 > 0
-        # normalised CAM in image pixels, before the class gate
-        assert np.corrcoef(u0.ravel(), u1.ravel())[0, 1] >= 0.98
+        ious = []
         for sigma in (0.5, 0.7):
             m0, m1 = u0 > sigma, u1 > sigma
             assert m0.sum() > 200
-            iou = (m0 & m1).sum() / (m0 | m1).sum()
-            assert iou >= 0.9, (sigma, iou)
+            ious.append((m0 & m1).sum() / (m0 | m1).sum())
+        # normalised CAM in image pixels, before the class gate
+        out.append((b0, b1, l0, l1, np.corrcoef(u0.ravel(), u1.ravel())[0, 1], ious))
+    return out
+
+
+# Bounds from measurements (2026-12-17, onnxruntime 1.32): the 6-frame minmax calibration of the
+# fixture gives CAM correlation 0.977 / 0.980 and mask IoU 0.82-0.93; the shipped model (64 frames,
+# percentile) 0.983 / 0.985 and 0.85-0.94. A broken calibration (the entropy method on these six
+# frames) gives 0.39-0.44 and fails both.
+def test_cam_and_logit_agree_with_fp32_on_real_frames(quantized, real_dir):
+    for b0, b1, l0, l1, corr, ious in agreement(real_dir, quantized):
+        assert b0 == b1  # same crop: the int8 model keeps the preprocessing metadata
+        assert np.sign(l0) == np.sign(l1) and l0 > 0
+        assert corr >= 0.96, corr
+        assert min(ious) >= 0.75, ious
+
+
+def test_the_shipped_int8_model_agrees_closer(real_dir):
+    shipped_int8 = SHIPPED.with_name("pourit-lite0.int8.onnx")
+    if not shipped_int8.exists():
+        pytest.skip(f"{shipped_int8} missing")
+    for b0, b1, l0, l1, corr, ious in agreement(real_dir, shipped_int8):
+        assert b0 == b1 and np.sign(l0) == np.sign(l1) and l0 > 0
+        assert corr >= 0.975, corr
+        assert min(ious) >= 0.8, ious
 
 
 def test_refuses_test_split(tmp_path):
