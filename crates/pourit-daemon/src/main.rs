@@ -6,6 +6,7 @@
 //! `feedback` (pourit.v1.Feedback), `feedback/json`, `command` (pourit.v1.Command) and `overlay`
 //! (foxglove.ImageAnnotations). A watchdog publishes HOLD at a fixed rate whenever there is no
 //! fresh valid feedback. Liveliness token `.../alive`, status queryable `.../status` (JSON).
+//! `--viewer ADDR` also serves all of it, inputs included, to Foxglove (pourit-viewer).
 //! SIGINT/SIGTERM stop it cleanly (the `--record` session is finished) with exit code 0.
 
 mod recorder;
