@@ -99,10 +99,21 @@ def test_replay_serves_every_message_of_its_output(replayed, bins):
     assert len(scenes) == len(feedback)
     # The scene shows what the feedback says (decoded independently from its own channel): the
     # landing point, and the mouth rim as a horizontal circle of the configured radius.
-    radius = tomllib.loads((SAMPLE / "robot.toml").read_text())["target"]["mouth_radius_m"]
+    cfg = tomllib.loads((SAMPLE / "robot.toml").read_text())
+    radius = cfg["target"]["mouth_radius_m"]
     checked = 0
     for fb, scene in zip(feedback, scenes):
-        (e,) = scene.entities
+        by_id = {e.id: e for e in scene.entities}
+        assert set(by_id) == {"pourit.stream", "pourit.source", "pourit.target"}
+        # The containers in their own frames, as robot.toml describes them.
+        src, tgt = by_id["pourit.source"], by_id["pourit.target"]
+        assert (src.frame_id, tgt.frame_id, src.frame_locked, tgt.frame_locked) == ("source", "target", True, True)
+        (neck,) = src.spheres
+        assert [neck.pose.position.x, neck.pose.position.y, neck.pose.position.z] == cfg["source"]["neck_point_m"]
+        mc = cfg["target"]["mouth_center_m"]
+        (own_rim,) = tgt.lines
+        assert all(abs(((p.x - mc[0]) ** 2 + (p.y - mc[1]) ** 2) ** 0.5 - radius) < 1e-9 and p.z == mc[2] for p in own_rim.points)
+        e = by_id["pourit.stream"]
         assert e.frame_id == "base"
         if not fb.HasField("mouth_center_base"):
             continue

@@ -396,7 +396,7 @@ impl<P: Perceiver> FrameProcessor<P> {
             .process(FrameInput { stamp_ns, perception, poses: pairing.poses, pose_status: pairing.status }, clock)
             .map_err(|source| FrameSkip::Processing { stamp_ns, source })?;
         let t1 = clock.now_ns();
-        let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.options).map_err(|source| FrameSkip::Encoding { stamp_ns, source })?;
+        let messages = outputs::frame_messages(&output, &pairing, &calibration, &self.params, &self.options).map_err(|source| FrameSkip::Encoding { stamp_ns, source })?;
         let encode_ns = clock.now_ns().saturating_sub(t1);
         let timings = FrameTimings { decode_ns, preprocess_ns, inference_ns, pipeline: output.timings, encode_ns };
         Ok(Processed { rgb, output, pairing, calibration, cam, messages, timings })

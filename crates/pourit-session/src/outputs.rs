@@ -3,12 +3,13 @@
 
 use foxglove::schemas::{
     line_primitive, points_annotation, CameraCalibration, Color, CompressedImage, FrameTransform, ImageAnnotations, LinePrimitive, Point2, Point3, PointsAnnotation, Pose,
-    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Vector3,
+    Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Vector3,
 };
 use image::codecs::jpeg::JpegEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 use pourit_core::camera::Intrinsics;
+use pourit_core::config::StageParams;
 use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::{Isometry3, Point3 as NPoint3};
 use pourit_core::overlay::jet;
@@ -132,6 +133,36 @@ fn sphere(p: [f64; 3], d: f64, c: Option<Color>) -> SpherePrimitive {
     }
 }
 
+/// A horizontal circle (in its frame's xy plane) of `radius` around `centre`: a mouth rim.
+fn rim(centre: [f64; 3], radius: f64) -> LinePrimitive {
+    LinePrimitive {
+        r#type: line_primitive::Type::LineLoop as i32,
+        pose: None,
+        thickness: 0.003,
+        scale_invariant: false,
+        points: (0..MOUTH_CIRCLE_SEGMENTS)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / MOUTH_CIRCLE_SEGMENTS as f64;
+                Point3 { x: centre[0] + radius * a.cos(), y: centre[1] + radius * a.sin(), z: centre[2] }
+            })
+            .collect(),
+        color: colour(0.2, 0.4, 1.0, 1.0),
+        colors: vec![],
+        indices: vec![],
+    }
+}
+
+fn label(at: [f64; 3], text: &str) -> TextPrimitive {
+    TextPrimitive {
+        pose: Some(Pose { position: Some(Vector3 { x: at[0], y: at[1], z: at[2] + 0.02 }), orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }) }),
+        billboard: true,
+        font_size: 14.0,
+        scale_invariant: true,
+        color: colour(1.0, 1.0, 1.0, 1.0),
+        text: text.into(),
+    }
+}
+
 /// The mask (PNG) and CAM heat map (JPEG) pictures of a processed frame, at its log time. Pure,
 /// so callers may run it on another thread (replay does).
 pub fn image_messages(out: &FrameOutput, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
@@ -151,7 +182,7 @@ pub fn image_messages(out: &FrameOutput, opts: &OutputOptions) -> Result<Vec<Out
 
 /// The output messages of one processed frame, all at log time `out.stamp_ns`, in a fixed order:
 /// pictures (when `opts.images`), overlay, scene, feedback, command.
-pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibration, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
+pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibration, params: &StageParams, opts: &OutputOptions) -> Result<Vec<OutMessage>, SessionError> {
     let t = out.stamp_ns;
     let k = &calibration.intrinsics;
     let mut msgs = if opts.images { image_messages(out, opts)? } else { Vec::with_capacity(4) };
@@ -212,23 +243,18 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
         let stride = mask.len().div_ceil(SCENE_MASK_POINTS).max(1);
         entity.spheres.extend(mask.iter().step_by(stride).map(|p| sphere(p.base, 0.003, colour(0.3, 0.8, 1.0, 0.8))));
         if let Some(c) = fb.mouth_center_base {
-            entity.lines.push(LinePrimitive {
-                r#type: line_primitive::Type::LineLoop as i32,
-                pose: None,
-                thickness: 0.003,
-                scale_invariant: false,
-                points: (0..MOUTH_CIRCLE_SEGMENTS)
-                    .map(|i| {
-                        let a = std::f64::consts::TAU * i as f64 / MOUTH_CIRCLE_SEGMENTS as f64;
-                        Point3 { x: c[0] + out.mouth_radius_m * a.cos(), y: c[1] + out.mouth_radius_m * a.sin(), z: c[2] }
-                    })
-                    .collect(),
-                color: colour(0.2, 0.4, 1.0, 1.0),
-                colors: vec![],
-                indices: vec![],
-            });
+            entity.lines.push(rim(c, out.mouth_radius_m));
         }
-        msgs.push(OutMessage { topic: Topic::Scene, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity] })? });
+        // The containers in their own frames (the tf tree places them): the source's neck and the
+        // target's mouth rim as robot.toml describes them.
+        let container = |frame: &str, id: &str| SceneEntity { timestamp: ts(t), frame_id: frame.into(), id: id.into(), frame_locked: true, ..Default::default() };
+        let mut source = container(topics::SOURCE_FRAME, "pourit.source");
+        source.spheres.push(sphere(params.source.neck_point_m, 0.015, colour(0.0, 1.0, 1.0, 0.9)));
+        source.texts.push(label(params.source.neck_point_m, "source neck"));
+        let mut target = container(topics::TARGET_FRAME, "pourit.target");
+        target.lines.push(rim(params.target.mouth_center_m, params.target.mouth_radius_m));
+        target.texts.push(label(params.target.mouth_center_m, "target mouth"));
+        msgs.push(OutMessage { topic: Topic::Scene, log_time: t, data: encode(&SceneUpdate { deletions: vec![], entities: vec![entity, source, target] })? });
     }
     let feedback = proto::Feedback::from_core(fb, pairing.source_skew_ns, pairing.target_skew_ns);
     msgs.push(OutMessage { topic: Topic::Feedback, log_time: t, data: prost::Message::encode_to_vec(&feedback) });
