@@ -84,9 +84,6 @@ class FoxgloveClient:
         with self._lock:
             return len(self.messages.get(topic, []))
 
-    def topics_by_channel(self) -> dict[str, dict]:
-        return {c["topic"] + " " + c["schemaName"]: c for c in self.channels.values()}
-
     def decode(self, topic: str, schema_name: str | None = None) -> list:
         chans = [c for c in self.channels.values() if c["topic"] == topic and (schema_name is None or c["schemaName"] == schema_name)]
         assert len(chans) == 1, f"{topic}: {len(chans)} channels"

@@ -24,19 +24,17 @@ import pytest
 from foxglove_ws import FoxgloveClient, wait_for
 from rust_tools import REPO, ort_library
 from test_daemon import bins, finish, free_port, publish, wait_alive, zconf  # noqa: F401 - bins is a fixture
-from test_sessions import SAMPLE, run
+from test_sessions import SAMPLE, read_raw, run
 
 pytest.importorskip("websockets")
 zenoh = pytest.importorskip("zenoh")
-mcap_reader = pytest.importorskip("mcap.reader")
 
 
 def mcap_messages(path) -> dict[tuple[str, str], list[bytes]]:
     """(topic, schema name) -> payloads in file order, by the independent MCAP reader."""
     out: dict[tuple[str, str], list[bytes]] = {}
-    with open(path, "rb") as f:
-        for schema, channel, msg in mcap_reader.make_reader(f).iter_messages(log_time_order=False):
-            out.setdefault((channel.topic, schema.name), []).append(msg.data)
+    for schema, channel, msg in read_raw(path)[0]:
+        out.setdefault((channel.topic, schema.name), []).append(msg.data)
     return out
 
 

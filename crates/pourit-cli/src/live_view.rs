@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use pourit_core::config::ViewerConfig;
-use pourit_session::topics::{self, SchemaDef};
+use pourit_session::topics::SchemaDef;
 use pourit_viewer::{Viewer, STATUS_TOPIC};
 use serde_json::json;
 
@@ -54,11 +54,9 @@ impl LiveView {
         if !(req.rate.is_finite() && req.rate >= 0.0) {
             return Err(InputError(format!("--rate must be a finite number >= 0, got {}", req.rate)).into());
         }
-        let mut o = pourit_viewer::options_from_section(req.section).map_err(|e| InputError(e.to_string()))?;
-        o.bind = pourit_viewer::section::bind_address("--viewer", req.addr, req.allow_remote || req.section.allow_remote).map_err(|e| InputError(e.to_string()))?;
+        let mut o = pourit_viewer::section::options_with_flag(req.section, Some(req.addr), req.allow_remote).map_err(|e| InputError(e.to_string()))?;
         o.name = "pourit-cli replay".into();
         o.metadata = [("session".to_string(), req.session.clone())].into();
-        o.latched_topics = vec![topics::CALIBRATION.into(), topics::HAND_EYE.into(), STATUS_TOPIC.into()];
         let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).thread_name("viewer").enable_all().build().context("starting the viewer's runtime")?;
         let viewer = Viewer::start(o, runtime.handle()).map_err(|e| InputError(e.to_string()))?;
         let addr = viewer.local_addr();

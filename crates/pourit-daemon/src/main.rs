@@ -137,10 +137,7 @@ fn viewer_options(args: &Args, cfg: &RobotConfig) -> Result<Option<pourit_viewer
     if args.viewer.is_none() && !cfg.viewer.enabled {
         return Ok(None);
     }
-    let mut o = pourit_viewer::options_from_section(&cfg.viewer).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
-    if let Some(a) = &args.viewer {
-        o.bind = pourit_viewer::section::bind_address("--viewer", a, args.viewer_allow_remote || cfg.viewer.allow_remote).map_err(|e| ConfigError(e.to_string()))?;
-    }
+    let o = pourit_viewer::section::options_with_flag(&cfg.viewer, args.viewer.as_deref(), args.viewer_allow_remote).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
     Ok(Some(o))
 }
 
@@ -150,7 +147,6 @@ fn start_viewer(mut o: pourit_viewer::ServerOptions, cfg: &RobotConfig, robot_id
     use pourit_session::topics::{self, Topic};
     o.name = "pourit-daemon".into();
     o.metadata = [("robot_id".to_string(), robot_id.to_string()), ("model".to_string(), model_meta.get("file").cloned().unwrap_or_default())].into();
-    o.latched_topics = vec![topics::CALIBRATION.into(), topics::HAND_EYE.into(), pourit_viewer::STATUS_TOPIC.into()];
     let viewer = Arc::new(pourit_viewer::Viewer::start(o, &tokio::runtime::Handle::current()).map_err(|e| ConfigError(e.to_string()))?);
     let cal = cfg.calibration().map_err(|e| ConfigError(e.to_string()))?;
     let k = pourit_session::outputs::calibration(0, &cal.intrinsics);
@@ -321,17 +317,16 @@ async fn serve<P: Perceiver + Send + 'static>(
     opts.zenoh_config().map_err(|e| ConfigError(e.to_string()))?;
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
     let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
-    let model_meta_for_viewer = model_meta.clone();
+    let viewer = match viewer_options(&args, &cfg)? {
+        Some(o) => Some(start_viewer(o, &cfg, &robot_id, &model_meta)?),
+        None => None,
+    };
     let (recorder, record) = match &args.record {
         Some(p) => {
             let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;
             (Some(r), Some(tx))
         }
         None => (None, None),
-    };
-    let viewer = match viewer_options(&args, &cfg)? {
-        Some(o) => Some(start_viewer(o, &cfg, &robot_id, &model_meta_for_viewer)?),
-        None => None,
     };
     if let Some(v) = &viewer {
         status.attach_viewer(v.clone());
@@ -377,7 +372,7 @@ async fn serve<P: Perceiver + Send + 'static>(
         std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(shared, processor)).context("starting the pipeline thread")?
     };
     let (stop_tx, stop_rx) = watch::channel(false);
-    let viewer_task = viewer.clone().map(|v| tokio::spawn(status_to_viewer(v, status.clone(), pourit_viewer::section::status_period(&cfg.viewer), stop_rx.clone())));
+    let viewer_task = viewer.clone().map(|v| tokio::spawn(status_to_viewer(v, status.clone(), Duration::from_millis(cfg.viewer.status_period_ms), stop_rx.clone())));
     let dog_task = tokio::spawn(watchdog(dog, outputs.clone(), status.clone(), clock, tap.clone(), stop_rx));
     tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
 

@@ -5,7 +5,10 @@ use std::time::Duration;
 
 use pourit_core::config::ViewerConfig;
 
-use crate::ServerOptions;
+use crate::{ServerOptions, STATUS_TOPIC};
+
+/// Topics whose last message every new subscriber gets: rare messages a late viewer needs.
+pub const LATCHED_TOPICS: [&str; 3] = [pourit_session::topics::CALIBRATION, pourit_session::topics::HAND_EYE, STATUS_TOPIC];
 
 /// A `[viewer]` value out of range; names the key.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -27,11 +30,6 @@ pub fn bind_address(key: &'static str, text: &str, allow_remote: bool) -> Result
         return Err(bad(key, format!("{addr} is reachable from other hosts and the viewer has no authentication; bind 127.0.0.1 (and tunnel, docs/viewer.md) or allow it explicitly (viewer.allow_remote = true, --viewer-allow-remote)")));
     }
     Ok(addr)
-}
-
-/// How often the status goes out; checked with the rest of the section.
-pub fn status_period(cfg: &ViewerConfig) -> Duration {
-    Duration::from_millis(cfg.status_period_ms)
 }
 
 /// Checks every `[viewer]` value (also when the viewer is off, so a file is valid or not
@@ -63,8 +61,19 @@ pub fn options_from_section(cfg: &ViewerConfig) -> Result<ServerOptions, Section
         client_queue_bytes: cfg.client_queue_bytes,
         max_client_message_bytes: cfg.max_client_message_bytes,
         handshake_timeout: Duration::from_millis(cfg.handshake_timeout_ms),
+        latched_topics: LATCHED_TOPICS.iter().map(|t| t.to_string()).collect(),
         ..ServerOptions::default()
     })
+}
+
+/// The section's options with a command line's `--viewer ADDR` (when given) as the bind address;
+/// `allow_remote` adds `--viewer-allow-remote` to the section's own permission.
+pub fn options_with_flag(cfg: &ViewerConfig, addr: Option<&str>, allow_remote: bool) -> Result<ServerOptions, SectionError> {
+    let mut o = options_from_section(cfg)?;
+    if let Some(a) = addr {
+        o.bind = bind_address("--viewer", a, allow_remote || cfg.allow_remote)?;
+    }
+    Ok(o)
 }
 
 #[cfg(test)]
