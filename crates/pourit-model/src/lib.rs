@@ -29,6 +29,9 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Errors of the model adapter; every variant names the file involved.
 #[derive(Debug, Error)]
 pub enum ModelError {
+    /// A frame asked a run without a model to perceive it (oracle-mask runs have none).
+    #[error("no model loaded (oracle-mask mode)")]
+    NoModel,
     #[error("ONNX Runtime library: {0}")]
     Runtime(String),
     #[error("model {path}: {reason}")]

@@ -1,10 +1,18 @@
-//! The frame processor every shell runs (replay, the daemon, `infer`, `bench`): it keeps the
-//! calibration and the pose histories, and turns each image into the pipeline's output and the
-//! format's typed output messages:
-//! decode -> pair poses by capture time -> infer -> pipeline -> output messages.
+//! The frame processor: the sequential state of the frame path (the calibration, the pose
+//! histories, the pipeline with its controller) and the three steps of a frame:
 //!
-//! Time is the image's capture stamp; stage timings come from the caller's [`Stopwatch`] and go
-//! into [`FrameTimings`] only, never into messages.
+//! 1. [`FrameProcessor::admit`] (sequential, cheap): the checks that need no pixels (calibration
+//!    known, capture stamp after the previous image's, the picture's size from its header),
+//!    pose pairing by capture time, the oracle mask of the frame;
+//! 2. [`perceive`] (pure in the frame, so any worker thread may run it): the pixels decoded and
+//!    the CAM inferred by a [`Perceiver`] (or the oracle mask decoded);
+//! 3. [`FrameProcessor::finish`] (sequential, in admission order): the pipeline and the
+//!    format's typed output messages.
+//!
+//! [`FrameProcessor::process_image`] runs the three in a row (`infer`, `bench`, tests); the frame
+//! loop ([`crate::frame_loop`]) runs step 2 on its workers. Time is the image's capture stamp;
+//! stage timings come from the caller's [`Stopwatch`] and go into [`FrameTimings`] only, never
+//! into messages.
 
 use std::collections::BTreeMap;
 
@@ -17,16 +25,19 @@ use pourit_core::mask::Mask;
 use pourit_core::nalgebra::Isometry3;
 use pourit_core::pipeline::{FrameInput, FrameOutput, Perception, Pipeline, StageTimings, Stopwatch};
 use pourit_core::preprocess::RgbView;
-use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory, PoseRejection};
+use pourit_core::sync::{pair, Pairing, PoseHealth, PoseHistory};
 use pourit_model::{CamModel, Inference, ModelError};
-use pourit_session::inputs::{ImageMsg, Input, RawLayout};
+use pourit_session::inputs::{ImageMsg, Input, InputIssue};
 use pourit_session::outputs::{self, OutputOptions};
 use pourit_session::proto::GroundTruth;
 use pourit_session::writer::OutMessage;
 use pourit_session::SessionError;
 
-/// What turns an image into a CAM (the ONNX model, or a test double).
-pub trait Perceiver {
+use crate::pixels::{self, PixelError};
+
+/// What turns an image into a CAM (the ONNX model, or a test double). `Send`: the frame loop
+/// runs each perceiver on a worker thread of its own.
+pub trait Perceiver: Send {
     /// The CAM output with its preprocess and inference durations, timed on `clock`.
     fn perceive(&mut self, rgb: &RgbView<'_>, calibration: &Calibration, camera_from_source: Option<&Isometry3<f64>>, clock: &dyn Stopwatch) -> Result<Inference, ModelError>;
 }
@@ -43,21 +54,24 @@ impl<T: Perceiver + ?Sized> Perceiver for Box<T> {
     }
 }
 
-/// Why an image was not processed.
+/// Why an image was not processed: the one type for a frame that gives no output, with a typed
+/// reason ([`FrameSkip::kind`] is its name in summaries and the status).
 #[derive(Debug, thiserror::Error)]
 pub enum FrameSkip {
+    #[error("image at {stamp_ns} ns: dropped: a newer image (at {newer_ns} ns) arrived before a worker was free")]
+    Dropped { stamp_ns: u64, newer_ns: u64 },
     #[error("image at {stamp_ns} ns: no camera calibration and hand-eye yet (session has no /camera/calibration or /tf/base_from_camera, and no config gave them)")]
     NoCalibration { stamp_ns: u64 },
-    #[error("image at {stamp_ns} ns: cannot decode {format:?} payload: {reason}")]
-    CorruptImage { stamp_ns: u64, format: String, reason: String },
+    #[error("image at {stamp_ns} ns: cannot decode {format:?} payload: {source}")]
+    CorruptImage { stamp_ns: u64, format: String, source: PixelError },
     #[error("image at {stamp_ns} ns: {width}x{height}, but the calibration is {cal_width}x{cal_height}")]
     WrongImageSize { stamp_ns: u64, width: u32, height: u32, cal_width: u32, cal_height: u32 },
     #[error("image at {stamp_ns} ns: capture time not after the previous image's ({previous_ns} ns)")]
     NonMonotonic { stamp_ns: u64, previous_ns: u64 },
     #[error("image at {stamp_ns} ns: no oracle mask with this capture stamp (--oracle-mask expects /camera/mask before each image)")]
     NoOracleMask { stamp_ns: u64 },
-    #[error("image at {stamp_ns} ns: oracle mask: {reason}")]
-    BadOracleMask { stamp_ns: u64, reason: String },
+    #[error("image at {stamp_ns} ns: oracle mask: {source}")]
+    BadOracleMask { stamp_ns: u64, source: PixelError },
     #[error("image at {stamp_ns} ns: building the pipeline: {source}")]
     Pipeline { stamp_ns: u64, source: pourit_core::Error },
     #[error("image at {stamp_ns} ns: {source}")]
@@ -71,6 +85,7 @@ pub enum FrameSkip {
 impl FrameSkip {
     pub fn kind(&self) -> &'static str {
         match self {
+            FrameSkip::Dropped { .. } => "dropped",
             FrameSkip::NoCalibration { .. } => "no_calibration",
             FrameSkip::CorruptImage { .. } => "corrupt_image",
             FrameSkip::WrongImageSize { .. } => "wrong_image_size",
@@ -79,6 +94,11 @@ impl FrameSkip {
             FrameSkip::BadOracleMask { .. } => "bad_oracle_mask",
             FrameSkip::Pipeline { .. } | FrameSkip::Perception { .. } | FrameSkip::Processing { .. } | FrameSkip::Encoding { .. } => "processing_error",
         }
+    }
+
+    /// Whether the image itself is bad (its bytes, size or stamp), rather than the run's state.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, FrameSkip::CorruptImage { .. } | FrameSkip::WrongImageSize { .. } | FrameSkip::NonMonotonic { .. } | FrameSkip::BadOracleMask { .. })
     }
 }
 
@@ -102,8 +122,9 @@ pub struct Processed {
     /// The perceiver's raw CAM output (network-resolution CAM, logit, crop), as it entered the
     /// pipeline (`None` with an oracle mask).
     pub cam: Option<CamOutput>,
-    /// The format's typed output messages (mask, CAM, overlay, scene, feedback, command), in
-    /// that order; each shell routes them by [`pourit_session::topics::Topic`].
+    /// The format's typed output messages (overlay annotations, scene, feedback, command; the
+    /// mask and CAM pictures when the options ask for them), in that order; each sink routes
+    /// them by [`pourit_session::topics::Topic`].
     pub messages: Vec<OutMessage>,
     pub timings: FrameTimings,
 }
@@ -122,9 +143,22 @@ impl Processed {
     }
 }
 
-/// The processor.
-pub struct FrameProcessor<P: Perceiver> {
-    perceiver: P,
+/// Oracle masks (and ground-truth records) kept waiting for their image at most (two seconds at
+/// 30 Hz).
+pub const MAX_ORACLE_MASKS: usize = 64;
+
+/// The perceiver of a run that takes oracle masks and has no model.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoModel;
+
+impl Perceiver for NoModel {
+    fn perceive(&mut self, _: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Stopwatch) -> Result<Inference, ModelError> {
+        Err(ModelError::NoModel)
+    }
+}
+
+/// The processor's sequential state.
+pub struct FrameProcessor {
     params: StageParams,
     options: OutputOptions,
     intrinsics: Option<Intrinsics>,
@@ -140,53 +174,13 @@ pub struct FrameProcessor<P: Perceiver> {
     /// Oracle masks by capture stamp, waiting for their image (`None`: the perceiver runs).
     oracle_masks: Option<BTreeMap<u64, ImageMsg>>,
     /// Ground truth by capture time (synthetic sessions).
-    pub ground_truth: BTreeMap<u64, GroundTruth>,
+    ground_truth: BTreeMap<u64, GroundTruth>,
 }
 
-/// Why a non-image input was not used (counted by the caller).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-pub enum Rejection {
-    #[error("pose dropped: {}", .0.kind())]
-    Pose(PoseRejection),
-    #[error("calibration of {width}x{height} ignored: above limits.max_image_pixels = {max_pixels}")]
-    CalibrationTooLarge { width: u32, height: u32, max_pixels: u64 },
-}
-
-impl From<PoseRejection> for Rejection {
-    fn from(p: PoseRejection) -> Self {
-        Rejection::Pose(p)
-    }
-}
-
-impl Rejection {
-    /// The snake_case name used in summaries and the daemon's status.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Rejection::Pose(p) => p.kind(),
-            Rejection::CalibrationTooLarge { .. } => "calibration_too_large",
-        }
-    }
-}
-
-/// Oracle masks (and ground-truth records) kept waiting for their image at most (two seconds at
-/// 30 Hz).
-pub const MAX_ORACLE_MASKS: usize = 64;
-
-/// The perceiver of a processor that takes oracle masks and has no model.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoModel;
-
-impl Perceiver for NoModel {
-    fn perceive(&mut self, _: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Stopwatch) -> Result<Inference, ModelError> {
-        Err(ModelError::Runtime("no model loaded (oracle-mask mode)".into()))
-    }
-}
-
-impl<P: Perceiver> FrameProcessor<P> {
-    /// `fallback`: calibration used until (unless) the session provides its own.
-    pub fn new(perceiver: P, params: StageParams, fallback: Option<Calibration>, options: OutputOptions) -> Self {
+impl FrameProcessor {
+    /// `fallback`: calibration used until (unless) the inputs provide their own.
+    pub fn new(params: StageParams, fallback: Option<Calibration>, options: OutputOptions) -> Self {
         Self {
-            perceiver,
             params,
             options,
             intrinsics: fallback.map(|c| c.intrinsics),
@@ -215,22 +209,18 @@ impl<P: Perceiver> FrameProcessor<P> {
         self.oracle_masks.is_some()
     }
 
-    pub fn perceiver(&self) -> &P {
-        &self.perceiver
-    }
-
-    pub fn perceiver_mut(&mut self) -> &mut P {
-        &mut self.perceiver
-    }
-
-    /// Gives the perceiver back (to reuse a loaded model with another calibration).
-    pub fn into_perceiver(self) -> P {
-        self.perceiver
+    pub fn params(&self) -> &StageParams {
+        &self.params
     }
 
     /// The current calibration, when both intrinsics and hand-eye are known.
     pub fn calibration(&self) -> Option<Calibration> {
         Some(Calibration { intrinsics: self.intrinsics?, base_from_camera: self.base_from_camera? })
+    }
+
+    /// The ground truth recorded for the image of capture stamp `stamp_ns` (synthetic sessions).
+    pub fn ground_truth(&self, stamp_ns: u64) -> Option<&GroundTruth> {
+        self.ground_truth.get(&stamp_ns)
     }
 
     fn set_calibration(&mut self, intrinsics: Option<Intrinsics>, base_from_camera: Option<Isometry3<f64>>) {
@@ -243,26 +233,29 @@ impl<P: Perceiver> FrameProcessor<P> {
         }
         if changed {
             // A new calibration restarts the pipeline (and its controller) at the next frame
-            // decoded under it (frames decoded before still finish with the old one).
+            // admitted under it (frames admitted before still finish with the old one).
             self.calibration_epoch += 1;
         }
     }
 
-    /// Feeds a non-image input. Images go through [`Self::process_image`].
-    pub fn handle(&mut self, input: Input) -> Result<(), Rejection> {
+    /// Feeds a non-image input; what is not used is an [`InputIssue`] (the caller counts it).
+    /// Images go through [`Self::admit`].
+    pub fn handle(&mut self, input: Input) -> Result<(), InputIssue> {
         match input {
             Input::Calibration(k) => {
                 if !self.params.limits.allows(k.width, k.height) {
-                    return Err(Rejection::CalibrationTooLarge { width: k.width, height: k.height, max_pixels: self.params.limits.max_image_pixels });
+                    return Err(InputIssue::CalibrationTooLarge { width: k.width, height: k.height, max_pixels: self.params.limits.max_image_pixels });
                 }
                 self.set_calibration(Some(k), None)
             }
             Input::HandEye { base_from_camera, .. } => self.set_calibration(None, Some(base_from_camera)),
             Input::SourcePose { stamp_ns, camera_from_source } => {
-                self.source.push(stamp_ns, camera_from_source)?;
+                self.source.push(stamp_ns, camera_from_source).map_err(|reason| InputIssue::PoseRejected { topic: pourit_session::topics::Topic::SourcePose, stamp_ns, reason })?;
                 self.health.update(&camera_from_source);
             }
-            Input::TargetPose { stamp_ns, camera_from_target } => self.target.push(stamp_ns, camera_from_target)?,
+            Input::TargetPose { stamp_ns, camera_from_target } => {
+                self.target.push(stamp_ns, camera_from_target).map_err(|reason| InputIssue::PoseRejected { topic: pourit_session::topics::Topic::TargetPose, stamp_ns, reason })?
+            }
             Input::GroundTruth(g) => {
                 self.ground_truth.insert(g.stamp_ns, g);
                 // Bounded: ground truth is looked up for the frame just processed.
@@ -283,40 +276,17 @@ impl<P: Perceiver> FrameProcessor<P> {
         Ok(())
     }
 
-    /// The watchdog's HOLD at `now_ns`, when feedback is overdue (for frames that were skipped).
-    pub fn watchdog(&mut self, now_ns: u64) -> Option<pourit_core::control::Command> {
-        self.watchdog_under(now_ns, self.calibration_epoch)
+    /// Processes one image on this thread: [`Self::admit`], [`perceive`], [`Self::finish`].
+    pub fn process_image(&mut self, img: &ImageMsg, perceiver: &mut dyn Perceiver, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
+        let admitted = self.admit(img.clone())?;
+        let perceived = perceive(admitted, Some(perceiver), clock);
+        self.finish(perceived, clock)
     }
 
-    /// The calibration epoch now (for [`Self::watchdog_under`] when frames are finished later
-    /// than they are decoded).
-    pub fn calibration_epoch(&self) -> u64 {
-        self.calibration_epoch
-    }
-
-    /// [`Self::watchdog`] as it was when the calibration epoch was `epoch`: no pipeline for a
-    /// calibration that has changed since it was built.
-    pub fn watchdog_under(&mut self, now_ns: u64, epoch: u64) -> Option<pourit_core::control::Command> {
-        match self.pipeline.as_mut() {
-            Some((e, p)) if *e == epoch => p.watchdog(now_ns),
-            _ => None,
-        }
-    }
-
-    /// Processes one image: [`Self::decode`], the perceiver, [`Self::finish`].
-    pub fn process_image(&mut self, img: &ImageMsg, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
-        let decoded = self.decode(img, clock)?;
-        let inference = match decoded.oracle {
-            Some(_) => None,
-            None => Some(perceive(&mut self.perceiver, &decoded, clock)),
-        };
-        self.finish(decoded, inference, clock)
-    }
-
-    /// The first, sequential part of a frame: checks, decoding, pose pairing (and the oracle
-    /// mask). What it returns can be perceived anywhere ([`perceive`]) and must then be given to
-    /// [`Self::finish`] in the order the images were decoded.
-    pub fn decode(&mut self, img: &ImageMsg, clock: &dyn Stopwatch) -> Result<Decoded, FrameSkip> {
+    /// The first, sequential step of a frame: the checks that need no pixels, pose pairing and
+    /// the oracle mask. What it returns may be perceived anywhere ([`perceive`]) and must then be
+    /// given to [`Self::finish`] in the order the images were admitted.
+    pub fn admit(&mut self, img: ImageMsg) -> Result<Admitted, FrameSkip> {
         let stamp_ns = img.stamp_ns;
         let Some(calibration) = self.calibration() else { return Err(FrameSkip::NoCalibration { stamp_ns }) };
         if let Some(prev) = self.last_image_ns {
@@ -324,58 +294,31 @@ impl<P: Perceiver> FrameProcessor<P> {
                 return Err(FrameSkip::NonMonotonic { stamp_ns, previous_ns: prev });
             }
         }
-        let t0 = clock.now_ns();
         let k = calibration.intrinsics;
-        let corrupt_raw = |reason: String| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason };
-        let rgb = match &img.raw {
-            // Raw frames: the layout is checked against the camera before any pixel is touched.
-            Some(layout) => {
-                if (layout.width, layout.height) != (k.width, k.height) {
-                    return Err(FrameSkip::WrongImageSize { stamp_ns, width: layout.width, height: layout.height, cal_width: k.width, cal_height: k.height });
-                }
-                rgb_from_raw(&img.format, layout, &img.data).map_err(corrupt_raw)?
-            }
-            None => {
-                let fmt = match img.format.as_str() {
-                    "jpeg" | "jpg" => image::ImageFormat::Jpeg,
-                    "png" => image::ImageFormat::Png,
-                    other => return Err(FrameSkip::CorruptImage { stamp_ns, format: other.into(), reason: "unsupported format (jpeg, png)".into() }),
-                };
-                let corrupt = |e: image::ImageError| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), reason: e.to_string() };
-                // The header first: a picture that is not the camera's size is never decompressed.
-                let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&img.data), fmt).into_dimensions().map_err(corrupt)?;
-                if (width, height) != (k.width, k.height) {
-                    return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
-                }
-                image::load_from_memory_with_format(&img.data, fmt).map_err(corrupt)?.into_rgb8()
-            }
-        };
-        let decode_ns = clock.now_ns().saturating_sub(t0);
-        if rgb.dimensions() != (k.width, k.height) {
-            return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
+        // The size first: a picture that is not the camera's is never decompressed.
+        let (width, height) = pixels::picture_size(&img).map_err(|source| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), source })?;
+        if (width, height) != (k.width, k.height) {
+            return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
         }
         self.last_image_ns = Some(stamp_ns);
         let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
         let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
         let oracle = match self.oracle_masks.as_mut() {
             Some(masks) => {
-                let t = clock.now_ns();
                 let m = masks.remove(&stamp_ns).ok_or(FrameSkip::NoOracleMask { stamp_ns })?;
                 // Older masks can no longer find their image.
                 masks.retain(|s, _| *s > stamp_ns);
-                let mask = decode_mask(&m, rgb.width(), rgb.height()).map_err(|reason| FrameSkip::BadOracleMask { stamp_ns, reason })?;
-                Some((mask, clock.now_ns().saturating_sub(t)))
+                Some(m)
             }
             None => None,
         };
-        Ok(Decoded { stamp_ns, rgb, calibration, calibration_epoch: self.calibration_epoch, pairing, oracle, decode_ns })
+        Ok(Admitted { image: img, calibration, calibration_epoch: self.calibration_epoch, pairing, oracle })
     }
 
-    /// The last, sequential part of a frame: the pipeline (its tracker and controller) and the
-    /// output messages. `inference` is the perceiver's result for `decoded` (`None` with an
-    /// oracle mask). Frames must come in the order [`Self::decode`] returned them.
-    pub fn finish(&mut self, decoded: Decoded, inference: Option<Result<Inference, ModelError>>, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
-        let Decoded { stamp_ns, rgb, calibration, calibration_epoch, pairing, oracle, decode_ns } = decoded;
+    /// The last, sequential step of a frame: the pipeline (its controller) and the output
+    /// messages. Frames must come in the order [`Self::admit`] returned them.
+    pub fn finish(&mut self, perceived: Result<Perceived, FrameSkip>, clock: &dyn Stopwatch) -> Result<Processed, FrameSkip> {
+        let Perceived { stamp_ns, rgb, calibration, calibration_epoch, pairing, perception, decode_ns } = perceived?;
         // A calibration that changed since the pipeline was built restarts it (and its controller).
         if self.pipeline.as_ref().is_some_and(|(epoch, _)| *epoch != calibration_epoch) {
             self.pipeline = None;
@@ -384,13 +327,12 @@ impl<P: Perceiver> FrameProcessor<P> {
             Some((_, p)) => p,
             empty => &mut empty.insert((calibration_epoch, Pipeline::new(calibration, self.params).map_err(|source| FrameSkip::Pipeline { stamp_ns, source })?)).1,
         };
-        let (perception, cam, preprocess_ns, inference_ns) = match (oracle, inference) {
-            (Some((mask, ns)), _) => (Perception::Mask { mask, filter: true }, None, ns, 0),
-            (None, Some(result)) => {
+        let (perception, cam, preprocess_ns, inference_ns) = match perception {
+            Sensed::Oracle { mask, decode_ns } => (Perception::Mask { mask, filter: true }, None, decode_ns, 0),
+            Sensed::Cam(result) => {
                 let Inference { output, preprocess_ns, inference_ns } = result.map_err(|source| FrameSkip::Perception { stamp_ns, source })?;
                 (Perception::Cam(output.clone()), Some(output), preprocess_ns, inference_ns)
             }
-            (None, None) => return Err(FrameSkip::Perception { stamp_ns, source: ModelError::Runtime("frame finished without perceiving it".into()) }),
         };
         let output = pipeline
             .process(FrameInput { stamp_ns, perception, poses: pairing.poses, pose_status: pairing.status }, clock)
@@ -403,83 +345,76 @@ impl<P: Perceiver> FrameProcessor<P> {
     }
 }
 
-/// A decoded frame between [`FrameProcessor::decode`] and [`FrameProcessor::finish`].
+/// An admitted frame between [`FrameProcessor::admit`] and [`perceive`]: its picture still
+/// compressed.
 #[derive(Debug, Clone)]
-pub struct Decoded {
-    pub stamp_ns: u64,
-    pub rgb: RgbImage,
+pub struct Admitted {
+    image: ImageMsg,
     pub calibration: Calibration,
-    /// Which calibration the frame was decoded under (changes restart the pipeline).
+    /// Which calibration the frame was admitted under (changes restart the pipeline).
     calibration_epoch: u64,
     pub pairing: Pairing,
-    /// The oracle mask and its decoding time (oracle-mask mode).
-    oracle: Option<(Mask, u64)>,
-    pub decode_ns: u64,
+    /// The frame's oracle mask, still compressed (oracle-mask mode).
+    oracle: Option<ImageMsg>,
 }
 
-impl Decoded {
-    /// Whether the frame needs the perceiver (no oracle mask).
-    pub fn needs_perception(&self) -> bool {
+impl Admitted {
+    pub fn stamp_ns(&self) -> u64 {
+        self.image.stamp_ns
+    }
+
+    /// Whether the frame needs a perceiver (no oracle mask).
+    pub fn needs_perceiver(&self) -> bool {
         self.oracle.is_none()
     }
 }
 
-/// Runs `perceiver` on a decoded frame: pure in the frame, so frames may be perceived
-/// concurrently by several perceivers (one per thread).
-pub fn perceive<P: Perceiver + ?Sized>(perceiver: &mut P, d: &Decoded, clock: &dyn Stopwatch) -> Result<Inference, ModelError> {
-    let view = RgbView { width: d.rgb.width(), height: d.rgb.height(), data: d.rgb.as_raw() };
-    perceiver.perceive(&view, &d.calibration, d.pairing.poses.as_ref().map(|p| &p.camera_from_source), clock)
+/// What the perception step found: the model's CAM, or the oracle's mask.
+#[derive(Debug, Clone)]
+enum Sensed {
+    Cam(Result<Inference, ModelError>),
+    Oracle { mask: Mask, decode_ns: u64 },
 }
 
-/// A raw frame (`foxglove.RawImage`) as RGB: `rgb8` is copied row by row, `bgr8`, `rgba8`,
-/// `bgra8` and `mono8` are converted; the stride and the data length are checked first.
-pub fn rgb_from_raw(encoding: &str, layout: &RawLayout, data: &[u8]) -> Result<RgbImage, String> {
-    let bpp: usize = match encoding {
-        "rgb8" | "bgr8" => 3,
-        "rgba8" | "bgra8" => 4,
-        "mono8" | "8UC1" => 1,
-        other => return Err(format!("unsupported raw encoding {other:?} (rgb8, bgr8, rgba8, bgra8, mono8)")),
-    };
-    let (w, h, step) = (layout.width as usize, layout.height as usize, layout.step as usize);
-    let row = w.checked_mul(bpp).ok_or("width overflows")?;
-    if w == 0 || h == 0 {
-        return Err(format!("{w}x{h} raw image"));
+/// A perceived frame, ready for [`FrameProcessor::finish`].
+#[derive(Debug, Clone)]
+pub struct Perceived {
+    pub stamp_ns: u64,
+    pub rgb: RgbImage,
+    pub calibration: Calibration,
+    calibration_epoch: u64,
+    pub pairing: Pairing,
+    perception: Sensed,
+    pub decode_ns: u64,
+}
+
+/// The second step of a frame, pure in it (any thread may run it): the pixels decoded, then the
+/// CAM inferred by `perceiver` (or the oracle mask decoded). `None`: no perceiver (oracle masks).
+pub fn perceive(a: Admitted, perceiver: Option<&mut dyn Perceiver>, clock: &dyn Stopwatch) -> Result<Perceived, FrameSkip> {
+    let Admitted { image, calibration, calibration_epoch, pairing, oracle } = a;
+    let stamp_ns = image.stamp_ns;
+    let t0 = clock.now_ns();
+    let rgb = pixels::rgb_from_message(&image).map_err(|source| FrameSkip::CorruptImage { stamp_ns, format: image.format.clone(), source })?;
+    let decode_ns = clock.now_ns().saturating_sub(t0);
+    let k = calibration.intrinsics;
+    if rgb.dimensions() != (k.width, k.height) {
+        return Err(FrameSkip::WrongImageSize { stamp_ns, width: rgb.width(), height: rgb.height(), cal_width: k.width, cal_height: k.height });
     }
-    if step < row {
-        return Err(format!("step {step} is less than width x {bpp} = {row} bytes"));
-    }
-    let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or("size overflows")?;
-    if data.len() < need {
-        return Err(format!("{} bytes, a {w}x{h} {encoding} image with step {step} needs {need}", data.len()));
-    }
-    let mut out = Vec::with_capacity(w * h * 3);
-    for y in 0..h {
-        let r = &data[y * step..y * step + row];
-        match encoding {
-            "rgb8" => out.extend_from_slice(r),
-            "bgr8" => r.chunks_exact(3).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
-            "rgba8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
-            "bgra8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
-            _ => r.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
+    let perception = match oracle {
+        Some(m) => {
+            let t = clock.now_ns();
+            let mask = pixels::mask_from_message(&m, rgb.width(), rgb.height()).map_err(|source| FrameSkip::BadOracleMask { stamp_ns, source })?;
+            Sensed::Oracle { mask, decode_ns: clock.now_ns().saturating_sub(t) }
         }
-    }
-    RgbImage::from_raw(layout.width, layout.height, out).ok_or_else(|| "raw image buffer size".to_string())
-}
-
-/// An oracle mask message as a mask of the image's size (PNG, any colour type; non-zero = liquid).
-fn decode_mask(m: &ImageMsg, width: u32, height: u32) -> Result<Mask, String> {
-    if m.format != "png" {
-        return Err(format!("format {:?}, expected \"png\" (lossless)", m.format));
-    }
-    let (w, h) = image::ImageReader::with_format(std::io::Cursor::new(&m.data), image::ImageFormat::Png).into_dimensions().map_err(|e| e.to_string())?;
-    if (w, h) != (width, height) {
-        return Err(format!("{w}x{h}, but the image is {width}x{height}"));
-    }
-    let grey = image::load_from_memory_with_format(&m.data, image::ImageFormat::Png).map_err(|e| e.to_string())?.into_luma8();
-    if grey.dimensions() != (width, height) {
-        return Err(format!("{}x{}, but the image is {width}x{height}", grey.width(), grey.height()));
-    }
-    Mask::from_bytes(width, height, grey.as_raw()).map_err(|e| e.to_string())
+        None => {
+            let view = RgbView { width: rgb.width(), height: rgb.height(), data: rgb.as_raw() };
+            Sensed::Cam(match perceiver {
+                Some(p) => p.perceive(&view, &calibration, pairing.poses.as_ref().map(|p| &p.camera_from_source), clock),
+                None => Err(ModelError::NoModel),
+            })
+        }
+    };
+    Ok(Perceived { stamp_ns, rgb, calibration, calibration_epoch, pairing, perception, decode_ns })
 }
 
 #[cfg(test)]

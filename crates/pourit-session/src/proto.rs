@@ -143,6 +143,33 @@ pub struct GroundTruth {
     pub mouth_radius_m: f64,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, ::prost::Enumeration)]
+#[repr(i32)]
+pub enum LoopEventKind {
+    Unspecified = 0,
+    Arrival = 1,
+    Dispatch = 2,
+    Perceived = 3,
+    Tick = 4,
+}
+
+/// One event of the daemon's frame loop, recorded on `/pourit/loop` (see pourit.proto).
+#[derive(Clone, PartialEq, ::prost::Message)]
+pub struct LoopEvent {
+    #[prost(uint64, tag = "1")]
+    pub index: u64,
+    #[prost(uint64, tag = "2")]
+    pub clock_ns: u64,
+    #[prost(enumeration = "LoopEventKind", tag = "3")]
+    pub kind: i32,
+    #[prost(string, tag = "4")]
+    pub topic: String,
+    #[prost(uint64, tag = "5")]
+    pub stamp_ns: u64,
+    #[prost(uint64, tag = "6")]
+    pub frame: u64,
+}
+
 fn v3(p: [f64; 3]) -> Vector3 {
     Vector3 { x: p[0], y: p[1], z: p[2] }
 }
@@ -232,7 +259,7 @@ mod tests {
     #[test]
     fn descriptor_lists_the_struct_fields() {
         let text = String::from_utf8_lossy(FILE_DESCRIPTOR_SET);
-        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point_base", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME"] {
+        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point_base", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME", "LoopEvent", "LOOP_EVENT_KIND_PERCEIVED", "clock_ns"] {
             assert!(text.contains(name), "{name} missing from pourit.fds");
         }
     }

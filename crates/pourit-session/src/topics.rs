@@ -39,6 +39,8 @@ pub const OVERLAY: &str = "/pourit/overlay";
 pub const SCENE: &str = "/pourit/scene";
 pub const FEEDBACK: &str = "/pourit/feedback";
 pub const COMMAND: &str = "/pourit/command";
+/// The daemon's frame-loop events (`pourit.v1.LoopEvent`), in recordings only.
+pub const LOOP: &str = "/pourit/loop";
 
 pub const BASE_FRAME: &str = "base";
 pub const CAMERA_FRAME: &str = "camera";
@@ -61,11 +63,12 @@ pub enum Topic {
     Scene,
     Feedback,
     Command,
+    Loop,
 }
 
 impl Topic {
     /// Every topic of the format, inputs first.
-    pub const ALL: [Topic; 13] = [
+    pub const ALL: [Topic; 14] = [
         Topic::Image,
         Topic::Calibration,
         Topic::HandEye,
@@ -79,6 +82,7 @@ impl Topic {
         Topic::Scene,
         Topic::Feedback,
         Topic::Command,
+        Topic::Loop,
     ];
 
     /// The inputs a replay needs (ground truth is optional).
@@ -100,6 +104,7 @@ impl Topic {
             Topic::Scene => SCENE,
             Topic::Feedback => FEEDBACK,
             Topic::Command => COMMAND,
+            Topic::Loop => LOOP,
         }
     }
 
@@ -115,6 +120,7 @@ impl Topic {
             Topic::GroundTruth => "pourit.v1.GroundTruth",
             Topic::Feedback => "pourit.v1.Feedback",
             Topic::Command => "pourit.v1.Command",
+            Topic::Loop => "pourit.v1.LoopEvent",
         }
     }
 
