@@ -280,7 +280,7 @@ def validate(cfg: SimConfig) -> None:
     if cfg.pour.tilt_max_deg[1] - cfg.pour.tilt_pour_deg[0] < cfg.pour.min_tilt_span_deg:
         raise ConfigError(f"sim config `pour.min_tilt_span_deg`: no tilt_max in {list(cfg.pour.tilt_max_deg)} is "
                           f"{cfg.pour.min_tilt_span_deg} deg past a tilt_pour in {list(cfg.pour.tilt_pour_deg)}")
-    from pourit_train.render import SHAPES
+    from pourit_train.styles import SHAPES
 
     for key in ("source_shapes", "target_shapes"):
         for s in getattr(cfg.scene, key):

@@ -2,8 +2,9 @@
 
 Binaries and files come from the environment, else from this repository:
 ``POURIT_DAEMON`` (default ``target/release/pourit-daemon``), ``POURIT_CLI``
-(``target/release/pourit-cli``), ``POURIT_MODEL`` (``models/pourit-lite0.onnx``) and
-``ORT_DYLIB_PATH`` (default: the library the ``onnxruntime`` wheel ships).
+(``target/release/pourit-cli``), ``POURIT_MODEL`` (default ``DEFAULT_MODEL``, the shipped int8
+model that config/robot.toml names; ``POURIT_MODEL=models/pourit-lite0.onnx`` selects the fp32
+one) and ``ORT_DYLIB_PATH`` (default: the library the ``onnxruntime`` wheel ships).
 """
 
 from __future__ import annotations
@@ -35,8 +36,14 @@ def cli_binary() -> Path:
     return _path("POURIT_CLI", REPO / "target/release/pourit-cli", "pourit-cli")
 
 
+#: The shipped model, as config/robot.toml's [model] path: the int8 (static QDQ) quantisation of the
+#: fp32 ``models/pourit-lite0.onnx`` (docs/model.md).
+DEFAULT_MODEL = REPO / "models/pourit-lite0.int8.onnx"
+
+
 def model_path() -> Path:
-    return _path("POURIT_MODEL", REPO / "models/pourit-lite0.onnx", "ONNX model")
+    """The model the daemon runs (``--model``): ``POURIT_MODEL``, else ``DEFAULT_MODEL``."""
+    return _path("POURIT_MODEL", DEFAULT_MODEL, "ONNX model")
 
 
 def ort_library() -> str:

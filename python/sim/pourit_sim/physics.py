@@ -10,7 +10,7 @@ time values: no clock, no I/O, no randomness (random draws happen once, in ``wor
   speed follows Torricelli (v = sqrt(2 g h), the head h over the lip growing linearly with the
   tilt past the threshold), its lip diameter the renderer's model, and the flow rate mass
   continuity at the lip, Q = pi/4 w0^2 v0 (the renderer's ``sequence_frame_params``).
-- The stream (``landing``): the renderer's ballistic curve (``pourit_train.render.stream_curve``:
+- The stream (``landing``): the renderer's ballistic curve (``pourit_train.scene.stream_curve``:
   from the lowest rim point projected onto the lifting plane, along the neck axis projected onto
   that plane, under gravity), crossed analytically with the target's mouth plane; its radius
   there from continuity, r = w0/2 sqrt(v0 / |v|).
@@ -27,8 +27,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pourit_train.geometry import normalize
-from pourit_train.render import G, UP, lip_point_obj, source_rotation_base
+from pourit_train.containers import lip_point_obj
+from pourit_train.geometry import UP
+from pourit_train.lifting import lifting_plane_base, onto_plane
+from pourit_train.stream_physics import G, exit_direction
 
 
 # ----------------------------------------------------------------------------------------------
@@ -226,14 +228,12 @@ class Landing:
 
 
 def stream_start(base_from_source: np.ndarray, source) -> tuple:
-    """(lip, unit direction) of the stream, exactly as ``render.stream_curve`` computes them."""
+    """(lip, unit direction) of the stream, as ``scene.stream_curve`` finds them: the lowest rim
+    point projected onto the lifting plane, the neck axis projected onto that plane."""
     R = base_from_source[:3, :3]
-    t0 = base_from_source[:3, 3]
-    n = normalize(R[:, 2] - np.dot(R[:, 2], UP) * UP)
-    lip = t0 + R @ lip_point_obj(source, R)
-    lip = lip - np.dot(lip - t0, n) * n
-    d = normalize(R[:, 1] - np.dot(R[:, 1], n) * n)
-    return lip, d
+    t0, n = lifting_plane_base(base_from_source)
+    lip = onto_plane(t0 + R @ lip_point_obj(source, R), t0, n)
+    return lip, exit_direction(R, n)
 
 
 def ballistic_crossing(lip: np.ndarray, velocity: np.ndarray, z_plane: float):

@@ -2,7 +2,7 @@
 functions (``advance``, ``observe``, ``scene_params``). Time is a value (seconds since the
 episode's start); nothing here reads a clock.
 
-The scene comes from the renderer (``pourit_train.render.sample_params``: camera and hand-eye,
+The scene comes from the renderer (``pourit_train.scene.sample_params``: camera and hand-eye,
 table, wall, containers, light, appearance). The simulator then places the source container with
 ``place_source_for_pour`` so that its full-flow stream would land ``offset`` away from the target's
 mouth centre if the arm never moved, and replaces the renderer's fixed pour by the pour profile
@@ -17,16 +17,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pourit_train.containers import lip_point_obj
 from pourit_train.geometry import DEFAULT_K, inv_T, make_T, project, transform
-from pourit_train.render import (
-    SHAPES,
-    SceneParams,
-    lip_point_obj,
-    place_source_for_pour,
-    sample_params,
-    sample_style,
-    source_rotation_base,
-)
+from pourit_train.scene import SceneParams, place_source_for_pour, sample_params, source_rotation_base
+from pourit_train.styles import SHAPES, sample_style
 
 from . import physics
 from .config import SimConfig

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from pourit_train.render import Container
+from pourit_train.containers import Container
 
 from pourit_sim import messages as M
 from pourit_sim.bench import NoiseLevel, parse_levels, plot_sweep, summarize, tables, wilson

@@ -103,7 +103,7 @@ def test_arm_rejects_time_running_backwards():
 
 # -- the pour
 def test_flow_is_the_renderers_sequence_model():
-    from pourit_train.render import sequence_frame_params, sequence_plan
+    from pourit_train.sequence import sequence_frame_params, sequence_plan
 
     plan, _ = sequence_plan(seed=4, duration=8.0)
     for ts in (2.0, 2.9, 3.5, 6.5, 7.2):
@@ -176,7 +176,7 @@ def test_vertical_drop_lands_after_sqrt_2h_over_g():
 
 
 def test_landing_equals_the_renderers_stream_curve():
-    from pourit_train.render import stream_curve
+    from pourit_train.scene import stream_curve
 
     from pourit_sim import world
     from pourit_sim.config import SimConfig

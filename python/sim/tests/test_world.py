@@ -105,3 +105,18 @@ def test_robot_toml_holds_the_simulated_cell():
     mouth = tr.base_from_target[:3, :3] @ np.array(t["target"]["mouth_center_m"]) + tr.base_from_target[:3, 3]
     assert mouth == pytest.approx(tr.mouth_center, abs=1e-12)
     assert math.isclose(tr.mouth_radius, t["target"]["mouth_radius_m"])
+
+
+def test_the_daemon_runs_the_shipped_model(monkeypatch):
+    """The simulator's default model is the one config/robot.toml ships (int8); POURIT_MODEL picks another."""
+    from pourit_sim.config import tomllib
+    from pourit_sim.daemon import DEFAULT_MODEL, model_path
+    from pourit_sim.messages import REPO
+
+    shipped = tomllib.loads((REPO / "config/robot.toml").read_text())["model"]["path"]
+    assert DEFAULT_MODEL.resolve() == (REPO / "config" / shipped).resolve()
+    assert DEFAULT_MODEL.name == "pourit-lite0.int8.onnx"
+    monkeypatch.delenv("POURIT_MODEL", raising=False)
+    assert model_path() == DEFAULT_MODEL
+    monkeypatch.setenv("POURIT_MODEL", str(REPO / "models/pourit-lite0.onnx"))
+    assert model_path().name == "pourit-lite0.onnx"

@@ -46,7 +46,8 @@ from scipy import ndimage as ndi
 from scipy import sparse
 from scipy.sparse import linalg as sparse_linalg
 
-from .geometry import POSE_FILES, lift_pixels, read_matrix_txt, transform
+from .geometry import POSE_FILES, read_matrix_txt, transform
+from .lifting import lift
 
 # --- full-stream mask rule (documented defaults, recorded in the labels JSON) ---------------------
 FULLMASK_THRESHOLD_SIGMAS = 3.0  # liquid: |L - harmonic background| > this many noise sigmas ...
@@ -184,7 +185,7 @@ def fullmask_from_polygon(rgb: np.ndarray, polygon, threshold_sigmas: float = FU
 
 def lowest_point(mask: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray) -> dict:
     """Lift every mask pixel onto the lifting plane; the one with the smallest base-frame z."""
-    from .postprocess import lift, lowest_lifted_point, mask_pixels_uv
+    from .postprocess import lowest_lifted_point, mask_pixels_uv
 
     uv = mask_pixels_uv(mask)
     if len(uv) == 0:
@@ -205,8 +206,7 @@ def lip_point(mask: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, b
     ys, xs = np.nonzero(mask)
     if len(ys) == 0:
         raise ValueError("empty mask")
-    p_cam = lift_pixels(np.stack([xs, ys], 1).astype(np.float64), K, camera_from_source, base_from_camera)
-    p_base = transform(base_from_camera, p_cam)
+    p_cam, p_base = lift(np.stack([xs, ys], 1).astype(np.float64), K, camera_from_source, base_from_camera)
     top = p_base[:, 2] >= p_base[:, 2].max() - band_m
     lip_cam = p_cam[top].mean(0)
     uv = K @ lip_cam

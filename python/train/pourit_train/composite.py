@@ -1,4 +1,4 @@
-"""Rendered streams composited onto real photographs, in the dataset layout of ``render.py``.
+"""Rendered streams composited onto real photographs, in the dataset layout of ``dataset.py``.
 
 Backgrounds come in two kinds:
 
@@ -20,9 +20,10 @@ Backgrounds come in two kinds:
   per sample (lip at a random plausible pixel and depth, neck tilted over the horizontal) and its
   pose files are written so the ROI crop works.
 
-The liquid is rasterised with ``render.rasterize_stream`` and composited with
-``render.composite_liquid`` (clear liquids refract the photograph behind them, coloured ones are
-blended with alpha), then the renderer's camera effects are applied (colour gain, Gaussian blur,
+The stream's physics comes from ``stream_physics`` and its plane from ``lifting``. The liquid is
+rasterised with ``raster.stream_coverage`` and composited with ``liquid.composite_liquid`` (clear
+liquids refract the photograph behind them, coloured ones are blended with alpha), then the
+renderer's camera effects are applied (``camera_effects``: colour gain, Gaussian blur,
 sensor noise, a JPEG round trip). The label is "the mask is not empty". About half of the frames
 are pours; the others are the clean background with the same effects, or with distractors (thin
 bright specular lines and dark cables: thin smooth curves that are not liquid). Same seed ->
@@ -41,23 +42,27 @@ import sys
 import numpy as np
 from PIL import Image
 
+from .camera_effects import camera_effects
+from .distractors import draw_distractors, sample_distractors
+from .frame_files import save_png, write_frame_files
 from .geometry import (
     DEFAULT_BASE_FROM_CAMERA,
     DEFAULT_K,
     POSE_FILES,
-    gravity_up_cam,
+    UP,
     inv_T,
-    lifting_plane,
     make_T,
     normalize,
     project,
     read_matrix_txt,
     rot_axis_angle,
     transform,
-    write_matrix_txt,
 )
-from .render import (G, LIQUID_SPLIT, LIQUIDS, UP, camera_effects, composite_liquid, draw_distractors,
-                     rasterize_stream, sample_distractors)
+from .lifting import gravity_in_camera, lifting_plane, lifting_plane_base, onto_plane
+from .liquid import LIQUIDS, composite_liquid
+from .raster import stream_coverage, stream_mask
+from .stream_physics import ballistic, exit_direction, jet_radius, wobble
+from .styles import LIQUID_SPLIT
 
 COMPOSITE_VERSION = 1
 IMAGE_SIZE = 480  # generic backgrounds are centre-cropped to a square and resized to this
@@ -89,7 +94,7 @@ GENERIC_TILT_DEG = (80.0, 110.0)  # neck from up
 GENERIC_YAW_DEG = 30.0  # pour direction about the camera's sideways direction (+-)
 GENERIC_LIP_ALONG_NECK_M = (0.06, 0.12)
 
-# distractors: render.sample_distractors / draw_distractors (the renderer's, all kinds)
+# distractors: distractors.sample_distractors / draw_distractors (the renderer's, all kinds)
 
 # scikit-image's bundled images that are textures or scenes (not portraits or objects)
 GENERIC_BACKGROUNDS = {
@@ -160,16 +165,6 @@ def load_generic_backgrounds(names) -> list:
 
 # ----------------------------------------------------------------------------------------------
 # Geometry
-def plane_base(base_from_source: np.ndarray):
-    """Lifting plane in the base frame: (point t, unit normal n = z - (z.up) up)."""
-    z = base_from_source[:3, 2]
-    return base_from_source[:3, 3].copy(), normalize(z - np.dot(z, UP) * UP)
-
-
-def onto_plane(p: np.ndarray, t: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return p - np.dot(p - t, n) * n
-
-
 def jitter_pose(rng, base_from_source: np.ndarray) -> np.ndarray:
     axis = normalize(rng.normal(size=3))
     R = rot_axis_angle(axis, math.radians(rng.uniform(-POSE_JITTER_DEG, POSE_JITTER_DEG))) @ base_from_source[:3, :3]
@@ -198,19 +193,12 @@ def ballistic_stream(lip: np.ndarray, direction: np.ndarray, v0: float, end_z: f
     until it falls to ``end_z``, plus an in-plane wobble perpendicular to the curve (zero at the
     lip). Returns (points (N, 3), speeds (N,))."""
     ts = np.arange(0.0, MAX_FLIGHT_S, TIME_STEP_S)
-    acc = np.array([0.0, 0.0, -G])
-    pts = lip[None] + ts[:, None] * (v0 * direction)[None] + 0.5 * ts[:, None] ** 2 * acc[None]
-    speed = np.linalg.norm(v0 * direction[None] + ts[:, None] * acc[None], axis=1)
+    pts, speed = ballistic(lip, v0 * direction, ts)
     below = np.nonzero(pts[:, 2] <= end_z)[0]
     end = int(below[0]) if len(below) else len(ts) - 1
     pts, speed = pts[: end + 1], speed[: end + 1]
     if len(pts) > 2 and wobble_amp > 0:
-        tang = np.gradient(pts, axis=0)
-        tang /= np.linalg.norm(tang, axis=1, keepdims=True) + 1e-12
-        perp = np.cross(n[None], tang)
-        arc = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-        amp = wobble_amp * np.clip(arc / 0.03, 0, 1)
-        pts = pts + perp * (amp * np.sin(wobble_freq * arc + wobble_phase))[:, None]
+        pts, _ = wobble(pts, n, wobble_amp, wobble_freq, wobble_phase)
     return pts, speed
 
 
@@ -231,19 +219,18 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
         K, base_from_camera = DEFAULT_K, DEFAULT_BASE_FROM_CAMERA
         base_from_source, lip0 = generic_pose(rng, K, base_from_camera, W, H)
         end_cup = None
-    t, n = plane_base(base_from_source)
+    t, n = lifting_plane_base(base_from_source)
     camera_from_source = inv_T(base_from_camera) @ base_from_source
     rec = {"composite_version": COMPOSITE_VERSION, "kind": kind, "background": bg["name"],
            "background_kind": bg["kind"], "image_size": [W, H], "camK": np.asarray(K).tolist(),
            "Tobj2cam": camera_from_source.tolist(), "Tcam2base": np.asarray(base_from_camera).tolist(),
            "object_frame": "origin at the container centre, +y = neck axis (bottom->mouth), z = tilt axis",
-           "g_up_cam": gravity_up_cam(base_from_camera).tolist(),
+           "g_up_cam": gravity_in_camera(base_from_camera).tolist(),
            "lifting_plane_normal_cam": lifting_plane(camera_from_source, base_from_camera)[1].tolist()}
     mask = np.zeros((H, W), np.uint8)
     if kind == "pour":
         lip = onto_plane(lip0 + rng.uniform(-LIP_OFFSET_M, LIP_OFFSET_M, 3), t, n)
-        y = base_from_source[:3, 1]
-        direction = normalize(y - np.dot(y, n) * n)
+        direction = exit_direction(base_from_source, n)
         v0 = rng.uniform(*V0_RANGE_M_S)
         w0 = rng.uniform(*DIAMETER_RANGE_M)
         if end_cup is not None and rng.random() < END_AT_CUP_PROB:
@@ -252,17 +239,13 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
             end_z, end_kind = lip[2] - rng.uniform(*RANDOM_DROP_M), "random_drop"
         pts, speed = ballistic_stream(lip, direction, v0, end_z, n, rng.uniform(*WOBBLE_AMP_M),
                                       rng.uniform(*WOBBLE_FREQ_PER_M), rng.uniform(0, 2 * np.pi))
-        radius = 0.5 * w0 * np.sqrt(v0 / np.maximum(speed, 1e-6))
+        radius = jet_radius(w0, v0, speed)
         pcam = transform(inv_T(base_from_camera), pts)
-        ok = pcam[:, 2] > 0.05
-        uv = project(K, pcam[ok])
-        rpx = np.maximum(radius[ok] * K[0, 0] / pcam[ok, 2], 0.8)
         liquid = str(rng.choice(liquids))
-        cov, off = rasterize_stream(uv, rpx, H, W)
-        rmap = np.full((H, W), float(np.median(rpx)) if len(rpx) else 1.0)
+        cov, off, rpx = stream_coverage(K, pcam, radius, H, W)
         ang = rng.uniform(0, 2 * np.pi)
-        img = composite_liquid(img, cov, off, rmap, liquid, rng, np.array([math.cos(ang), math.sin(ang)]))
-        mask = np.where(cov >= 0.5, 255, 0).astype(np.uint8)
+        img = composite_liquid(img, cov, off, rpx, liquid, rng, np.array([math.cos(ang), math.sin(ang)]))
+        mask = stream_mask(cov)
         lip_cam = transform(inv_T(base_from_camera), lip[None])[0]
         rec["liquid"] = liquid
         rec["stream"] = {"lip_base": lip.tolist(), "lip_cam": lip_cam.tolist(),
@@ -279,10 +262,6 @@ def composite_frame(bg: dict, rng, kind: str, liquids) -> dict:
     rec["stream_pixels"] = int((mask > 0).sum())
     return {"rgb": rgb, "mask": mask, "record": rec, "K": np.asarray(K), "camera_from_source": camera_from_source,
             "base_from_camera": np.asarray(base_from_camera)}
-
-
-def _save_png(path, arr):
-    Image.fromarray(arr).save(path, format="PNG", compress_level=6)
 
 
 def render_composite_dataset(out: str, backgrounds_dir: str | None, seed: int = 1, counts: dict | None = None,
@@ -324,13 +303,9 @@ def render_composite_dataset(out: str, backgrounds_dir: str | None, seed: int = 
                 else "clean")
             fr = composite_frame(bg, rng, kind, liquids)
             rec = {**fr["record"], "name": name, "split": split, "domain": domain}
-            _save_png(os.path.join(dirs[0], name + ".png"), fr["rgb"])
-            _save_png(os.path.join(dirs[1], name + ".png"), fr["mask"])
-            write_matrix_txt(os.path.join(dirs[2], f"{name}_camK.txt"), fr["K"])
-            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tobj2cam.txt"), fr["camera_from_source"])
-            write_matrix_txt(os.path.join(dirs[2], f"{name}_Tcam2base.txt"), fr["base_from_camera"])
-            with open(os.path.join(dirs[2], f"{name}_scene.json"), "w") as f:
-                json.dump(rec, f, separators=(",", ":"), sort_keys=True)
+            save_png(os.path.join(dirs[0], name + ".png"), fr["rgb"])
+            save_png(os.path.join(dirs[1], name + ".png"), fr["mask"])
+            write_frame_files(dirs[2], name, rec, fr["K"], fr["camera_from_source"], fr["base_from_camera"])
             labels[name] = np.array([float(rec["label"])], dtype=np.float32)
             npos += rec["label"]
             used[bg["name"]] = used.get(bg["name"], 0) + 1

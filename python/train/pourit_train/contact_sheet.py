@@ -14,7 +14,8 @@ import os
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .render import render_frame, sample_frame
+from .render import render_frame
+from .scene import sample_frame
 
 
 def _tile(arr, size, caption):

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
 from PIL import Image
+
+from .geometry import write_pose_files
 
 
 def write_example_layout(out: str, n: int, seed: int = 11, kind: str = "pour", prefix: str = "synth") -> list[str]:
     """Renders ``n`` frames (frame i from the seen split, every third from the unseen one) and
     writes them in the example layout; returns the stems."""
-    from .render import render_frame, sample_frame
+    from .render import render_frame
+    from .scene import sample_frame
 
     os.makedirs(out, exist_ok=True)
     stems = []
@@ -25,8 +27,6 @@ def write_example_layout(out: str, n: int, seed: int = 11, kind: str = "pour", p
         rgb, _, geo = render_frame(p, style, fx_rng)
         stem = os.path.join(out, f"{prefix}{i:03d}")
         Image.fromarray(rgb).save(f"{stem}_rgb.png")
-        np.savetxt(f"{stem}_camK.txt", p.K)
-        np.savetxt(f"{stem}_Tobj2cam.txt", geo["camera_from_source"])
-        np.savetxt(f"{stem}_Tcam2base.txt", p.base_from_camera)
+        write_pose_files(stem, p.K, geo["camera_from_source"], p.base_from_camera)
         stems.append(stem)
     return stems

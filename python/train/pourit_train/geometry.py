@@ -1,4 +1,6 @@
-"""Small geometry helpers shared by the renderer, the ROI crop and the tests (numpy only).
+"""Small geometry helpers shared by the renderer, the ROI crop and the tests (numpy only): the
+default camera, rotations and rigid transforms, projection, and the frame files' matrices.
+Lifting pixels onto the lifting plane is ``lifting``.
 
 Conventions (same as the real example files and the runtime):
 - pixel coordinates (u, v): u = column, v = row, the centre of pixel (row i, column j) is at
@@ -6,7 +8,7 @@ Conventions (same as the real example files and the runtime):
 - transforms are named ``a_from_b`` (maps b coordinates into frame a), as in the Rust code:
   ``camera_from_source`` maps object (source container) coordinates to camera coordinates (the
   examples' ``_Tobj2cam.txt``), ``base_from_camera`` camera to robot base (``_Tcam2base.txt``);
-- robot base +z is "up" (against gravity).
+- robot base +z is "up" (against gravity): ``UP``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ DEFAULT_K = np.array(
         [0.0, 0.0, 1.0],
     ]
 )
+
+#: Robot base +z: up, against gravity.
+UP = np.array([0.0, 0.0, 1.0])
 
 # The real frames' hand-eye transform (camera -> robot base).
 DEFAULT_BASE_FROM_CAMERA = np.array(
@@ -80,35 +85,6 @@ def project(K: np.ndarray, pts_cam: np.ndarray) -> np.ndarray:
     return uvw[:, :2] / uvw[:, 2:3]
 
 
-def gravity_up_cam(base_from_camera: np.ndarray) -> np.ndarray:
-    """Robot base +z expressed in the camera frame (R_camera_from_base @ [0,0,1])."""
-    return base_from_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-
-
-def lifting_plane(camera_from_source: np.ndarray, base_from_camera: np.ndarray, normal_axis: int = 2):
-    """The runtime's lifting plane (docs/method.md section 2, paper eq. 7).
-
-    Returns (point, unit normal) in the camera frame: the plane goes through the container origin
-    t and its normal is the object's ``normal_axis`` column (default z) with the gravity component
-    removed, n = z - (z . g) g. It therefore contains gravity and the container's neck axis (the
-    object's y column in the renderer's object frame, as in the paper's Fig. 4).
-    """
-    g = gravity_up_cam(base_from_camera)
-    z = camera_from_source[:3, normal_axis]
-    n = z - np.dot(z, g) * g
-    return camera_from_source[:3, 3].copy(), normalize(n)
-
-
-def lift_pixels(uv: np.ndarray, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray,
-                normal_axis: int = 2) -> np.ndarray:
-    """Reference lifting: intersect the rays of pixels (N,2) with the lifting plane (camera frame)."""
-    t, n = lifting_plane(camera_from_source, base_from_camera, normal_axis)
-    uv = np.asarray(uv, dtype=np.float64)
-    d = np.linalg.solve(K, np.concatenate([uv, np.ones((len(uv), 1))], 1).T).T
-    kappa = (t @ n) / (d @ n)
-    return d * kappa[:, None]
-
-
 #: A frame's calibration and pose files, ``<stem>_<suffix>.txt`` (the example frames' layout, which
 #: the Rust side reads too), by the key that holds each matrix in memory.
 POSE_FILES = {"camK": "camK", "camera_from_source": "Tobj2cam", "base_from_camera": "Tcam2base"}
@@ -121,3 +97,10 @@ def write_matrix_txt(path, M: np.ndarray) -> None:
 
 def read_matrix_txt(path) -> np.ndarray:
     return np.loadtxt(path, dtype=np.float64)
+
+
+def write_pose_files(stem: str, K: np.ndarray, camera_from_source: np.ndarray, base_from_camera: np.ndarray) -> None:
+    """A frame's calibration and pose files, ``<stem>_camK.txt``, ``_Tobj2cam.txt`` and
+    ``_Tcam2base.txt`` (``POSE_FILES``)."""
+    for key, M in (("camK", K), ("camera_from_source", camera_from_source), ("base_from_camera", base_from_camera)):
+        write_matrix_txt(f"{stem}_{POSE_FILES[key]}.txt", M)

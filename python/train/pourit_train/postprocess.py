@@ -13,7 +13,9 @@ parity-tested against. It follows the public PourIt! reference implementation (s
 5. ``skeleton``: Zhang-Suen thinning as implemented by scikit-image
    (``skeletonize(method="zhang")``).
 6. ``lift``: intersect each pixel's camera ray with the vertical plane through the source
-   container (``kappa = (t . n) / (d . n)``) and express the points in the robot base frame.
+   container (``kappa = (t . n) / (d . n)``) and express the points in the robot base frame
+   (``gravity_in_camera``, ``plane_normal`` and ``lift`` are ``lifting``'s, the one implementation,
+   re-exported here as steps of this pipeline).
 7. The published point is the lifted liquid point with the lowest base-frame z.
 
 Conventions
@@ -33,6 +35,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from .lifting import gravity_in_camera, lift, plane_normal
 
 __all__ = [
     "pseudo_cam_from_mask",
@@ -287,87 +291,8 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# Lifting
+# Lifting (the functions themselves: ``lifting``)
 # --------------------------------------------------------------------------------------------
-
-
-def gravity_in_camera(base_from_camera: np.ndarray) -> np.ndarray:
-    """Robot base +z axis expressed in the camera frame: ``R_base_from_camera^T @ [0, 0, 1]``.
-
-    (This is the third row of ``R_base_from_camera``.) Used as the gravity direction; its sign does
-    not matter for the plane.
-    """
-    R_base_from_camera = np.asarray(base_from_camera, dtype=np.float64)[:3, :3]
-    return R_base_from_camera.T @ np.array([0.0, 0.0, 1.0])
-
-
-def plane_normal(camera_from_source: np.ndarray, g_cam: np.ndarray, normal_axis: int = 2, normalise: bool = True) -> np.ndarray:
-    """Normal of the pouring plane in the camera frame: ``n = z - (z . g) g``.
-
-    ``z`` is column ``normal_axis`` of ``R_camera_from_source`` (the container axis that the reference
-    treats as the plane normal), ``g`` the gravity direction in the camera frame (assumed
-    unit length, as ``gravity_in_camera`` returns). With ``normalise=False`` the raw
-    projection is returned -- that is what the reference reports as ``plane_normal_cam``
-    (its length is ``sqrt(1 - (z . g)^2)``); ``kappa`` does not depend on the scale.
-    """
-    R_camera_from_source = np.asarray(camera_from_source, dtype=np.float64)[:3, :3]
-    z = R_camera_from_source[:, int(normal_axis)]
-    g = np.asarray(g_cam, dtype=np.float64)
-    n = z - float(z @ g) * g
-    if normalise:
-        with np.errstate(divide="ignore", invalid="ignore"):  # degenerate: axis parallel to gravity -> NaN
-            n = n / np.linalg.norm(n)
-    return n
-
-
-def lift(
-    pixels_uv: np.ndarray,
-    K: np.ndarray,
-    camera_from_source: np.ndarray,
-    base_from_camera: np.ndarray,
-    normal_axis: int = 2,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lift image pixels onto the container's vertical plane (docs/method.md section 2).
-
-    For every pixel ``(u, v)`` (column, row; integer pixel coordinates):
-
-    * ray ``d = K^-1 [u, v, 1]^T``;
-    * gravity ``g = R_base_from_camera^T [0, 0, 1]^T`` (base +z seen from the camera);
-    * plane normal ``n = z_obj - (z_obj . g) g`` normalised, ``z_obj`` = column
-      ``normal_axis`` of ``R_camera_from_source``;
-    * plane through ``t`` = translation of ``camera_from_source``;
-    * ``kappa = (t . n) / (d . n)``, ``P_cam = kappa d``;
-    * ``P_base = R_base_from_camera P_cam + t_base_from_camera``.
-
-    Degenerate geometry is *not* handled, as in the reference: ``n`` near zero (axis parallel
-    to gravity) gives NaN, rays parallel to the plane give inf, and intersections behind the
-    camera give ``P_cam[:, 2] < 0``. Callers filter as they see fit.
-
-    Args:
-        pixels_uv: ``(N, 2)`` array of ``(u, v)``.
-        K: 3x3 intrinsics.
-        camera_from_source: 4x4 container pose (object -> camera).
-        base_from_camera: 4x4 hand-eye transform (camera -> base).
-        normal_axis: which object axis is the plane normal (reference: 2 = z).
-
-    Returns:
-        ``(P_cam, P_base)``, each ``(N, 3)`` float64.
-    """
-    uv = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
-    K = np.asarray(K, dtype=np.float64)
-    camera_from_source = np.asarray(camera_from_source, dtype=np.float64)
-    base_from_camera = np.asarray(base_from_camera, dtype=np.float64)
-
-    homo = np.column_stack([uv, np.ones(len(uv))])
-    d = homo @ np.linalg.inv(K).T  # rows are K^-1 [u, v, 1]
-    g = gravity_in_camera(base_from_camera)
-    n = plane_normal(camera_from_source, g, normal_axis=normal_axis, normalise=True)
-    t = camera_from_source[:3, 3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = float(t @ n) / (d @ n)
-    P_cam = kappa[:, None] * d
-    P_base = P_cam @ base_from_camera[:3, :3].T + base_from_camera[:3, 3]
-    return P_cam, P_base
 
 
 def mask_pixels_uv(mask: np.ndarray) -> np.ndarray:

@@ -51,7 +51,7 @@ train_run() {  # name, extra args...
 if has render; then
   if [ ! -f "$SYN/dataset.json" ]; then
     log "render synthetic dataset"
-    (cd python/train && "$PY" -m pourit_train.render --out "$SYN" --seed 1 --workers "$THREADS" \
+    (cd python/train && "$PY" -m pourit_train.render_cli --out "$SYN" --seed 1 --workers "$THREADS" \
       --counts "seen:train=2400,val=150,test=300;unseen:val=150,test=300")
   fi
 fi
@@ -64,11 +64,11 @@ if has bg; then
       mkdir -p "$BG/$s"; cp "$BG/${s}"_*.* "$BG/$s/"
     done
     # adaptation sets: the cell's own real background(s) only: one each (leave-one-out) or both
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene1_000248" --out "$COMP/s1" --seed 11 --generic none --composite-counts "train=800")
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG/scene2_000246" --out "$COMP/s2" --seed 12 --generic none --composite-counts "train=800")
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG" --out "$COMP/both" --seed 13 --generic none --composite-counts "train=800")
+    (cd python/train && "$PY" -m pourit_train.render_cli --backgrounds "$BG/scene1_000248" --out "$COMP/s1" --seed 11 --generic none --composite-counts "train=800")
+    (cd python/train && "$PY" -m pourit_train.render_cli --backgrounds "$BG/scene2_000246" --out "$COMP/s2" --seed 12 --generic none --composite-counts "train=800")
+    (cd python/train && "$PY" -m pourit_train.render_cli --backgrounds "$BG" --out "$COMP/both" --seed 13 --generic none --composite-counts "train=800")
     # the composite test split (both real backgrounds and the generic ones, its own seed)
-    (cd python/train && "$PY" -m pourit_train.render --backgrounds "$BG" --out "$COMP/test" --seed 21 --composite-counts "val=100,test=200")
+    (cd python/train && "$PY" -m pourit_train.render_cli --backgrounds "$BG" --out "$COMP/test" --seed 21 --composite-counts "val=100,test=200")
   fi
 fi
 

@@ -27,7 +27,7 @@ def real_dir():
 @pytest.fixture(scope="session")
 def tiny_synth(tmp_path_factory):
     """A tiny rendered dataset (seen train/val, unseen val), shared by the tests."""
-    from pourit_train.render import render_dataset
+    from pourit_train.dataset import render_dataset
 
     out = tmp_path_factory.mktemp("synth")
     render_dataset(str(out), seed=5, counts={"seen": {"train": 6, "val": 4}, "unseen": {"val": 3}}, progress=False)

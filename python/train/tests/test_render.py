@@ -5,8 +5,12 @@ import pickle
 import numpy as np
 from PIL import Image
 
-from pourit_train.geometry import lift_pixels, lifting_plane, project, read_matrix_txt
-from pourit_train.render import source_rotation_base, render_dataset, render_frame, render_sequence, sample_frame
+from pourit_train.dataset import render_dataset
+from pourit_train.geometry import project, read_matrix_txt
+from pourit_train.lifting import lift, lifting_plane
+from pourit_train.render import render_frame
+from pourit_train.scene import sample_frame, source_rotation_base
+from pourit_train.sequence import render_sequence
 from conftest import tree_hash
 
 
@@ -66,7 +70,7 @@ def test_stream_geometry_exact():
         assert ok.sum() > 10
         assert (mask[j[ok, 1], j[ok, 0]] > 0).all()
         # lifting those pixels recovers the 3D points
-        Q = lift_pixels(uv[ok], p.K, geo["camera_from_source"], p.base_from_camera)
+        Q, _ = lift(uv[ok], p.K, geo["camera_from_source"], p.base_from_camera)
         assert np.abs(Q - P[ok]).max() < 1e-9
         # the stream falls (base z decreases) and ends at the landing point
         assert geo["stream_base"][-1, 2] < geo["stream_base"][0, 2]
@@ -98,7 +102,7 @@ def test_sequence_mode(tmp_path):
 def test_sequence_source_moves_smoothly_from_the_first_frame():
     """The container turns about one fixed lip point: no jump between frames 0 and 1 (the
     upright first frame used to pick an arbitrary rim point and jump by the mouth diameter)."""
-    from pourit_train.render import sequence_frame_params, sequence_plan
+    from pourit_train.sequence import sequence_frame_params, sequence_plan
 
     for seed in (1, 2, 3):
         plan, _ = sequence_plan(seed, duration=3.0)
@@ -117,11 +121,12 @@ def test_sequence_source_moves_smoothly_from_the_first_frame():
 
 
 def test_negative_twin_differs_only_by_the_liquid():
-    from pourit_train.render import sample_distractors, _rng
+    from pourit_train.distractors import sample_distractors
+    from pourit_train.seeds import keyed_rng
 
     for i in range(6):
         p, style, fx, kind = sample_frame(7, "seen", i, kind="pour")
-        dis = sample_distractors(_rng(7, 1, i, 19), 480, 480, prob=1.0)
+        dis = sample_distractors(keyed_rng(7, 1, i, 19), 480, 480, prob=1.0)
         rgb, mask, geo = render_frame(p, style, fx, distractors=dis, twin=True)
         twin = geo["twin_rgb"]
         assert mask.any() and twin.shape == rgb.shape
@@ -137,10 +142,11 @@ def test_negative_twin_differs_only_by_the_liquid():
 
 
 def test_distractors_do_not_change_the_label():
-    from pourit_train.render import sample_distractors, _rng
+    from pourit_train.distractors import sample_distractors
+    from pourit_train.seeds import keyed_rng
 
     p, style, fx, kind = sample_frame(3, "seen", 0, kind="no_pour")
-    dis = sample_distractors(_rng(3, 1, 0, 19), 480, 480, prob=1.0)
+    dis = sample_distractors(keyed_rng(3, 1, 0, 19), 480, 480, prob=1.0)
     assert dis and all(d["kind"] in ("cable", "specular", "reflection") for d in dis)
     rgb0, m0, _ = render_frame(p, style, np.random.default_rng(0))
     rgb1, m1, _ = render_frame(p, style, np.random.default_rng(0), distractors=dis)
