@@ -42,7 +42,8 @@ pub struct ControlParams {
     pub max_accel_m_s2: f64,
     /// Clamp of the integral term's velocity contribution (m/s).
     pub integral_limit_m_s: f64,
-    /// Feedback older than this (capture time vs now) gives HOLD (ms). Also the watchdog period.
+    /// Feedback older than this (capture time vs now) gives HOLD (ms); also the age at which the
+    /// frame loop's watchdog holds.
     pub feedback_timeout_ms: u64,
     /// Gain on the estimated target-mouth velocity added to the command (0 = off, 1 = full
     /// feed-forward of a moving target).
@@ -97,7 +98,7 @@ impl HoldReason {
     }
 }
 
-/// The feedback-timeout rule, the one place that decides a watchdog HOLD: `None` while the last
+/// The feedback-timeout rule, the one place that decides the watchdog's HOLD: `None` while the last
 /// valid feedback (capture time) is at most `timeout_ns` older than `now_ns`, else why to hold.
 pub fn overdue(last_valid_feedback_ns: Option<u64>, now_ns: u64, timeout_ns: u64) -> Option<HoldReason> {
     match last_valid_feedback_ns {
@@ -260,15 +261,6 @@ impl Controller {
         self.last_mouth = Some((fb.stamp_ns, m));
         self.mouth_velocity
     }
-
-    /// Watchdog check at `now_ns` without new feedback: HOLD when the last valid feedback is older
-    /// than the timeout (or there never was one), `None` while the controller is still fresh.
-    pub fn watchdog(&mut self, now_ns: u64) -> Option<Command> {
-        let reason = overdue(self.last_feedback_ns, now_ns, self.params.feedback_timeout_ms * 1_000_000)?;
-        let t = self.last_feedback_ns;
-        self.last_time_ns = Some(self.last_time_ns.map_or(now_ns, |l| l.max(now_ns)));
-        Some(self.hold(now_ns, reason, t))
-    }
 }
 
 #[cfg(test)]
@@ -409,17 +401,18 @@ mod tests {
     }
 
     #[test]
-    fn watchdog_holds_after_timeout_only() {
+    fn no_new_feedback_holds_after_the_timeout_only() {
         let mut c = Controller::new(ControlParams::default());
-        assert_eq!(c.watchdog(0).unwrap().hold_reason, Some(HoldReason::NoFeedback));
+        assert_eq!(c.update(0, None).hold_reason, Some(HoldReason::NoFeedback));
         let t0 = 10_000_000_000u64;
         c.update(t0, Some(&fb(t0, [0.02, 0.0])));
-        assert!(c.watchdog(t0 + 150_000_000).is_none());
-        assert!(c.watchdog(t0 + 200_000_000).is_none());
-        let h = c.watchdog(t0 + 200_000_001).unwrap();
+        assert_eq!(c.update(t0 + 150_000_000, None).mode, CommandMode::Track);
+        assert_eq!(c.update(t0 + 200_000_000, None).mode, CommandMode::Track);
+        let h = c.update(t0 + 200_000_001, None);
         assert_eq!(h.hold_reason, Some(HoldReason::StaleFeedback));
-        // Update with no new feedback after the timeout also holds.
-        assert_eq!(c.update(t0 + 300_000_000, None).mode, CommandMode::Hold);
+        assert_eq!(overdue(Some(t0), t0 + 200_000_001, 200_000_000), Some(HoldReason::StaleFeedback));
+        assert_eq!(overdue(Some(t0), t0 + 200_000_000, 200_000_000), None);
+        assert_eq!(overdue(None, 0, 1), Some(HoldReason::NoFeedback));
     }
 
     #[test]

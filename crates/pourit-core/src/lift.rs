@@ -93,7 +93,7 @@ impl StreamPlane {
 /// Why a ray gave no point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Rejection {
+pub enum LiftMiss {
     /// The ray is (nearly) parallel to the plane.
     GrazingRay,
     /// The intersection lies behind the camera.
@@ -134,19 +134,19 @@ pub fn lift_uv(
     u: f64,
     v: f64,
     p: &LiftParams,
-) -> std::result::Result<LiftedPoint, Rejection> {
+) -> std::result::Result<LiftedPoint, LiftMiss> {
     let d = intrinsics.ray(u, v);
     let dn = d.dot(&plane.normal_camera);
     if !(dn.abs() >= p.min_ray_plane_cosine * d.norm()) {
-        return Err(Rejection::GrazingRay);
+        return Err(LiftMiss::GrazingRay);
     }
     let kappa = plane.offset / dn;
     if !(kappa > 0.0) {
-        return Err(Rejection::BehindCamera);
+        return Err(LiftMiss::BehindCamera);
     }
     let pc = d * kappa;
     if !(pc.norm() <= p.max_range_m) {
-        return Err(Rejection::OutOfRange);
+        return Err(LiftMiss::OutOfRange);
     }
     let pb = base_from_camera * Point3::from(pc);
     Ok(LiftedPoint { uv: [u, v], camera: [pc.x, pc.y, pc.z], base: [pb.x, pb.y, pb.z] })
@@ -163,9 +163,9 @@ pub fn lift_all(
     for [u, v] in uvs {
         match lift_uv(&calibration.intrinsics, &calibration.base_from_camera, plane, u, v, p) {
             Ok(pt) => out.points.push(pt),
-            Err(Rejection::GrazingRay) => out.grazing += 1,
-            Err(Rejection::BehindCamera) => out.behind_camera += 1,
-            Err(Rejection::OutOfRange) => out.out_of_range += 1,
+            Err(LiftMiss::GrazingRay) => out.grazing += 1,
+            Err(LiftMiss::BehindCamera) => out.behind_camera += 1,
+            Err(LiftMiss::OutOfRange) => out.out_of_range += 1,
         }
     }
     out
@@ -244,13 +244,13 @@ mod tests {
             offset: 0.0,
             up_camera: Unit::new_normalize(Vector3::new(0.0, -1.0, 0.0)),
         };
-        assert_eq!(lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 240.0, 100.0, &p), Err(Rejection::GrazingRay));
+        assert_eq!(lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 240.0, 100.0, &p), Err(LiftMiss::GrazingRay));
         // Plane x = 0.2 in the camera frame: pixels left of the principal point hit it behind the camera.
         let plane = StreamPlane { offset: 0.2, ..plane };
-        assert_eq!(lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 100.0, 240.0, &p), Err(Rejection::BehindCamera));
+        assert_eq!(lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 100.0, 240.0, &p), Err(LiftMiss::BehindCamera));
         // Slightly right of the principal point: far away.
         let far = lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 260.0, 240.0, &p);
-        assert_eq!(far, Err(Rejection::OutOfRange));
+        assert_eq!(far, Err(LiftMiss::OutOfRange));
         let near = lift_uv(&cal.intrinsics, &cal.base_from_camera, &plane, 470.0, 240.0, &p).unwrap();
         assert!((near.camera[0] - 0.2).abs() < 1e-12);
         let set = lift_all(&cal, &plane, [[100.0, 240.0], [260.0, 240.0], [470.0, 240.0], [240.0, 10.0]], &p);

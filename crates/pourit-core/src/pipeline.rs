@@ -140,11 +140,6 @@ impl Pipeline {
         &self.params
     }
 
-    /// The watchdog's view at `now_ns`: a HOLD command when feedback is overdue.
-    pub fn watchdog(&mut self, now_ns: u64) -> Option<Command> {
-        self.controller.watchdog(now_ns)
-    }
-
     /// The projected neck of the source container.
     fn neck_uv(&self, poses: Option<&ContainerPoses>) -> Option<Point2<f64>> {
         let p = poses?;

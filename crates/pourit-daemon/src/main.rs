@@ -10,9 +10,9 @@
 //! SIGINT/SIGTERM stop it cleanly (the `--record` session is finished) with exit code 0.
 
 mod recorder;
+mod sink;
 mod status;
 mod tap;
-mod worker;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -22,29 +22,33 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use pourit_core::config::RobotConfig;
-use pourit_core::pipeline::{Pipeline, Stopwatch};
+use pourit_core::pipeline::Pipeline;
 use pourit_model::CamModel;
 use pourit_runtime::channels::Channel;
 use pourit_runtime::clock::{wall_ns, Monotonic};
+use pourit_runtime::frame_loop::{Arrival, FrameLoop, InputCopy, Intake, LoopConfig, Schedule, WatchdogTiming};
 use pourit_runtime::model_source::{load_model, ModelOverrides};
-use pourit_runtime::processor::{FrameProcessor, NoModel, Perceiver};
-use pourit_runtime::watchdog::{reason_name, Watchdog};
-use pourit_session::inputs::{decode, Input, InputIssue};
-use pourit_session::outputs::{command_message, OutputOptions};
+use pourit_runtime::processor::{FrameProcessor, Perceiver};
+use pourit_runtime::session_feed::loop_keys;
+use pourit_session::inputs::{decode, InputIssue};
+use pourit_session::outputs::OutputOptions;
+use pourit_session::writer::OutMessage;
 use pourit_transport::keys::{self, Keys};
 use pourit_transport::{Payload, SessionOptions, Traffic, Transport};
 use serde_json::json;
 use tokio::sync::watch;
 
 use crate::recorder::Recorder;
+use crate::sink::{LiveSink, Outputs};
+use crate::status::{IssueLog, Status};
 use crate::tap::Tap;
-use crate::status::Status;
-use crate::worker::{lock, Outputs, Shared, Slot};
 
-/// How often the watchdog checks.
-const WATCHDOG_TICK: Duration = Duration::from_millis(10);
-/// HOLD rate while there is no fresh valid feedback (20 Hz).
-const HOLD_PERIOD: Duration = Duration::from_millis(50);
+/// How often the watchdog checks (ms).
+const WATCHDOG_TICK_MS: u64 = 10;
+/// HOLD period while there is no fresh valid feedback (ms: 20 Hz).
+const HOLD_PERIOD_MS: u64 = 50;
+/// Inputs waiting for the frame loop at most.
+const INTAKE_CAPACITY: usize = 1024;
 
 #[derive(Debug, Parser)]
 #[command(name = "pourit-daemon", version, about = "PourIt! live perception and pour-control daemon (Zenoh)")]
@@ -185,34 +189,37 @@ fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
     load_model(&o, Some((&args.config, cfg))).map_err(|e| ConfigError(e.to_string()).into())
 }
 
-/// What the Zenoh callback needs.
-struct Intake {
+/// The Zenoh callback's side of the frame loop: decodes each sample by its key's channel, its
+/// schema and its bytes, and hands it to the loop's intake.
+struct ZenohIntake {
     keys: Keys,
-    slot: Arc<Slot>,
-    status: Arc<Status>,
-    watchdog: Arc<Mutex<Watchdog>>,
-    tap: Tap,
-    clock: Monotonic,
+    intake: Intake,
+    log: Arc<IssueLog>,
     /// The latest capture stamp seen: the stamp of messages that carry none (calibration).
     last_stamp: Mutex<u64>,
-    /// `zenoh.accept_network_calibration`: use calibration and hand-eye from the network.
-    accept_network_calibration: bool,
+    /// Whether the recorder or the live view want the inputs' bytes.
+    copy_inputs: bool,
 }
 
-impl Intake {
-    /// Decodes one received sample (by its key's channel, its schema and its bytes) and hands it
-    /// to the slot (images) or the input queue.
+impl ZenohIntake {
+    fn bad(&self, kind: &str, detail: &dyn std::fmt::Display) {
+        self.intake.bad_input(kind);
+        self.log.log(kind, detail);
+    }
+
     fn on_sample(&self, r: pourit_transport::Received) {
         let Some(def) = self.keys.def_of(&r.key) else {
             if !self.keys.is_service(&r.key) {
-                self.status.bad_message("unknown_key", &r.key);
+                self.bad("unknown_key", &r.key);
             }
             return;
         };
         // Our own outputs come back through the wildcard subscriber.
         let Some(topic) = Channel::of_key(def).filter(|_| def.input).and_then(|c| c.topic) else { return };
-        let received = self.clock.now_ns();
-        let mut last_stamp = lock(&self.last_stamp);
+        let mut last_stamp = match self.last_stamp.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
         let decoded = if r.encoding == "application/protobuf" {
             decode(topic, &r.schema, &r.payload, *last_stamp)
         } else {
@@ -222,51 +229,21 @@ impl Intake {
             Ok(Some(i)) => i,
             Ok(None) => return,
             Err(issue) => {
-                self.status.bad_message(issue.kind(), &issue);
+                drop(last_stamp);
+                self.bad(issue.kind(), &issue);
                 return;
             }
         };
-        // Counted once decoded: bad messages are counted by kind instead.
-        self.status.received(def.suffix);
         let stamp = input.stamp_ns();
         if let Some(s) = stamp {
             *last_stamp = (*last_stamp).max(s);
         }
-        if !self.tap.is_empty() {
-            let schema = topic.other_schema(&r.schema);
-            self.tap.send_as(pourit_session::writer::OutMessage { topic, log_time: stamp.unwrap_or(*last_stamp), data: r.payload }, schema);
-        }
+        let log_time = stamp.unwrap_or(*last_stamp);
         drop(last_stamp);
-        match input {
-            Input::Calibration(_) | Input::HandEye { .. } if !self.accept_network_calibration => {
-                self.status.bad_message("network_calibration_ignored", &"calibration/hand-eye from the network is not used (zenoh.accept_network_calibration = false); robot.toml's is");
-            }
-            Input::Image(img) => {
-                lock(&self.watchdog).image(img.stamp_ns, received);
-                if self.slot.put_image(img, received) {
-                    self.status.frame_dropped();
-                }
-            }
-            other => {
-                if !self.slot.put_input(other) {
-                    self.status.bad_message("input_queue_full", &"oldest pending pose/calibration dropped");
-                }
-            }
+        let copy = self.copy_inputs.then(|| InputCopy { schema: topic.other_schema(&r.schema), message: OutMessage { topic, log_time, data: r.payload } });
+        if !self.intake.send(Arrival { input, copy }) {
+            self.log.log("input_queue_full", &"the frame loop's intake is full: input dropped");
         }
-    }
-}
-
-/// Polls the runtime's watchdog every tick and publishes the HOLDs it decides.
-async fn watchdog(shared: Arc<Mutex<Watchdog>>, outputs: Arc<Outputs>, status: Arc<Status>, clock: Monotonic, tap: Tap, mut stop: watch::Receiver<bool>) {
-    let mut tick = ticker(WATCHDOG_TICK);
-    while next_tick(&mut tick, &mut stop).await {
-        let Some(c) = lock(&shared).poll(clock.now_ns(), wall_ns()) else { continue };
-        let m = command_message(&c);
-        if let Err(e) = outputs.command.put(m.data.clone()).await {
-            status.bad_message("publish_error", &e);
-        }
-        tap.send(&m);
-        status.watchdog_hold(&reason_name(&c));
     }
 }
 
@@ -281,30 +258,38 @@ async fn shutdown_signal() -> Result<&'static str> {
 }
 
 async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
-    let clock = Monotonic::start();
+    let clock = Monotonic::anchored();
     let calibration = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
+    let jobs = 1usize;
     if args.oracle_mask {
         let model_json = json!({ "perception": "oracle_mask" });
         let meta = [("perception".to_string(), "oracle_mask".to_string())].into();
-        let processor = FrameProcessor::new(NoModel, cfg.stage_params(), Some(calibration), OutputOptions::live()).with_oracle_masks();
-        serve(args, cfg, config_text, processor, model_json, meta, clock).await
+        let processor = FrameProcessor::new(cfg.stage_params(), Some(calibration), OutputOptions::live()).with_oracle_masks();
+        serve(args, cfg, config_text, processor, (0..jobs).map(|_| None).collect(), model_json, meta, clock).await
     } else {
-        let model = model(&args, &cfg)?;
-        let model_file = model.path().display().to_string();
-        let mut meta = model.spec().metadata.clone();
-        meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        let model_json = json!({ "path": model_file, "backbone": model.spec().backbone, "input": [model.spec().input_width, model.spec().input_height], "metadata": meta });
-        let processor = FrameProcessor::new(model, cfg.stage_params(), Some(calibration), OutputOptions::live());
-        serve(args, cfg, config_text, processor, model_json, meta, clock).await
+        let mut perceivers: Vec<Option<Box<dyn Perceiver>>> = Vec::new();
+        let first = model(&args, &cfg)?;
+        let model_file = first.path().display().to_string();
+        let mut meta = first.spec().metadata.clone();
+        meta.insert("file".into(), first.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        let model_json = json!({ "path": model_file, "backbone": first.spec().backbone, "input": [first.spec().input_width, first.spec().input_height], "metadata": meta });
+        perceivers.push(Some(Box::new(first)));
+        for _ in 1..jobs {
+            perceivers.push(Some(Box::new(model(&args, &cfg)?)));
+        }
+        let processor = FrameProcessor::new(cfg.stage_params(), Some(calibration), OutputOptions::live());
+        serve(args, cfg, config_text, processor, perceivers, model_json, meta, clock).await
     }
 }
 
-/// Runs the daemon around a frame processor until SIGINT/SIGTERM.
-async fn serve<P: Perceiver + Send + 'static>(
+/// Runs the daemon around the frame loop until SIGINT/SIGTERM.
+#[allow(clippy::too_many_arguments)]
+async fn serve(
     args: Args,
     cfg: RobotConfig,
     config_text: String,
-    processor: FrameProcessor<P>,
+    processor: FrameProcessor,
+    perceivers: Vec<Option<Box<dyn Perceiver>>>,
     model_json: serde_json::Value,
     model_meta: std::collections::BTreeMap<String, String>,
     clock: Monotonic,
@@ -315,15 +300,31 @@ async fn serve<P: Perceiver + Send + 'static>(
     // Refused here (exit 2) rather than by the session: a configuration that asks for security
     // it would not get is a configuration error.
     opts.zenoh_config().map_err(|e| ConfigError(e.to_string()))?;
+    let loop_cfg = LoopConfig {
+        schedule: Schedule::Live,
+        jobs: perceivers.len(),
+        watchdog: WatchdogTiming::from_ms(WATCHDOG_TICK_MS, HOLD_PERIOD_MS, cfg.control.feedback_timeout_ms),
+        accept_input_calibration: cfg.zenoh.accept_network_calibration,
+        intake_capacity: INTAKE_CAPACITY,
+    };
+    let mut frame_loop = FrameLoop::start(loop_cfg, processor, perceivers, Arc::new(clock)).context("starting the frame loop")?;
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
-    let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id()));
+    let stats = frame_loop.stats();
+    let status = Arc::new(Status::new(clock, robot_id.clone(), model_json, transport.id(), stats.clone()));
+    let log = Arc::new(IssueLog::new(clock));
     let viewer = match viewer_options(&args, &cfg)? {
         Some(o) => Some(start_viewer(o, &cfg, &robot_id, &model_meta)?),
         None => None,
     };
+    let loop_meta = [
+        (loop_keys::EVENTS.to_string(), "1".to_string()),
+        (loop_keys::ACCEPT_INPUT_CALIBRATION.to_string(), loop_cfg.accept_input_calibration.to_string()),
+        (loop_keys::JOBS.to_string(), frame_loop.config().jobs.to_string()),
+    ]
+    .into();
     let (recorder, record) = match &args.record {
         Some(p) => {
-            let (r, tx) = Recorder::start(p, &config_text, model_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;
+            let (r, tx) = Recorder::start(p, &config_text, model_meta, loop_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;
             (Some(r), Some(tx))
         }
         None => (None, None),
@@ -344,20 +345,15 @@ async fn serve<P: Perceiver + Send + 'static>(
         command: publisher(keys::COMMAND, Traffic::Control).await?,
         overlay: publisher(keys::OVERLAY, Traffic::Bulk).await?,
     });
-    let slot = Arc::new(Slot::default());
-    // Valid feedback older than the timeout less one tick is stale, so the HOLD is out within the
-    // timeout of the last valid frame.
-    let timeout = Duration::from_millis(cfg.control.feedback_timeout_ms).saturating_sub(WATCHDOG_TICK);
-    let dog = Arc::new(Mutex::new(Watchdog::new(timeout.as_nanos() as u64, HOLD_PERIOD.as_nanos() as u64)));
-    // Inputs are decoded on Zenoh's receiving thread (cheap: images are decompressed by the
-    // pipeline thread) and handed to the slot, without a queue or a task wake-up in between.
-    let stopped = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    // Inputs are decoded on Zenoh's receiving thread (cheap: pictures are decompressed by the
+    // workers) and handed to the loop's intake, which never blocks.
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sub = {
-        let intake = Intake { keys: keys.clone(), slot: slot.clone(), status: status.clone(), watchdog: dog.clone(), tap: tap.clone(), clock, last_stamp: Mutex::new(0), accept_network_calibration: cfg.zenoh.accept_network_calibration };
-        let stopped = stopped.clone();
+        let intake = ZenohIntake { keys: keys.clone(), intake: frame_loop.intake(), log: log.clone(), last_stamp: Mutex::new(0), copy_inputs: tap.record.is_some() || tap.viewer.is_some() };
+        let stop = stop.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {
-                if !stopped.load(std::sync::atomic::Ordering::SeqCst) {
+                if !stop.load(std::sync::atomic::Ordering::SeqCst) {
                     intake.on_sample(r);
                 }
             })
@@ -367,26 +363,32 @@ async fn serve<P: Perceiver + Send + 'static>(
     let queryable = transport.json_queryable(&keys.status(), move || q_status.to_json().to_string()).await?;
     let alive = transport.liveliness(&keys.alive()).await?;
 
-    let worker = {
-        let shared = Shared { slot: slot.clone(), outputs: outputs.clone(), status: status.clone(), watchdog: dog.clone(), tap: tap.clone(), clock };
-        std::thread::Builder::new().name("pipeline".into()).spawn(move || worker::run(shared, processor)).context("starting the pipeline thread")?
+    let frame_thread = {
+        let mut sink = LiveSink::new(outputs.clone(), tap.clone(), log.clone(), stats.clone());
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("pourit-loop".into())
+            .spawn(move || {
+                let result = frame_loop.run_live(&clock, &stop, &mut sink);
+                let stopped = frame_loop.stop();
+                result.and(stopped.map(|_| ()))
+            })
+            .context("starting the frame loop's thread")?
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let viewer_task = viewer.clone().map(|v| tokio::spawn(status_to_viewer(v, status.clone(), Duration::from_millis(cfg.viewer.status_period_ms), stop_rx.clone())));
-    let dog_task = tokio::spawn(watchdog(dog, outputs.clone(), status.clone(), clock, tap.clone(), stop_rx));
     tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
 
     let sig = shutdown_signal().await?;
     tracing::info!("{sig}: stopping");
-    status.set_state("stopping");
+    status.set_stopping();
     let _ = stop_tx.send(true);
-    stopped.store(true, std::sync::atomic::Ordering::SeqCst);
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
     drop(sub);
-    slot.stop();
-    let _ = dog_task.await;
-    let joined = tokio::task::spawn_blocking(move || worker.join()).await;
-    if !matches!(joined, Ok(Ok(()))) {
-        tracing::error!("the pipeline thread panicked");
+    match tokio::task::spawn_blocking(move || frame_thread.join()).await {
+        Ok(Ok(Ok(()))) => {}
+        Ok(Ok(Err(e))) => tracing::error!("the frame loop stopped: {e}"),
+        _ => tracing::error!("the frame loop's thread panicked"),
     }
     if let Some(t) = viewer_task {
         let _ = t.await;

@@ -1,4 +1,5 @@
-//! `--record out.mcap`: inputs as received and outputs as published, in the session format, written
+//! `--record out.mcap`: inputs as received, the frame loop's events and outputs as published, in
+//! the order the loop saw and made them (the session format), written
 //! by a thread behind a bounded channel (a full channel drops and counts, never blocks the loop).
 
 use std::collections::BTreeMap;
@@ -80,10 +81,13 @@ fn write_loop(mut w: SessionWriter<std::io::BufWriter<std::fs::File>>, rx: Recei
 
 impl Recorder {
     /// Creates the file with the session metadata; returns the writer and its sender.
-    pub fn start(path: &Path, config_text: &str, model_meta: BTreeMap<String, String>, status: Arc<Status>, flush: Duration) -> Result<(Self, RecordTx)> {
+    /// `loop_meta`: the frame loop's settings, written as the `pourit.loop` record that makes
+    /// replay feed the recorded loop events.
+    pub fn start(path: &Path, config_text: &str, model_meta: BTreeMap<String, String>, loop_meta: BTreeMap<String, String>, status: Arc<Status>, flush: Duration) -> Result<(Self, RecordTx)> {
         let mut w = SessionWriter::create_session(path, "pourit-daemon", &[]).with_context(|| format!("{}: cannot create the recording", path.display()))?;
         w.config_text(config_text)?;
         w.metadata(metadata::MODEL, model_meta)?;
+        w.metadata(pourit_runtime::session_feed::LOOP_METADATA, loop_meta)?;
         let (tx, rx) = sync_channel(QUEUE);
         let p = path.to_path_buf();
         let thread = std::thread::Builder::new().name("recorder".into()).spawn(move || write_loop(w, rx, p, flush)).context("starting the recorder thread")?;

@@ -1,5 +1,5 @@
 //! Where copies of the daemon's messages go besides Zenoh: the `--record` session and the live
-//! view (`--viewer`). Both take a message without waiting (a full recorder queue or a slow viewer
+//! view (`--viewer`), in the frame loop's order. Both take a message without waiting (a full recorder queue or a slow viewer
 //! drops and counts), so neither can slow the control path, and both get the same messages with
 //! the same topics and schemas.
 
@@ -47,8 +47,10 @@ impl Tap {
         }
     }
 
-    /// Nothing to copy to.
-    pub fn is_empty(&self) -> bool {
-        self.record.is_none() && self.viewer.is_none()
+    /// A message for the recording only (the loop's events).
+    pub fn record(&self, m: OutMessage) {
+        if let Some(r) = &self.record {
+            r.send(m);
+        }
     }
 }

@@ -5,24 +5,34 @@
 
 use pourit_core::pipeline::Stopwatch;
 
-/// Monotonic nanoseconds since [`Monotonic::start`].
+/// Monotonic nanoseconds: since [`Monotonic::start`], or since the Unix epoch as the system clock
+/// read it at [`Monotonic::anchored`] (it never jumps when the system clock does afterwards).
 #[derive(Debug, Clone, Copy)]
-pub struct Monotonic(std::time::Instant);
+pub struct Monotonic {
+    start: std::time::Instant,
+    origin_ns: u64,
+}
 
 impl Monotonic {
+    /// Reads 0 now.
     pub fn start() -> Self {
-        Self(std::time::Instant::now())
+        Self { start: std::time::Instant::now(), origin_ns: 0 }
+    }
+
+    /// Reads the Unix time now, then runs monotonically: the daemon's loop clock, so that its
+    /// HOLDs before any image and its recorded loop events carry times a person can read.
+    pub fn anchored() -> Self {
+        Self { start: std::time::Instant::now(), origin_ns: wall_ns() }
     }
 }
 
 impl Stopwatch for Monotonic {
     fn now_ns(&self) -> u64 {
-        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
+        self.origin_ns.saturating_add(u64::try_from(self.start.elapsed().as_nanos()).unwrap_or(u64::MAX))
     }
 }
 
-/// Nanoseconds since the Unix epoch (0 if the system clock is before it): only for stamping a
-/// HOLD before any image gave the capture clock.
+/// Nanoseconds since the Unix epoch (0 if the system clock is before it).
 pub fn wall_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
@@ -41,5 +51,8 @@ mod tests {
             last = t;
         }
         assert!(wall_ns() > 1_600_000_000_000_000_000, "the system clock is before 2020");
+        let a = Monotonic::anchored();
+        let (w, t) = (wall_ns(), a.now_ns());
+        assert!(t.abs_diff(w) < 1_000_000_000, "anchored {t} vs wall {w}");
     }
 }

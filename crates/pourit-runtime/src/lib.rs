@@ -21,7 +21,11 @@
 pub mod channels;
 pub mod clock;
 pub mod config;
+pub mod frame_loop;
 pub mod model_source;
+pub mod pixels;
 pub mod processor;
+pub mod session_feed;
 pub mod stats;
 pub mod watchdog;
+pub mod workers;

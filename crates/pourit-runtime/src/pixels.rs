@@ -51,6 +51,15 @@ pub fn picture_size(img: &ImageMsg) -> Result<(u32, u32), PixelError> {
     }
 }
 
+/// Checks a raw frame's encoding, stride and length against its layout without converting it
+/// (compressed pictures: nothing to check before decoding).
+pub fn check_raw(img: &ImageMsg) -> Result<(), PixelError> {
+    match &img.raw {
+        Some(layout) => raw_row_bytes(&img.format, layout, img.data.len()).map(|_| ()),
+        None => Ok(()),
+    }
+}
+
 /// The RGB pixels of a camera frame (compressed or raw).
 pub fn rgb_from_message(img: &ImageMsg) -> Result<RgbImage, PixelError> {
     match &img.raw {
@@ -65,6 +74,25 @@ pub fn rgb_from_message(img: &ImageMsg) -> Result<RgbImage, PixelError> {
 /// A raw frame (`foxglove.RawImage`) as RGB: `rgb8` is copied row by row, `bgr8`, `rgba8`,
 /// `bgra8` and `mono8` are converted; the stride and the data length are checked first.
 pub fn rgb_from_raw(encoding: &str, layout: &RawLayout, data: &[u8]) -> Result<RgbImage, PixelError> {
+    let row = raw_row_bytes(encoding, layout, data.len())?;
+    let (w, h, step) = (layout.width as usize, layout.height as usize, layout.step as usize);
+    let mut out = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        let r = &data[y * step..y * step + row];
+        match encoding {
+            "rgb8" => out.extend_from_slice(r),
+            "bgr8" => r.chunks_exact(3).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
+            "rgba8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
+            "bgra8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
+            _ => r.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
+        }
+    }
+    RgbImage::from_raw(layout.width, layout.height, out).ok_or(PixelError::Overflow)
+}
+
+/// The bytes of one row of a raw frame, once its encoding, stride and length (`len` bytes) are
+/// known to fit its layout.
+fn raw_row_bytes(encoding: &str, layout: &RawLayout, len: usize) -> Result<usize, PixelError> {
     let bpp: usize = match encoding {
         "rgb8" | "bgr8" => 3,
         "rgba8" | "bgra8" => 4,
@@ -80,21 +108,10 @@ pub fn rgb_from_raw(encoding: &str, layout: &RawLayout, data: &[u8]) -> Result<R
         return Err(PixelError::StrideTooShort { step: layout.step, bytes_per_pixel: bpp, row });
     }
     let need = step.checked_mul(h - 1).and_then(|n| n.checked_add(row)).ok_or(PixelError::Overflow)?;
-    if data.len() < need {
-        return Err(PixelError::TooShort { len: data.len(), width: layout.width, height: layout.height, encoding: encoding.into(), step: layout.step, need });
+    if len < need {
+        return Err(PixelError::TooShort { len, width: layout.width, height: layout.height, encoding: encoding.into(), step: layout.step, need });
     }
-    let mut out = Vec::with_capacity(w * h * 3);
-    for y in 0..h {
-        let r = &data[y * step..y * step + row];
-        match encoding {
-            "rgb8" => out.extend_from_slice(r),
-            "bgr8" => r.chunks_exact(3).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
-            "rgba8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
-            "bgra8" => r.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
-            _ => r.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
-        }
-    }
-    RgbImage::from_raw(layout.width, layout.height, out).ok_or(PixelError::Overflow)
+    Ok(row)
 }
 
 /// An oracle mask message as a mask of the image's size (PNG, any colour type; non-zero =
@@ -138,7 +155,8 @@ mod tests {
         let e = rgb_from_raw("rgb8", &RawLayout { width: 2, height: 2, step: 5 }, &rgb).unwrap_err();
         assert!(matches!(e, PixelError::StrideTooShort { step: 5, row: 6, .. }), "{e}");
         assert!(matches!(rgb_from_raw("yuv422", &layout, &rgb), Err(PixelError::UnsupportedEncoding(e)) if e == "yuv422"));
-        assert!(matches!(rgb_from_raw("rgb8", &RawLayout { width: u32::MAX, height: u32::MAX, step: u32::MAX }, &rgb), Err(PixelError::Overflow | PixelError::TooShort { .. })));
+        assert!(matches!(rgb_from_raw("mono8", &RawLayout { width: u32::MAX / 2, height: u32::MAX, step: u32::MAX }, &rgb), Err(PixelError::TooShort { len: 14, .. })));
+        assert!(matches!(rgb_from_raw("rgb8", &RawLayout { width: u32::MAX, height: 2, step: 8 }, &rgb), Err(PixelError::StrideTooShort { .. })));
         assert!(matches!(rgb_from_raw("rgb8", &RawLayout { width: 0, height: 2, step: 0 }, &rgb), Err(PixelError::Empty { width: 0, height: 2 })));
     }
 

@@ -300,6 +300,7 @@ impl FrameProcessor {
         if (width, height) != (k.width, k.height) {
             return Err(FrameSkip::WrongImageSize { stamp_ns, width, height, cal_width: k.width, cal_height: k.height });
         }
+        pixels::check_raw(&img).map_err(|source| FrameSkip::CorruptImage { stamp_ns, format: img.format.clone(), source })?;
         self.last_image_ns = Some(stamp_ns);
         let max_skew_ns = self.params.sync.max_pose_skew_ms.saturating_mul(1_000_000);
         let pairing = pair(&self.source, &self.target, stamp_ns, max_skew_ns, self.health.healthy());
@@ -370,14 +371,14 @@ impl Admitted {
 }
 
 /// What the perception step found: the model's CAM, or the oracle's mask.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 enum Sensed {
     Cam(Result<Inference, ModelError>),
     Oracle { mask: Mask, decode_ns: u64 },
 }
 
 /// A perceived frame, ready for [`FrameProcessor::finish`].
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Perceived {
     pub stamp_ns: u64,
     pub rgb: RgbImage,
@@ -423,6 +424,8 @@ mod tests {
     use pourit_core::cam::{Cam, CamGeometry};
     use pourit_core::feedback::InvalidReason;
     use pourit_core::pipeline::{NoStopwatch, PoseStatus};
+    use pourit_core::sync::PoseRejection;
+    use pourit_session::inputs::RawLayout;
     use pourit_session::proto;
     use pourit_session::topics::Topic;
 
@@ -432,7 +435,7 @@ mod tests {
     impl Perceiver for NoLiquid {
         fn perceive(&mut self, rgb: &RgbView<'_>, _: &Calibration, _: Option<&Isometry3<f64>>, _: &dyn Stopwatch) -> Result<Inference, ModelError> {
             self.0 += 1;
-            let cam = Cam::new(4, 4, vec![0.0; 16]).map_err(|e| ModelError::Runtime(e.to_string()))?;
+            let cam = Cam::new(4, 4, vec![0.0; 16]).map_err(|e| ModelError::Inference { path: "no-liquid".into(), source: pourit_model::InferenceError::Cam(e) })?;
             Ok(Inference { output: CamOutput { cam, logit: -3.0, geometry: CamGeometry::full(rgb.width, rgb.height) }, preprocess_ns: 0, inference_ns: 0 })
         }
     }
@@ -461,50 +464,33 @@ mod tests {
     }
 
     #[test]
-    fn raw_frames_convert_with_their_stride_and_encoding() {
-        // 2x2 pixels, rows padded to 8 bytes.
-        let layout = RawLayout { width: 2, height: 2, step: 8 };
-        let bgr = [3, 2, 1, 6, 5, 4, 0, 0, 9, 8, 7, 12, 11, 10, 0, 0];
-        assert_eq!(rgb_from_raw("bgr8", &layout, &bgr).unwrap().as_raw(), &vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
-        let rgb = [1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12];
-        assert_eq!(rgb_from_raw("rgb8", &layout, &rgb).unwrap().as_raw(), &vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
-        let mono = RawLayout { width: 2, height: 1, step: 2 };
-        assert_eq!(rgb_from_raw("mono8", &mono, &[7, 9]).unwrap().as_raw(), &vec![7, 7, 7, 9, 9, 9]);
-        let bgra = RawLayout { width: 1, height: 1, step: 4 };
-        assert_eq!(rgb_from_raw("bgra8", &bgra, &[3, 2, 1, 255]).unwrap().as_raw(), &vec![1, 2, 3]);
-        // Too few bytes, a stride shorter than a row, an unknown encoding, a huge claim.
-        assert!(rgb_from_raw("rgb8", &layout, &rgb[..13]).unwrap_err().contains("needs 14"));
-        assert!(rgb_from_raw("rgb8", &RawLayout { width: 2, height: 2, step: 5 }, &rgb).unwrap_err().contains("step 5"));
-        assert!(rgb_from_raw("yuv422", &layout, &rgb).unwrap_err().contains("unsupported"));
-        assert!(rgb_from_raw("rgb8", &RawLayout { width: u32::MAX, height: u32::MAX, step: u32::MAX }, &rgb).is_err());
-    }
-
-    #[test]
     fn a_raw_frame_of_the_wrong_size_is_refused_before_conversion() {
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut n = NoLiquid(0);
         let img = |w: u32, h: u32, n: usize| ImageMsg { raw: Some(RawLayout { width: w, height: h, step: w * 3 }), stamp_ns: 1, format: "rgb8".into(), data: vec![90; n] };
-        assert_eq!(p.process_image(&img(4000, 4000, 10), &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
-        assert_eq!(p.process_image(&img(32, 24, 10), &NoStopwatch).unwrap_err().kind(), "corrupt_image");
-        let ok = p.process_image(&img(32, 24, 32 * 24 * 3), &NoStopwatch).unwrap();
+        assert_eq!(p.process_image(&img(4000, 4000, 10), &mut n, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
+        assert_eq!(p.process_image(&img(32, 24, 10), &mut n, &NoStopwatch).unwrap_err().kind(), "corrupt_image");
+        let ok = p.process_image(&img(32, 24, 32 * 24 * 3), &mut n, &NoStopwatch).unwrap();
         assert_eq!(ok.rgb.dimensions(), (32, 24));
-        assert_eq!(p.perceiver().0, 1);
+        assert_eq!(n.0, 1);
     }
 
     #[test]
     fn pairs_by_capture_time_and_holds_on_stale_or_missing_poses() {
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut n = NoLiquid(0);
         // No source pose at all.
-        let out = p.process_image(&image_at(0), &NoStopwatch).unwrap();
+        let out = p.process_image(&image_at(0), &mut n, &NoStopwatch).unwrap();
         assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::NoSourcePose));
         assert!(out.output.command.hold_reason.is_some());
         // A pose 40 ms before the image: within the default 50 ms skew.
         p.handle(Input::SourcePose { stamp_ns: 60_000_000, camera_from_source: pose() }).unwrap();
-        let out = p.process_image(&image_at(100), &NoStopwatch).unwrap();
+        let out = p.process_image(&image_at(100), &mut n, &NoStopwatch).unwrap();
         assert_eq!(out.pairing.status, PoseStatus::Fresh);
         assert_eq!(out.pairing.source_skew_ns, Some(40_000_000));
         assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::NoLiquid));
         // 140 ms later without a new pose: stale.
-        let out = p.process_image(&image_at(200), &NoStopwatch).unwrap();
+        let out = p.process_image(&image_at(200), &mut n, &NoStopwatch).unwrap();
         assert_eq!(out.pairing.status, PoseStatus::Stale);
         assert_eq!(out.output.feedback.invalid_reason, Some(InvalidReason::StalePose));
         // Messages in the documented order, the feedback decodable.
@@ -512,25 +498,26 @@ mod tests {
         assert_eq!(topics, vec![Topic::Mask, Topic::Cam, Topic::Overlay, Topic::Scene, Topic::Feedback, Topic::Command]);
         let fb = <proto::Feedback as prost::Message>::decode(out.messages[4].data.as_slice()).unwrap();
         assert_eq!(fb.invalid_reason, proto::InvalidReason::StalePose as i32);
-        assert_eq!(p.perceiver().0, 3);
+        assert_eq!(n.0, 3);
     }
 
     #[test]
     fn bad_images_are_skipped_with_their_reason() {
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), None, OutputOptions::default());
-        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoCalibration { .. })));
+        let mut p = FrameProcessor::new(StageParams::default(), None, OutputOptions::default());
+        let mut n = NoLiquid(0);
+        assert!(matches!(p.process_image(&image_at(0), &mut n, &NoStopwatch), Err(FrameSkip::NoCalibration { .. })));
         p.handle(Input::Calibration(calibration().intrinsics)).unwrap();
-        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoCalibration { .. })), "hand-eye still missing");
+        assert!(matches!(p.process_image(&image_at(0), &mut n, &NoStopwatch), Err(FrameSkip::NoCalibration { .. })), "hand-eye still missing");
         p.handle(Input::HandEye { stamp_ns: 0, base_from_camera: base_from_camera() }).unwrap();
         let corrupt = ImageMsg { raw: None, stamp_ns: 1, format: "jpeg".into(), data: b"\xff\xd8 nope".to_vec() };
-        assert_eq!(p.process_image(&corrupt, &NoStopwatch).unwrap_err().kind(), "corrupt_image");
+        assert_eq!(p.process_image(&corrupt, &mut n, &NoStopwatch).unwrap_err().kind(), "corrupt_image");
         let small = ImageMsg { raw: None, stamp_ns: 2, format: "png".into(), data: png_image(16, 12) };
-        assert_eq!(p.process_image(&small, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
-        assert!(p.process_image(&image_at(10), &NoStopwatch).is_ok());
-        assert_eq!(p.process_image(&image_at(10), &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
-        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(Rejection::Pose(PoseRejection::NonFinite)));
+        assert_eq!(p.process_image(&small, &mut n, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
+        assert!(p.process_image(&image_at(10), &mut n, &NoStopwatch).is_ok());
+        assert_eq!(p.process_image(&image_at(10), &mut n, &NoStopwatch).unwrap_err().kind(), "non_monotonic_image");
+        assert_eq!(p.handle(Input::SourcePose { stamp_ns: 5, camera_from_source: Isometry3::translation(f64::NAN, 0.0, 0.0) }), Err(InputIssue::PoseRejected { topic: pourit_session::topics::Topic::SourcePose, stamp_ns: 5, reason: PoseRejection::NonFinite }));
         // The perceiver ran only for the one good frame.
-        assert_eq!(p.perceiver().0, 1);
+        assert_eq!(n.0, 1);
     }
 
     fn mask_png(w: u32, h: u32, on: impl Fn(u32, u32) -> bool) -> Vec<u8> {
@@ -540,34 +527,36 @@ mod tests {
 
     #[test]
     fn oracle_masks_replace_the_perceiver_and_pair_by_stamp() {
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        let mut n = NoLiquid(0);
         assert!(p.oracle_masks());
         // No mask for this image: skipped with its reason, the perceiver never runs.
-        assert!(matches!(p.process_image(&image_at(0), &NoStopwatch), Err(FrameSkip::NoOracleMask { stamp_ns: 0 })));
+        assert!(matches!(p.process_image(&image_at(0), &mut n, &NoStopwatch), Err(FrameSkip::NoOracleMask { stamp_ns: 0 })));
         // A 3-pixel-wide vertical stripe (72 pixels) at the image's stamp.
         let stripe = |u: u32, _: u32| (15..18).contains(&u);
         p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 100_000_000, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
-        let out = p.process_image(&image_at(100), &NoStopwatch).unwrap();
+        let out = p.process_image(&image_at(100), &mut n, &NoStopwatch).unwrap();
         assert!(out.cam.is_none());
         assert_eq!(out.output.mask.raw_pixels, 72, "the oracle mask entered the mask stage");
         // Wrong size and lossy masks are errors that name the problem.
         p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 200_000_000, format: "png".into(), data: mask_png(16, 12, stripe) })).unwrap();
-        let e = p.process_image(&image_at(200), &NoStopwatch).unwrap_err();
+        let e = p.process_image(&image_at(200), &mut n, &NoStopwatch).unwrap_err();
         assert_eq!(e.kind(), "bad_oracle_mask");
         assert!(e.to_string().contains("16x12"), "{e}");
         p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 300_000_000, format: "jpeg".into(), data: vec![1, 2, 3] })).unwrap();
-        assert_eq!(p.process_image(&image_at(300), &NoStopwatch).unwrap_err().kind(), "bad_oracle_mask");
-        assert_eq!(p.perceiver().0, 0);
+        assert_eq!(p.process_image(&image_at(300), &mut n, &NoStopwatch).unwrap_err().kind(), "bad_oracle_mask");
+        assert_eq!(n.0, 0);
         // Without oracle mode masks are ignored and the perceiver runs.
-        let mut q = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut q = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut n = NoLiquid(0);
         q.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 0, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
-        assert!(q.process_image(&image_at(0), &NoStopwatch).unwrap().cam.is_some());
-        assert_eq!(q.perceiver().0, 1);
+        assert!(q.process_image(&image_at(0), &mut n, &NoStopwatch).unwrap().cam.is_some());
+        assert_eq!(n.0, 1);
     }
 
     #[test]
     fn waiting_oracle_masks_are_bounded() {
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
         for k in 0..(MAX_ORACLE_MASKS as u64 + 10) {
             p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: k, format: "png".into(), data: vec![] })).unwrap();
         }
@@ -614,11 +603,12 @@ mod tests {
         // the start of its data.
         let bomb = png_header(20_000, 20_000);
         assert_eq!(image::ImageReader::with_format(std::io::Cursor::new(&bomb), image::ImageFormat::Png).into_dimensions().unwrap(), (20_000, 20_000));
-        let mut p = FrameProcessor::new(NoLiquid(0), StageParams::default(), Some(calibration()), OutputOptions::default());
-        let e = p.process_image(&ImageMsg { raw: None, stamp_ns: 1, format: "png".into(), data: bomb }, &NoStopwatch).unwrap_err();
+        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut n = NoLiquid(0);
+        let e = p.process_image(&ImageMsg { raw: None, stamp_ns: 1, format: "png".into(), data: bomb }, &mut n, &NoStopwatch).unwrap_err();
         assert!(matches!(e, FrameSkip::WrongImageSize { width: 20_000, height: 20_000, .. }), "{e}");
         let params = StageParams { limits: LimitsParams { max_image_pixels: 1000 }, ..StageParams::default() };
-        let mut p = FrameProcessor::new(NoLiquid(0), params, None, OutputOptions::default());
+        let mut p = FrameProcessor::new(params, None, OutputOptions::default());
         let big = Intrinsics::new(500.0, 500.0, 16.0, 16.0, 40, 30).unwrap();
         let e = p.handle(Input::Calibration(big)).unwrap_err();
         assert_eq!(e.kind(), "calibration_too_large");

@@ -167,7 +167,8 @@ mod tests {
             }
             assert_eq!(every, only, "at {t} ms");
         }
-        // NO_FEEDBACK from 0 to 0.5 s, stale spells after 1.39 s and 2.49 s: 20 Hz HOLDs.
-        assert!((50..80).contains(&holds), "{holds}");
+        // NO_FEEDBACK in 0..0.53 s (11), stale in 1.38..2.01 s (13) and after 2.47 s less the
+        // stall (11 + 14): about 49 HOLDs at 20 Hz.
+        assert!((45..=53).contains(&holds), "{holds}");
     }
 }

@@ -60,7 +60,7 @@ fn mutated_images_and_masks_never_panic_the_processor() {
     let jpeg = outputs::jpeg(32, 24, &rgb, 90).unwrap();
     let grey: Vec<u8> = (0..32 * 24).map(|i| if i % 32 == 16 { 255 } else { 0 }).collect();
     let mask = outputs::png(32, 24, &grey, image::ExtendedColorType::L8).unwrap();
-    let mut p = FrameProcessor::new(NoModel, StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+    let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
     p.handle(Input::SourcePose { stamp_ns: 0, camera_from_source: Isometry3::translation(0.0, 0.0, 0.6) }).unwrap();
     let (mut ok, mut skipped) = (0usize, 0usize);
     for case in 0..cases() {
@@ -69,7 +69,7 @@ fn mutated_images_and_masks_never_panic_the_processor() {
         let (format, image) = if case % 2 == 0 { ("png", mutate(&mut rng, &png)) } else { ("jpeg", mutate(&mut rng, &jpeg)) };
         let m = if rng.below(2) == 0 { mutate(&mut rng, &mask) } else { mask.clone() };
         p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns, format: "png".into(), data: m })).unwrap();
-        match p.process_image(&ImageMsg { raw: None, stamp_ns, format: format.into(), data: image }, &NoStopwatch) {
+        match p.process_image(&ImageMsg { raw: None, stamp_ns, format: format.into(), data: image }, &mut NoModel, &NoStopwatch) {
             Ok(_) => ok += 1,
             Err(_) => skipped += 1,
         }

@@ -44,7 +44,9 @@ pub enum Input {
     OracleMask(ImageMsg),
 }
 
-/// What is wrong with an input message.
+/// Why an input message was not used: it does not decode or validate, or the frame path
+/// rejected it (a pose out of order, a calibration above the limits, a network calibration the
+/// configuration does not accept).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InputIssue {
     #[error("{topic}: schema {got:?}, expected {expected}")]
@@ -57,6 +59,12 @@ pub enum InputIssue {
     WrongFrames { topic: Topic, parent: String, child: String, want_parent: &'static str, want_child: &'static str },
     #[error("{topic}: non-finite or degenerate transform at {stamp_ns} ns")]
     BadTransform { topic: Topic, stamp_ns: u64 },
+    #[error("{topic}: pose at {stamp_ns} ns dropped: {}", .reason.kind())]
+    PoseRejected { topic: Topic, stamp_ns: u64, reason: pourit_core::sync::PoseRejection },
+    #[error("calibration of {width}x{height} ignored: above limits.max_image_pixels = {max_pixels}")]
+    CalibrationTooLarge { width: u32, height: u32, max_pixels: u64 },
+    #[error("{topic}: calibration from the network is not used (zenoh.accept_network_calibration = false); robot.toml's is")]
+    NetworkCalibrationIgnored { topic: Topic },
 }
 
 impl InputIssue {
@@ -68,6 +76,9 @@ impl InputIssue {
             InputIssue::BadCalibration { .. } => "bad_calibration",
             InputIssue::WrongFrames { .. } => "wrong_frames",
             InputIssue::BadTransform { .. } => "bad_transform",
+            InputIssue::PoseRejected { reason, .. } => reason.kind(),
+            InputIssue::CalibrationTooLarge { .. } => "calibration_too_large",
+            InputIssue::NetworkCalibrationIgnored { .. } => "network_calibration_ignored",
         }
     }
 }
@@ -154,6 +165,19 @@ pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<
 }
 
 impl Input {
+    /// The topic an input of this kind comes on.
+    pub fn topic(&self) -> Topic {
+        match self {
+            Input::Image(_) => Topic::Image,
+            Input::Calibration(_) => Topic::Calibration,
+            Input::HandEye { .. } => Topic::HandEye,
+            Input::SourcePose { .. } => Topic::SourcePose,
+            Input::TargetPose { .. } => Topic::TargetPose,
+            Input::GroundTruth(_) => Topic::GroundTruth,
+            Input::OracleMask(_) => Topic::OracleMask,
+        }
+    }
+
     /// The capture stamp the input carries (`None`: calibration, which holds none).
     pub fn stamp_ns(&self) -> Option<u64> {
         match self {

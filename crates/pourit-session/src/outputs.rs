@@ -102,6 +102,16 @@ pub fn png(width: u32, height: u32, data: &[u8], colour: ExtendedColorType) -> R
     Ok(out)
 }
 
+/// An RGB picture as a PNG file's bytes, encoded as `image`'s own PNG writer saves a file
+/// (default compression and adaptive filters): overlay pictures.
+pub fn png_file(picture: &image::RgbImage) -> Result<Vec<u8>, SessionError> {
+    let mut out = Vec::new();
+    PngEncoder::new(&mut out)
+        .write_image(picture.as_raw(), picture.width(), picture.height(), ExtendedColorType::Rgb8)
+        .map_err(|e| SessionError::Encode { what: "PNG", reason: e.to_string() })?;
+    Ok(out)
+}
+
 /// JPEG of an RGB buffer.
 pub fn jpeg(width: u32, height: u32, rgb: &[u8], quality: u8) -> Result<Vec<u8>, SessionError> {
     let mut out = Vec::new();

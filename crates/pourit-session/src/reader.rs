@@ -118,6 +118,8 @@ pub struct SessionReader<R: std::io::Read> {
     pub yielded_out_of_order: usize,
     /// Whether the footer was read (the writer finished the file).
     pub finished: bool,
+    /// Messages held back to restore log-time order ([`REORDER_WINDOW`]; 1: file order).
+    window_size: usize,
 }
 
 impl SessionReader<std::io::BufReader<std::fs::File>> {
@@ -147,7 +149,15 @@ impl<R: std::io::Read> SessionReader<R> {
             log_time_regressions: 0,
             yielded_out_of_order: 0,
             finished: false,
+            window_size: REORDER_WINDOW,
         }
+    }
+
+    /// Yields the messages in the order they are in the file (a daemon's recording: the order
+    /// its frame loop saw and made them), not sorted by log time.
+    pub fn in_file_order(mut self) -> Self {
+        self.window_size = 1;
+        self
     }
 
     /// The `pourit` metadata's `session_format`, if seen.
@@ -250,11 +260,11 @@ impl<R: std::io::Read> Iterator for SessionReader<R> {
     type Item = RawMessage;
 
     fn next(&mut self) -> Option<RawMessage> {
-        while !self.ended && self.window.len() < REORDER_WINDOW {
+        while !self.ended && self.window.len() < self.window_size {
             self.pull();
         }
         let p = self.window.pop()?;
-        if self.last_yielded.is_some_and(|t| p.log_time < t) {
+        if self.window_size > 1 && self.last_yielded.is_some_and(|t| p.log_time < t) {
             self.yielded_out_of_order += 1;
         }
         self.last_yielded = Some(p.log_time);
@@ -298,6 +308,16 @@ mod tests {
         assert!(s.messages.windows(2).all(|w| w[0].log_time <= w[1].log_time));
         assert_eq!(s.session_format(), Some("1"));
         assert_eq!(s.messages[0].channel.schema.as_ref().unwrap().name, "pourit.v1.Feedback");
+    }
+
+    #[test]
+    fn file_order_is_kept_when_asked() {
+        let bytes = sample();
+        let stamps: Vec<u64> = SessionReader::new(bytes.as_slice()).in_file_order().map(|m| m.log_time).collect();
+        assert_eq!(stamps, (0..200u64).map(|k| 1000 - k).collect::<Vec<_>>());
+        let sorted: Vec<u64> = SessionReader::new(bytes.as_slice()).map(|m| m.log_time).collect();
+        // 200 messages fit the reorder window: sorted completely.
+        assert_eq!(sorted, (801..=1000u64).collect::<Vec<_>>());
     }
 
     /// Cutting the file anywhere gives a prefix of the messages and never panics.

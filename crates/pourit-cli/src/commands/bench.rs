@@ -82,21 +82,20 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for d in &args.frames {
         frames.extend(load_frames(d, args.max_frames)?);
     }
-    let mut model = Some(args.model.load(None)?);
+    let mut model = args.model.load(None)?;
     let clock = Monotonic::start();
     let names = ["decode", "preprocess", "inference", "postprocess", "lift_feedback_control", "encode_outputs", "total"];
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     let mut model_info = None;
     for f in &frames {
-        // One processor per frame (each has its own calibration), the model moved between them.
-        let Some(m) = model.take() else { break };
-        let mut processor = FrameProcessor::new(m, StageParams::default(), Some(f.calibration), OutputOptions::live());
+        // One processor per frame (each has its own calibration), one model for all.
+        let mut processor = FrameProcessor::new(StageParams::default(), Some(f.calibration), OutputOptions::live());
         for rep in 0..=args.repeats {
             let stamp_ns = rep as u64 * 33_333_333;
             processor.handle(Input::SourcePose { stamp_ns, camera_from_source: f.camera_from_source }).map_err(|e| InputError(format!("{}: pose {}", f.name, e.kind())))?;
             let msg = image_message(Path::new(&f.name), f.png.clone(), stamp_ns)?;
             let t0 = clock.now_ns();
-            let p = processor.process_image(&msg, &clock).map_err(|e| InputError(format!("{}: {e}", f.name)))?;
+            let p = processor.process_image(&msg, &mut model, &clock).map_err(|e| InputError(format!("{}: {e}", f.name)))?;
             let total = clock.now_ns() - t0;
             if rep == 0 {
                 continue; // warm-up
@@ -107,9 +106,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 samples[k].push(ms(v));
             }
         }
-        let m = processor.into_perceiver();
+        let m = &model;
         model_info.get_or_insert_with(|| json!({"model": m.path().display().to_string(), "backbone": m.spec().backbone, "input_size": [m.spec().input_width, m.spec().input_height]}));
-        model = Some(m);
     }
     let mut stages = serde_json::Map::new();
     for (k, name) in names.iter().enumerate() {

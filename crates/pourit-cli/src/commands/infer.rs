@@ -18,7 +18,7 @@ use serde_json::json;
 use crate::commands::scene::SceneArgs;
 use crate::files::{self, InputError};
 
-#[derive(Debug, Default, Args)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct ModelArgs {
     /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.int8.onnx).
     #[arg(long)]
@@ -98,9 +98,9 @@ pub fn run(args: &InferArgs) -> Result<()> {
         .map_err(|e| InputError(format!("{}: cannot decode image: {e}", args.image.display())))?;
     let scene = args.scene.load(&args.image, width, height)?;
     let calibration = scene.calibration;
-    let model = args.model.load(scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
+    let mut model = args.model.load(scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
     // The frame path of the daemon and replay: one frame at capture time 0 with its poses.
-    let mut processor = FrameProcessor::new(model, scene.params, Some(calibration), OutputOptions::live());
+    let mut processor = FrameProcessor::new(scene.params, Some(calibration), OutputOptions::live());
     if let Some(camera_from_source) = scene.camera_from_source {
         processor.handle(Input::SourcePose { stamp_ns: 0, camera_from_source }).map_err(|e| InputError(format!("--object-pose: {}", e.kind())))?;
     }
@@ -108,8 +108,8 @@ pub fn run(args: &InferArgs) -> Result<()> {
         processor.handle(Input::TargetPose { stamp_ns: 0, camera_from_target }).map_err(|e| InputError(format!("--target-pose: {}", e.kind())))?;
     }
     let msg = image_message(&args.image, bytes, 0)?;
-    let p = processor.process_image(&msg, &clock).map_err(|e| InputError(format!("{}: {e}", args.image.display())))?;
-    let model = processor.perceiver();
+    let p = processor.process_image(&msg, &mut model, &clock).map_err(|e| InputError(format!("{}: {e}", args.image.display())))?;
+    let model = &model;
     if let Some(dir) = &args.dump {
         dump(dir, model, &p, args.model.flip_tta)?;
     }

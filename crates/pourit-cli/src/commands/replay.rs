@@ -13,16 +13,18 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::Args;
 use pourit_core::config::RobotConfig;
+use pourit_core::control::Command;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
-use pourit_model::{CamModel, Inference, ModelError};
-use pourit_runtime::processor::{perceive, Decoded, FrameProcessor, NoModel, Perceiver, Processed, Rejection};
-use pourit_session::proto::GroundTruth;
-use pourit_runtime::stats::{RunStats, Summary};
-use pourit_session::inputs::Input;
+use pourit_runtime::frame_loop::{FrameDone, FrameLoop, InputCopy, LoopConfig, Schedule, Sink, SinkError, WatchdogTiming};
+use pourit_runtime::processor::{FrameProcessor, Perceiver};
+use pourit_runtime::session_feed::{has_loop_events, loop_keys, SessionFeed, LOOP_METADATA};
+use pourit_runtime::stats::Summary;
+use pourit_runtime::workers::PictureRequest;
 use pourit_session::outputs::OutputOptions;
-use pourit_session::reader::{decode_record, SessionReader};
-use pourit_session::topics::SchemaDef;
+use pourit_session::proto::LoopEvent;
+use pourit_session::reader::SessionReader;
+use pourit_session::topics::{SchemaDef, Topic};
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
@@ -57,11 +59,16 @@ pub struct ReplayArgs {
     /// running the model, as `pourit-daemon --oracle-mask` does.
     #[arg(long)]
     pub oracle_mask: bool,
-    /// Frames inferred at once, each by its own copy of the model on its own thread (default 1).
-    /// The outputs are written in session order and do not depend on it; each copy uses
-    /// `--threads` intra-op threads, so jobs x threads should not exceed the cores.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
-    pub jobs: u16,
+    /// Workers of the frame loop (default: the available cores): each decodes, infers with its
+    /// own copy of the model and renders pictures. The outputs are written in session order and
+    /// do not depend on it. Each copy uses `--threads` intra-op threads (default: the cores
+    /// divided by the jobs).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub jobs: Option<u16>,
+    /// Process every image even in a daemon's recording (default there: replay its loop events,
+    /// which reproduces the daemon's dropped frames and watchdog HOLDs).
+    #[arg(long)]
+    pub every_frame: bool,
     /// Serve the replay live on ADDR (e.g. 127.0.0.1:8765) to the Foxglove app or Lichtblick
     /// (Foxglove WebSocket protocol): camera, overlay, 3D scene, tf, feedback, command, status,
     /// paced by --rate. It has NO AUTHENTICATION: an address other than loopback also needs
@@ -83,6 +90,9 @@ pub struct ReplayArgs {
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
 const WARN_LIMIT: usize = 3;
+/// The watchdog's tick and HOLD period (ms), as the daemon's.
+const WATCHDOG_TICK_MS: u64 = 10;
+const HOLD_PERIOD_MS: u64 = 50;
 
 fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotConfig>, Option<String>, &'static str)> {
     if let Some(p) = &args.config {
@@ -98,6 +108,11 @@ fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option
     }
 }
 
+/// The cores this machine gives the process (1 if it cannot tell).
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let interrupted = Arc::new(AtomicBool::new(false));
     {
@@ -107,7 +122,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let clock = Monotonic::start();
     // The session streams: memory does not grow with its length. A first look at its start
-    // gives the metadata pourit writes before the messages (format, config, input provenance).
+    // gives the metadata pourit writes before the messages (format, config, input provenance,
+    // the daemon's loop settings).
     let open = || SessionReader::open(&args.session).map_err(|e| InputError(e.to_string()));
     let mut head = open()?;
     head.peek_start();
@@ -123,6 +139,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let recorded = session.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml")).cloned();
     let input_meta = session.metadata.get(metadata::POURIT).cloned();
+    let loop_meta = session.metadata.get(LOOP_METADATA).cloned();
+    let recorded_loop = has_loop_events(&session.metadata) && !args.every_frame;
     drop(session);
     let recorded = recorded.as_ref();
     let (config, config_text, config_from) = config_source(args, recorded)?;
@@ -132,28 +150,43 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         None => None,
     };
     let model_cfg = args.config.as_deref().zip(config.as_ref());
-    // Pictures are encoded on the output thread (below), everything else in the processor.
-    let images = !args.no_images;
-    let options = OutputOptions::live();
-    // The perceivers: none with oracle masks, else one model per job. With one job the model
-    // runs on this thread; with more, each on a worker thread of its own.
-    let (mut processor, model_meta, mut workers): (FrameProcessor<Box<dyn Perceiver>>, BTreeMap<String, String>, Vec<CamModel>) = if args.oracle_mask {
-        let p = FrameProcessor::new(Box::new(NoModel) as Box<dyn Perceiver>, params, fallback, options).with_oracle_masks();
-        (p, [("perception".to_string(), "oracle_mask".to_string())].into(), Vec::new())
+    let jobs = args.jobs.map_or_else(available_cores, usize::from).max(1);
+    // The perceivers: none with oracle masks, else one model per job, the cores split between
+    // them unless --threads says otherwise.
+    let (perceivers, model_meta): (Vec<Option<Box<dyn Perceiver>>>, BTreeMap<String, String>) = if args.oracle_mask {
+        ((0..jobs).map(|_| None).collect(), [("perception".to_string(), "oracle_mask".to_string())].into())
     } else {
-        let model = args.model.load(model_cfg)?;
-        let mut meta: BTreeMap<String, String> = model.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-        meta.insert("file".into(), model.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        if args.jobs > 1 {
-            let mut models = vec![model];
-            for _ in 1..args.jobs {
-                models.push(args.model.load(model_cfg)?);
-            }
-            (FrameProcessor::new(Box::new(NoModel) as Box<dyn Perceiver>, params, fallback, options), meta, models)
+        let mut model_args = args.model.clone();
+        model_args.threads = model_args.threads.or(Some((available_cores() / jobs).max(1)));
+        let first = model_args.load(model_cfg)?;
+        let mut meta: BTreeMap<String, String> = first.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        meta.insert("file".into(), first.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        let mut perceivers: Vec<Option<Box<dyn Perceiver>>> = vec![Some(Box::new(first))];
+        for _ in 1..jobs {
+            perceivers.push(Some(Box::new(model_args.load(model_cfg)?)));
+        }
+        (perceivers, meta)
+    };
+    let processor = {
+        let p = FrameProcessor::new(params, fallback, OutputOptions::live());
+        if args.oracle_mask {
+            p.with_oracle_masks()
         } else {
-            (FrameProcessor::new(Box::new(model) as Box<dyn Perceiver>, params, fallback, options), meta, Vec::new())
+            p
         }
     };
+    let accept_input_calibration = match (&loop_meta, recorded_loop) {
+        (Some(m), true) => m.get(loop_keys::ACCEPT_INPUT_CALIBRATION).is_none_or(|v| v == "true"),
+        _ => true,
+    };
+    let loop_cfg = LoopConfig {
+        schedule: if recorded_loop { Schedule::Recorded } else { Schedule::EveryFrame },
+        jobs,
+        watchdog: WatchdogTiming::from_ms(WATCHDOG_TICK_MS, HOLD_PERIOD_MS, params.control.feedback_timeout_ms),
+        accept_input_calibration,
+        intake_capacity: 1,
+    };
+    let mut frame_loop = FrameLoop::start(loop_cfg, processor, perceivers, Arc::new(clock)).context("starting the frame loop")?;
 
     let writer = match &args.out {
         Some(p) => {
@@ -164,6 +197,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             w.metadata(metadata::MODEL, model_meta)?;
             if let Some(input) = &input_meta {
                 w.metadata(metadata::INPUT, input.clone())?;
+            }
+            if let (Some(m), true) = (&loop_meta, recorded_loop) {
+                // The output is itself a recording to replay event by event.
+                w.metadata(LOOP_METADATA, m.clone())?;
             }
             Some(w)
         }
@@ -192,131 +229,72 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
         None => None,
     };
-    let mut sink = Sink { writer, jsonl, overlays: args.overlays.clone(), images, frames: 0, view };
+    let request = PictureRequest { pictures: !args.no_images && (writer.is_some() || view.is_some()), overlay: args.overlays.is_some() };
+    let mut files = Files { writer, jsonl, overlays: args.overlays.clone(), frames: 0, view };
 
     let file = std::fs::File::open(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
     let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
     let read_bytes = Arc::new(AtomicU64::new(0));
-    let mut session = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
+    let reader = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
+    // A daemon's recording replays in the order its loop saw the messages.
+    let mut session = if recorded_loop { reader.in_file_order() } else { reader };
     let terminal = std::io::stderr().is_terminal();
     let bar = progress_bar(terminal, total_bytes);
-    let mut stats = RunStats::default();
-    let mut warned: BTreeMap<String, usize> = BTreeMap::new();
-    let mut warn = |kind: &str, text: &dyn std::fmt::Display| {
-        let n = warned.entry(kind.to_string()).or_default();
-        *n += 1;
-        if *n <= WARN_LIMIT {
-            let line = format!("warning: {text}{}", if *n == WARN_LIMIT { " (further ones of this kind are only counted)" } else { "" });
-            match &bar {
-                Some(b) => b.suspend(|| eprintln!("{line}")),
-                None => eprintln!("{line}"),
-            }
-        }
-    };
     let t_start = clock.now_ns();
     let mut was_interrupted = false;
-    // Three stages: this thread reads, decodes and pairs (sequential state), the perceivers infer
-    // (here, or on worker threads with --jobs), this thread runs the pipeline on the frames in
-    // decode order, and the output thread encodes pictures and writes. Every output goes through
-    // one queue in session order, so the bytes do not depend on timing or on --jobs.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(4);
+    // The loop runs on this thread (its workers decode, infer and render); the output thread
+    // writes, in the loop's order, so the bytes depend neither on timing nor on --jobs.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(16);
     let output = std::thread::Builder::new()
         .name("replay-output".into())
-        .spawn(move || -> Result<Sink> {
+        .spawn(move || -> Result<Files> {
             for job in rx {
-                sink.handle(job)?;
+                files.write(job)?;
             }
-            Ok(sink)
+            Ok(files)
         })
         .context("starting the output thread")?;
-    let pool = Pool::start(std::mem::take(&mut workers), clock)?;
-    let mut order = Order::default();
+    let mut sink = ReplaySink { tx, request, warned: BTreeMap::new(), bar: bar.as_ref(), last_stamp: 0, copy_events: recorded_loop };
+    let mut feed = SessionFeed::new(loop_cfg.schedule);
     let mut messages = 0usize;
-    let mut first_stamp: Option<u64> = None;
-    let mut stopped = false;
+    let mut fed = Ok(());
     for msg in session.by_ref() {
         messages += 1;
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
             break;
         }
-        let input = match decode_record(&msg) {
-            Ok(Some(i)) => i,
-            Ok(None) => continue,
-            Err(e) => {
-                stats.issue(e.kind());
-                warn(e.kind(), &e);
-                continue;
-            }
-        };
-        if let Some(schema) = msg.channel.schema.as_ref() {
-            order.events.push_back(Event::Out(Job::Raw { topic: msg.channel.topic.clone(), schema: schema.clone(), log_time: msg.log_time, data: msg.data }));
-        }
-        let Input::Image(img) = input else {
-            if let Err(d) = processor.handle(input) {
-                let kind = d.kind();
-                match d {
-                    Rejection::Pose(_) => stats.pose_drop(kind),
-                    Rejection::CalibrationTooLarge { .. } => stats.issue(kind),
-                }
-                warn(kind, &format!("{}: message at log time {} ns: {d}", msg.channel.topic, msg.log_time));
-            }
-            if !order.drain(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock, false) {
-                stopped = true;
-                break;
-            }
-            continue;
-        };
-        stats.image(img.stamp_ns);
-        let first = *first_stamp.get_or_insert(img.stamp_ns);
-        match processor.decode(&img, &clock) {
-            Ok(d) => {
-                let gt = processor.ground_truth.get(&img.stamp_ns).cloned();
-                let epoch = processor.calibration_epoch();
-                let seq = order.next_seq();
-                if !d.needs_perception() {
-                    order.ready.insert(seq, (d, None));
-                } else if pool.is_empty() {
-                    let r = perceive(processor.perceiver_mut(), &d, &clock);
-                    order.ready.insert(seq, (d, Some(r)));
-                } else {
-                    if !pool.send(seq, d) {
-                        stopped = true;
-                        break;
-                    }
-                    order.in_flight += 1;
-                }
-                order.events.push_back(Event::Frame { seq, epoch, gt: Box::new(gt) });
-            }
-            Err(skip) => {
-                stats.skip(skip.kind());
-                warn(skip.kind(), &skip);
-                order.events.push_back(Event::Skip { stamp_ns: img.stamp_ns, epoch: processor.calibration_epoch() });
-            }
-        }
-        // At most two frames per job in flight: memory stays bounded.
-        let block = order.in_flight >= 2 * pool.len().max(1);
-        if !order.drain(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock, block) {
-            stopped = true;
+        fed = feed.message(&msg, &mut frame_loop, &mut sink);
+        if fed.is_err() {
             break;
         }
         if let Some(b) = &bar {
-            let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
-            b.set_position(read_bytes.load(Ordering::Relaxed));
-            b.set_message(format!("{} frames, {:.2}x real time", stats.images, (img.stamp_ns - first) as f64 / 1e9 / wall_s.max(1e-9)));
+            if messages % 16 == 0 {
+                let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
+                let s = frame_loop.snapshot();
+                let session_s = match (s.first_stamp_ns, s.last_stamp_ns) {
+                    (Some(a), Some(z)) => (z - a) as f64 / 1e9,
+                    _ => 0.0,
+                };
+                b.set_position(read_bytes.load(Ordering::Relaxed));
+                b.set_message(format!("{} frames, {:.2}x real time", s.processed, session_s / wall_s.max(1e-9)));
+            }
         }
     }
-    if !stopped {
-        order.finish(&mut processor, &pool, &mut stats, &mut warn, &tx, &clock);
+    if fed.is_ok() {
+        fed = frame_loop.finish(&mut sink);
     }
-    drop(tx);
-    pool.stop()?;
-    let sink = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
+    let stats = frame_loop.stop();
+    drop(sink);
+    let files = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
+    // A write error stopped the loop: the output thread's own error said why.
+    fed.context("replaying")?;
+    let stats = stats?;
     let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    sink.finish()?;
+    files.finish()?;
     if let Some(e) = &session.read_error {
         eprintln!("warning: {}: truncated or corrupt after {messages} complete messages ({e}); replayed those", args.session.display());
     } else if !session.finished && !was_interrupted {
@@ -326,7 +304,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         eprintln!("warning: {}: {} messages more than {} out of log-time order were replayed in file order", args.session.display(), session.yielded_out_of_order, pourit_session::reader::REORDER_WINDOW);
     }
     let summary = stats.summary();
-    print_summary(&summary, wall_s, &args.session, was_interrupted);
+    let schedule = if recorded_loop { "the recording's loop events" } else { "every frame" };
+    print_summary(&summary, wall_s, &args.session, was_interrupted, schedule);
     if let Some(p) = &args.summary_json {
         let mut v = serde_json::to_value(&summary)?;
         if let Some(o) = v.as_object_mut() {
@@ -335,6 +314,8 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             o.insert("x_real_time".into(), json!(summary.session_duration_s / wall_s.max(1e-9)));
             o.insert("interrupted".into(), json!(was_interrupted));
             o.insert("config_from".into(), json!(config_from));
+            o.insert("schedule".into(), json!(if recorded_loop { "recorded" } else { "every_frame" }));
+            o.insert("jobs".into(), json!(jobs));
         }
         files::write_file(p, format!("{}\n", serde_json::to_string_pretty(&v)?).as_bytes())?;
     }
@@ -373,193 +354,96 @@ impl std::io::Read for Counting {
     }
 }
 
-/// The inference workers of `--jobs N` (N > 1): each owns a model; frames go to whichever is
-/// free and come back with their sequence number.
-struct Pool {
-    work: Option<std::sync::mpsc::SyncSender<(u64, Decoded)>>,
-    results: std::sync::mpsc::Receiver<(u64, Decoded, Result<Inference, ModelError>)>,
-    threads: Vec<std::thread::JoinHandle<()>>,
-}
-
-impl Pool {
-    fn start(models: Vec<CamModel>, clock: Monotonic) -> Result<Self> {
-        let (work_tx, work_rx) = std::sync::mpsc::sync_channel::<(u64, Decoded)>(models.len().max(1));
-        let work_rx = Arc::new(std::sync::Mutex::new(work_rx));
-        let (res_tx, results) = std::sync::mpsc::channel();
-        let mut threads = Vec::new();
-        for (i, mut model) in models.into_iter().enumerate() {
-            let (work_rx, res_tx) = (work_rx.clone(), res_tx.clone());
-            let t = std::thread::Builder::new()
-                .name(format!("replay-infer-{i}"))
-                .spawn(move || loop {
-                    let job = match work_rx.lock() {
-                        Ok(rx) => rx.recv(),
-                        Err(_) => return,
-                    };
-                    let Ok((seq, d)) = job else { return };
-                    let r = perceive(&mut model, &d, &clock);
-                    if res_tx.send((seq, d, r)).is_err() {
-                        return;
-                    }
-                })
-                .context("starting an inference thread")?;
-            threads.push(t);
-        }
-        Ok(Self { work: Some(work_tx), results, threads })
-    }
-
-    fn is_empty(&self) -> bool {
-        self.threads.is_empty()
-    }
-
-    fn len(&self) -> usize {
-        self.threads.len()
-    }
-
-    fn send(&self, seq: u64, d: Decoded) -> bool {
-        self.work.as_ref().is_some_and(|w| w.send((seq, d)).is_ok())
-    }
-
-    fn stop(mut self) -> Result<()> {
-        self.work = None;
-        for t in self.threads.drain(..) {
-            t.join().map_err(|_| anyhow::anyhow!("an inference thread panicked"))?;
-        }
-        Ok(())
-    }
-}
-
-/// What happens next, in session order.
-enum Event {
-    /// Straight to the output thread.
-    Out(Job),
-    /// A decoded frame, finished once perceived.
-    Frame { seq: u64, epoch: u64, gt: Box<Option<GroundTruth>> },
-    /// A skipped image: the watchdog's HOLD, if due, under the calibration of that moment.
-    Skip { stamp_ns: u64, epoch: u64 },
-}
-
-/// The watchdog's HOLD for a skipped frame at `stamp_ns`, if due, counted and ready to write.
-fn watchdog_hold(processor: &mut FrameProcessor<Box<dyn Perceiver>>, stats: &mut RunStats, stamp_ns: u64, epoch: u64) -> Option<Job> {
-    let c = processor.watchdog_under(stamp_ns, epoch)?;
-    stats.command(&c);
-    Some(Job::Message(pourit_session::outputs::command_message(&c)))
-}
-
-/// The queue between decoding and finishing frames.
-#[derive(Default)]
-struct Order {
-    events: std::collections::VecDeque<Event>,
-    /// Perceived frames by sequence number, waiting for their turn.
-    ready: BTreeMap<u64, (Decoded, Option<Result<Inference, ModelError>>)>,
-    in_flight: usize,
-    seq: u64,
-}
-
-impl Order {
-    fn next_seq(&mut self) -> u64 {
-        self.seq += 1;
-        self.seq
-    }
-
-    /// Runs the events at the front whose frames are perceived (waiting for the front frame
-    /// when `block`); false when the output thread is gone.
-    fn drain(&mut self, processor: &mut FrameProcessor<Box<dyn Perceiver>>, pool: &Pool, stats: &mut RunStats, warn: &mut dyn FnMut(&str, &dyn std::fmt::Display), tx: &std::sync::mpsc::SyncSender<Job>, clock: &Monotonic, mut block: bool) -> bool {
-        loop {
-            while let Ok((seq, d, r)) = pool.results.try_recv() {
-                self.in_flight -= 1;
-                self.ready.insert(seq, (d, Some(r)));
-            }
-            let Some(front) = self.events.front() else { return true };
-            if let Event::Frame { seq, .. } = front {
-                if !self.ready.contains_key(seq) {
-                    if !block || self.in_flight == 0 {
-                        return true;
-                    }
-                    match pool.results.recv() {
-                        Ok((seq, d, r)) => {
-                            self.in_flight -= 1;
-                            self.ready.insert(seq, (d, Some(r)));
-                        }
-                        Err(_) => return false,
-                    }
-                    continue;
-                }
-            }
-            let Some(event) = self.events.pop_front() else { return true };
-            let job = match event {
-                Event::Out(job) => Some(job),
-                Event::Frame { seq, epoch, gt } => {
-                    // Blocking was for the front frame only.
-                    block = false;
-                    let Some((d, r)) = self.ready.remove(&seq) else { return true };
-                    let stamp_ns = d.stamp_ns;
-                    match processor.finish(d, r, clock) {
-                        Ok(p) => {
-                            stats.frame(&p, gt.as_ref().as_ref());
-                            Some(Job::Frame(Box::new(p)))
-                        }
-                        Err(skip) => {
-                            stats.skip(skip.kind());
-                            warn(skip.kind(), &skip);
-                            watchdog_hold(processor, stats, stamp_ns, epoch)
-                        }
-                    }
-                }
-                Event::Skip { stamp_ns, epoch } => watchdog_hold(processor, stats, stamp_ns, epoch),
-            };
-            if let Some(job) = job {
-                if tx.send(job).is_err() {
-                    return false;
-                }
-            }
-        }
-    }
-
-    /// Runs every remaining event.
-    fn finish(&mut self, processor: &mut FrameProcessor<Box<dyn Perceiver>>, pool: &Pool, stats: &mut RunStats, warn: &mut dyn FnMut(&str, &dyn std::fmt::Display), tx: &std::sync::mpsc::SyncSender<Job>, clock: &Monotonic) {
-        while !self.events.is_empty() {
-            if !self.drain(processor, pool, stats, warn, tx, clock, true) {
-                return;
-            }
-            if self.in_flight == 0 && self.events.front().is_some_and(|e| matches!(e, Event::Frame { seq, .. } if !self.ready.contains_key(seq))) {
-                // A frame that can no longer arrive (its worker stopped).
-                self.events.pop_front();
-            }
-        }
-    }
-}
-
-/// Work for the output thread.
+/// Work for the output thread, in the loop's order.
 enum Job {
     /// An input message copied to the output session.
-    Raw { topic: String, schema: SchemaDef, log_time: u64, data: Vec<u8> },
-    /// A processed frame: pictures, its messages, a JSON line, an overlay.
-    Frame(Box<Processed>),
-    /// A lone message (the watchdog's HOLD).
+    Raw { topic: &'static str, schema: SchemaDef, log_time: u64, data: Vec<u8> },
+    /// A processed frame: its messages (pictures first), its JSON line, its overlay file.
+    Frame { messages: Vec<OutMessage>, json: serde_json::Value, overlay_png: Option<Vec<u8>> },
+    /// A lone message (the watchdog's HOLD, a loop event).
     Message(OutMessage),
 }
 
+/// The replay's side of the frame loop: forwards what the loop puts out to the output thread
+/// and prints the first warnings of each kind.
+struct ReplaySink<'a> {
+    tx: std::sync::mpsc::SyncSender<Job>,
+    request: PictureRequest,
+    warned: BTreeMap<String, usize>,
+    bar: Option<&'a indicatif::ProgressBar>,
+    /// The latest input log time: the log time of loop events in the output.
+    last_stamp: u64,
+    /// Whether loop events go to the output (a replayed recording stays one).
+    copy_events: bool,
+}
+
+impl ReplaySink<'_> {
+    fn send(&self, job: Job) -> Result<(), SinkError> {
+        self.tx.send(job).map_err(|_| "the output thread stopped".into())
+    }
+}
+
+impl Sink for ReplaySink<'_> {
+    fn input(&mut self, c: &InputCopy) -> Result<(), SinkError> {
+        self.last_stamp = self.last_stamp.max(c.message.log_time);
+        let schema = c.schema.clone().unwrap_or_else(|| c.message.topic.schema());
+        self.send(Job::Raw { topic: c.message.topic.name(), schema, log_time: c.message.log_time, data: c.message.data.clone() })
+    }
+
+    fn loop_event(&mut self, e: &LoopEvent) -> Result<(), SinkError> {
+        if !self.copy_events {
+            return Ok(());
+        }
+        self.send(Job::Message(OutMessage { topic: Topic::Loop, log_time: self.last_stamp, data: prost::Message::encode_to_vec(e) }))
+    }
+
+    fn frame(&mut self, f: FrameDone) -> Result<(), SinkError> {
+        let json = f.processed.feedback_json();
+        let mut messages = f.rendered.pictures;
+        messages.extend(f.processed.messages);
+        self.send(Job::Frame { messages, json, overlay_png: f.rendered.overlay_png })
+    }
+
+    fn hold(&mut self, _c: &Command, m: &OutMessage) -> Result<(), SinkError> {
+        self.send(Job::Message(m.clone()))
+    }
+
+    fn issue(&mut self, kind: &str, detail: &dyn std::fmt::Display) {
+        let n = self.warned.entry(kind.to_string()).or_default();
+        *n += 1;
+        if *n <= WARN_LIMIT {
+            let line = format!("warning: {detail}{}", if *n == WARN_LIMIT { " (further ones of this kind are only counted)" } else { "" });
+            match self.bar {
+                Some(b) => b.suspend(|| eprintln!("{line}")),
+                None => eprintln!("{line}"),
+            }
+        }
+    }
+
+    fn pictures(&self) -> PictureRequest {
+        self.request
+    }
+}
+
 /// Where replay output goes (owned by the output thread).
-struct Sink {
+struct Files {
     writer: Option<SessionWriter<std::io::BufWriter<std::fs::File>>>,
     jsonl: Option<std::io::BufWriter<std::fs::File>>,
     overlays: Option<PathBuf>,
-    images: bool,
     frames: usize,
     view: Option<crate::live_view::LiveView>,
 }
 
-impl Sink {
-    fn handle(&mut self, job: Job) -> Result<()> {
+impl Files {
+    fn write(&mut self, job: Job) -> Result<()> {
         match job {
             Job::Raw { topic, schema, log_time, data } => {
                 if let Some(v) = self.view.as_mut() {
                     v.pace(log_time);
-                    v.send(&topic, &schema, log_time, &data);
+                    v.send(topic, &schema, log_time, &data);
                 }
                 if let Some(w) = self.writer.as_mut() {
-                    w.write_raw(&topic, &schema, log_time, &data)?;
+                    w.write_raw(topic, &schema, log_time, &data)?;
                 }
             }
             Job::Message(m) => {
@@ -571,27 +455,27 @@ impl Sink {
                     w.write(&m)?;
                 }
             }
-            Job::Frame(p) => {
-                let pictures = if self.images && (self.writer.is_some() || self.view.is_some()) { pourit_session::outputs::image_messages(&p.output, &OutputOptions::default())? } else { Vec::new() };
+            Job::Frame { messages, json, overlay_png } => {
                 if let Some(v) = self.view.as_mut() {
-                    v.pace(p.output.stamp_ns);
-                    for m in pictures.iter().chain(&p.messages) {
+                    if let Some(first) = messages.first() {
+                        v.pace(first.log_time);
+                    }
+                    for m in &messages {
                         v.send(m.topic.name(), &m.topic.schema(), m.log_time, &m.data);
                     }
                     v.frame_done();
                 }
                 if let Some(w) = self.writer.as_mut() {
-                    for m in pictures.iter().chain(&p.messages) {
+                    for m in &messages {
                         w.write(m)?;
                     }
                 }
                 if let Some(j) = self.jsonl.as_mut() {
-                    writeln!(j, "{}", p.feedback_json()).context("writing the JSON lines")?;
+                    writeln!(j, "{json}").context("writing the JSON lines")?;
                 }
-                if let Some(d) = &self.overlays {
-                    let picture = pourit_core::overlay::draw(&p.rgb, &p.output, &p.calibration);
+                if let (Some(d), Some(png)) = (&self.overlays, overlay_png) {
                     let path = d.join(format!("{:06}.png", self.frames));
-                    picture.save_with_format(&path, image::ImageFormat::Png).with_context(|| format!("{}: cannot write", path.display()))?;
+                    std::fs::write(&path, png).with_context(|| format!("{}: cannot write", path.display()))?;
                 }
                 self.frames += 1;
             }
@@ -625,18 +509,19 @@ impl std::fmt::Display for Interrupted {
 
 impl std::error::Error for Interrupted {}
 
-fn print_summary(s: &Summary, wall_s: f64, session: &Path, interrupted: bool) {
+fn print_summary(s: &Summary, wall_s: f64, session: &Path, interrupted: bool, schedule: &str) {
     let mut out = String::new();
     let mut line = |t: String| {
         out.push_str(&t);
         out.push('\n');
     };
-    line(format!("replay {}{}", session.display(), if interrupted { " (INTERRUPTED)" } else { "" }));
+    line(format!("replay {} ({schedule}){}", session.display(), if interrupted { " (INTERRUPTED)" } else { "" }));
     line(format!("  frames: {} images, {} processed, skipped {:?}", s.images, s.processed, s.skipped));
     line(format!("  valid feedback: {} ({:.1} %); invalid {:?}", s.valid_feedback, s.valid_feedback_percent, s.invalid_feedback));
     line(format!("  commands: {} track, holds {:?}", s.commands_track, s.holds));
-    if !s.input_issues.is_empty() || !s.pose_drops.is_empty() {
-        line(format!("  bad inputs: {:?}, poses dropped: {:?}", s.input_issues, s.pose_drops));
+    line(format!("  watchdog: {} HOLDs {:?}", s.watchdog_holds.values().sum::<u64>(), s.watchdog_holds));
+    if !s.input_issues.is_empty() {
+        line(format!("  inputs not used: {:?}", s.input_issues));
     }
     if let Some(d) = s.distance_m {
         line(format!("  distance landing->mouth: median {:.1} mm, p90 {:.1} mm, max {:.1} mm (n={})", d.median * 1e3, d.p90 * 1e3, d.max * 1e3, d.n));

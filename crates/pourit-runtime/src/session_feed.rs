@@ -1,0 +1,132 @@
+//! A session's messages into the frame loop: what replay does between its file reader and
+//! [`FrameLoop`].
+//!
+//! * A session without loop events (made by `make-session`, `record`, a simulator, a replay):
+//!   every input arrives at its log time, with [`Schedule::EveryFrame`].
+//! * A daemon's recording (`pourit.loop` metadata): its `/pourit/loop` events, read in file order,
+//!   drive [`Schedule::Recorded`]: each input arrives at the loop-clock time its ARRIVAL event
+//!   gives, images go to workers and come back as DISPATCH and PERCEIVED say, and the watchdog
+//!   checks where a TICK was recorded. The loop then makes the daemon's decisions again, so the
+//!   commands come out the same, the watchdog's HOLDs included.
+
+use pourit_session::inputs::Input;
+use pourit_session::proto::{LoopEvent, LoopEventKind};
+use pourit_session::reader::{decode_record, RawMessage};
+use pourit_session::topics;
+use pourit_session::writer::OutMessage;
+
+use crate::frame_loop::{Arrival, FrameLoop, InputCopy, LoopError, Schedule, Sink};
+
+/// The metadata record a daemon's recording carries when its `/pourit/loop` events are complete
+/// enough to replay: `events` = "1", and the loop's settings.
+pub const LOOP_METADATA: &str = "pourit.loop";
+
+/// Keys of [`LOOP_METADATA`].
+pub mod loop_keys {
+    /// "1": the recording has `/pourit/loop` events.
+    pub const EVENTS: &str = "events";
+    /// "true" / "false": whether calibration inputs were used.
+    pub const ACCEPT_INPUT_CALIBRATION: &str = "accept_input_calibration";
+    /// The live loop's worker count.
+    pub const JOBS: &str = "jobs";
+}
+
+/// An ARRIVAL event waiting for the input it announces.
+#[derive(Debug, Clone)]
+struct Announced {
+    topic: String,
+    stamp_ns: u64,
+    clock_ns: u64,
+}
+
+/// Feeds one session's messages to a loop.
+#[derive(Debug)]
+pub struct SessionFeed {
+    schedule: Schedule,
+    announced: Option<Announced>,
+    next_index: Option<u64>,
+}
+
+impl SessionFeed {
+    /// `schedule`: [`Schedule::Recorded`] for a recording with loop events (read in file order),
+    /// else [`Schedule::EveryFrame`] (messages in log-time order).
+    pub fn new(schedule: Schedule) -> Self {
+        Self { schedule, announced: None, next_index: None }
+    }
+
+    /// Feeds one message.
+    pub fn message(&mut self, msg: &RawMessage, frame_loop: &mut FrameLoop, sink: &mut dyn Sink) -> Result<(), LoopError> {
+        if msg.channel.topic == topics::LOOP {
+            return match self.schedule {
+                Schedule::Recorded => self.loop_event(msg, frame_loop, sink),
+                _ => Ok(()),
+            };
+        }
+        let input = match decode_record(msg) {
+            Ok(Some(i)) => i,
+            Ok(None) => return Ok(()),
+            Err(issue) => {
+                frame_loop.bad_input(&issue, sink);
+                return Ok(());
+            }
+        };
+        let copy = msg.channel.schema.clone().map(|schema| InputCopy { message: OutMessage { topic: input.topic(), log_time: msg.log_time, data: msg.data.clone() }, schema: Some(schema) });
+        let at_ns = match self.schedule {
+            Schedule::Recorded => match self.announced.take() {
+                Some(a) if a.topic == msg.channel.topic && Some(a.stamp_ns) == announced_stamp(&input) => a.clock_ns,
+                other => {
+                    let what = match other {
+                        Some(a) => format!("{} at {} ns follows the ARRIVAL of {} at {} ns", msg.channel.topic, input.stamp_ns().unwrap_or(0), a.topic, a.stamp_ns),
+                        None => format!("{} at {} ns has no ARRIVAL event before it (the recorder lost it)", msg.channel.topic, input.stamp_ns().unwrap_or(0)),
+                    };
+                    frame_loop.divergence(&what, sink);
+                    return Ok(());
+                }
+            },
+            _ => msg.log_time,
+        };
+        frame_loop.arrive(at_ns, Arrival { input, copy }, sink)
+    }
+
+    fn loop_event(&mut self, msg: &RawMessage, frame_loop: &mut FrameLoop, sink: &mut dyn Sink) -> Result<(), LoopError> {
+        let e: LoopEvent = match prost::Message::decode(msg.data.as_slice()) {
+            Ok(e) => e,
+            Err(err) => {
+                frame_loop.divergence(&format!("/pourit/loop message at log time {} ns does not decode: {err}", msg.log_time), sink);
+                return Ok(());
+            }
+        };
+        if let Some(expected) = self.next_index {
+            if e.index != expected {
+                frame_loop.recording_gap(expected, e.index, sink);
+            }
+        }
+        self.next_index = Some(e.index + 1);
+        if let Some(a) = self.announced.take() {
+            frame_loop.divergence(&format!("the ARRIVAL of {} at {} ns is not followed by its input", a.topic, a.stamp_ns), sink);
+        }
+        match LoopEventKind::try_from(e.kind).unwrap_or(LoopEventKind::Unspecified) {
+            LoopEventKind::Arrival => {
+                self.announced = Some(Announced { topic: e.topic, stamp_ns: e.stamp_ns, clock_ns: e.clock_ns });
+                Ok(())
+            }
+            LoopEventKind::Dispatch => frame_loop.dispatch(e.clock_ns, Some(e.stamp_ns), sink),
+            LoopEventKind::Perceived => frame_loop.perceived(e.clock_ns, e.frame, sink),
+            LoopEventKind::Tick => frame_loop.tick(e.clock_ns, sink),
+            LoopEventKind::Unspecified => {
+                frame_loop.divergence(&format!("loop event {} has an unknown kind {}", e.index, e.kind), sink);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The stamp an ARRIVAL event gives for an input (0 for inputs without one).
+fn announced_stamp(input: &Input) -> Option<u64> {
+    Some(input.stamp_ns().unwrap_or(0))
+}
+
+/// Whether a session's metadata says it is a recording to replay event by event.
+pub fn has_loop_events(metadata: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>) -> bool {
+    metadata.get(LOOP_METADATA).and_then(|m| m.get(loop_keys::EVENTS)).is_some_and(|v| v == "1")
+}
