@@ -357,9 +357,9 @@ impl FrameLoop {
     }
 
     fn event(&mut self, kind: LoopEventKind, at_ns: u64, topic: &str, stamp_ns: u64, frame: u64) -> LoopEvent {
-        let e = LoopEvent { index: self.event_index, clock_ns: at_ns, kind: kind as i32, topic: topic.to_string(), stamp_ns, frame };
-        self.event_index += 1;
-        e
+        // The index is given when the event is handed to the sink (`flush`), so that indices follow
+        // the order the recording holds them in even where an event waits behind a frame.
+        LoopEvent { index: 0, clock_ns: at_ns, kind: kind as i32, topic: topic.to_string(), stamp_ns, frame }
     }
 
     /// Whether this schedule emits loop events.
@@ -732,7 +732,11 @@ impl FrameLoop {
             let Some(o) = self.out.pop_front() else { break };
             match o {
                 Out::Copy(c) => sink.input(&c).map_err(LoopError::Sink)?,
-                Out::Event(e) => sink.loop_event(&e).map_err(LoopError::Sink)?,
+                Out::Event(mut e) => {
+                    e.index = self.event_index;
+                    self.event_index += 1;
+                    sink.loop_event(&e).map_err(LoopError::Sink)?
+                }
                 Out::Hold(c) => sink.hold(&c, &command_message(&c)).map_err(LoopError::Sink)?,
                 Out::Frame(f) => {
                     let Finished { processed, render, ground_truth, arrived_sw, mut latency } = *f;
