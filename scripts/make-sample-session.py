@@ -136,7 +136,7 @@ def main() -> int:
     try:
         seq = pathlib.Path(a.frames) if a.frames else pathlib.Path(tmp) / "seq"
         if not a.frames:
-            subprocess.run([sys.executable, "-m", "pourit_train.render", "--sequence", "--out", str(seq), "--seed", str(a.seed),
+            subprocess.run([sys.executable, "-m", "pourit_train.render_cli", "--sequence", "--out", str(seq), "--seed", str(a.seed),
                             "--duration", str(a.duration), "--rate", str(a.rate), "--target-motion", a.target_motion,
                             "--no-progress"], check=True)
         frames = seq / "frames"

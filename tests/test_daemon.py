@@ -11,7 +11,9 @@ by a Python Zenoh subscriber (this file) and by the example subscriber python/ex
    camera stops mid-pour: the watchdog's HOLD within 200 ms of the last TRACK command;
 5. garbage on every input key (undecodable, wrong schema, NaN pose, wrong image size): counted in
    the status, the daemon keeps running;
-6. SIGTERM: exit 0, the --record session is a valid MCAP (independent reader) and replays.
+6. SIGTERM: exit 0, the --record session is a valid MCAP (independent reader) and replays;
+7. record == replay: replaying that recording gives the commands the daemon published, byte for
+   byte and in order, the watchdog's timer HOLDs among them.
 
 Binaries: POURIT_DAEMON_RELEASE / POURIT_CLI_RELEASE (scripts/test.sh builds them; missing: skip,
 or fail under POURIT_REQUIRE_RUST=1). Model: POURIT_MODEL, else models/pourit-lite0.onnx.
@@ -340,7 +342,45 @@ def test_sigterm_finishes_a_replayable_recording(live, bins, model):
     r = run(bins["cli"], "replay", live["tmp"] / "live.mcap", "--model", model, "--threads", "1", "--no-images", "--summary-json", live["tmp"] / "live-replay.json")
     assert r.returncode == 0, r.stderr
     s = json.loads((live["tmp"] / "live-replay.json").read_text())
-    assert s["processed"] >= 200, s
+    # Replay follows the recorded loop events: it processes the frames the daemon processed.
+    assert s["processed"] == live["garbage_status"]["frames"]["processed"] >= 200, (s, live["garbage_status"]["frames"])
+
+
+def recorded_commands(path) -> list[bytes]:
+    """The /pourit/command payloads of a session in file order (the order they were written)."""
+    with open(path, "rb") as f:
+        return [m.data for _, _, m in mcap_reader.make_reader(f).iter_messages(topics=["/pourit/command"], log_time_order=False)]
+
+
+def test_replaying_the_recording_gives_the_commands_the_daemon_published(live, bins, model):
+    """Record == replay, HOLDs included: the live run above had gaps in its inputs (the pose
+    stream cut mid-pour, pauses between publishers, the camera stopping mid-pour, garbage, then
+    no input until SIGTERM), so the watchdog's timer HOLDs (no_feedback, stale_feedback) are among
+    its commands. The recording holds the loop's events (arrivals, dispatches, ticks); replaying it
+    must give the same commands, byte for byte (modes, reasons, velocities, stamps), in order."""
+    assert live["garbage_status"]["record_dropped"] == 0, live["garbage_status"]
+    tmp = live["tmp"]
+    r = run(bins["cli"], "replay", tmp / "live.mcap", "--model", model, "--threads", "1", "--no-images", "--out", tmp / "live-replay.mcap", "--summary-json", tmp / "live-replay-cmds.json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp / "live-replay-cmds.json").read_text())["schedule"] == "recorded"
+    Command = live["classes"]["Command"]
+    published = [p for _, _, p in samples(live, "command")]
+    recorded = recorded_commands(tmp / "live.mcap")
+    replayed = recorded_commands(tmp / "live-replay.mcap")
+    # The subscriber joined after the daemon started: what it saw is the recording's tail.
+    skipped = len(recorded) - len(published)
+    assert 0 <= skipped <= 60 and recorded[skipped:] == published, (len(recorded), len(published))
+    first_diff = next((i for i, (a, b) in enumerate(zip(recorded, replayed)) if a != b), None)
+    assert first_diff is None and len(replayed) == len(recorded), (
+        first_diff, len(recorded), len(replayed), first_diff is not None and (Command.FromString(recorded[first_diff]), Command.FromString(replayed[first_diff])))
+    kinds = {}
+    for p in recorded:
+        c = Command.FromString(p)
+        key = enum(c, "mode") if enum(c, "mode") == "TRACK" else f"HOLD:{enum(c, 'hold_reason')}"
+        kinds[key] = kinds.get(key, 0) + 1
+    # The watchdog's HOLDs are there, and so are TRACK commands and per-frame HOLDs.
+    assert kinds.get("HOLD:NO_FEEDBACK", 0) >= 20 and kinds.get("HOLD:STALE_FEEDBACK", 0) >= 5 and kinds.get("TRACK", 0) >= 20, kinds
+    print(f"\nreplay == daemon on {len(recorded)} commands {kinds}")
 
 
 def test_example_subscriber_prints_feedback_and_commands(live):

@@ -177,9 +177,3 @@ def render_frame(params: SceneParams, style: dict, fx_rng: np.random.Generator, 
     if twin:
         geo["twin_rgb"] = camera_effects(dry, twin_rng) if effects else to_uint8(dry)
     return rgb, mask, geo
-
-
-if __name__ == "__main__":  # ``python -m pourit_train.render``, the older spelling of ``pourit-render``
-    from .render_cli import main
-
-    raise SystemExit(main())

@@ -1,0 +1,84 @@
+"""Every Rust item docs/pipeline.md names (`pourit_crate::module::Item::member` in backticks)
+exists in the sources: the newcomer's walk from each shell through the frame loop to the command
+cannot go stale silently.
+
+The resolver follows `mod` declarations from the crate root (lib.rs or main.rs) to the file of
+the last module named, then looks for the item's definition there (fn, struct, enum, trait,
+const, static, type) and for each member after it (a fn, or an enum variant).
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from rust_tools import REPO
+
+NAME = re.compile(r"`(pourit_[a-z]+(?:::[A-Za-z_][A-Za-z0-9_]*)+)`")
+DOCS = ["docs/pipeline.md"]
+
+
+def _crate_root(crate: str) -> Path | None:
+    src = REPO / "crates" / crate.replace("_", "-") / "src"
+    for root in ("lib.rs", "main.rs"):
+        if (src / root).is_file():
+            return src / root
+    return None
+
+
+def resolve(name: str) -> str | None:
+    """None when `name` exists, else why not."""
+    parts = name.split("::")
+    file = _crate_root(parts[0])
+    if file is None:
+        return f"no crate {parts[0]}"
+    mod_dir = file.parent
+    i = 1
+    while i < len(parts):
+        seg = parts[i]
+        if not re.search(rf"^\s*(pub(\([a-z]+\))?\s+)?mod\s+{seg}\s*;", file.read_text(), re.M):
+            break
+        found = [p for p in (mod_dir / f"{seg}.rs", mod_dir / seg / "mod.rs") if p.is_file()]
+        if not found:
+            return f"module {seg} declared in {file.relative_to(REPO)} has no file"
+        file, mod_dir = found[0], mod_dir / seg
+        i += 1
+    items = parts[i:]
+    if not items:
+        return None
+    text = file.read_text()
+    where = file.relative_to(REPO)
+    head = re.search(rf"\b(fn|struct|enum|trait|const|static|type)\s+{items[0]}\b", text)
+    if head is None:
+        return f"{items[0]} is not defined in {where}"
+    for member in items[1:]:
+        fn = re.search(rf"\bfn\s+{member}\b", text)
+        variant = head.group(1) == "enum" and re.search(rf"^\s*{member}\b\s*[({{,]", text[head.end():], re.M)
+        if not (fn or variant):
+            return f"{items[0]} in {where} has no fn or variant {member}"
+    return None
+
+
+def names(doc: str) -> list[str]:
+    return sorted(set(NAME.findall((REPO / doc).read_text())))
+
+
+def test_the_resolver_finds_real_items_and_refuses_made_up_ones():
+    assert resolve("pourit_runtime::frame_loop::FrameLoop::arrive") is None
+    assert resolve("pourit_runtime::frame_loop::Schedule::Recorded") is None
+    assert resolve("pourit_core::pipeline::Pipeline::process") is None
+    assert resolve("pourit_cli::commands::replay::run") is None
+    assert "no fn or variant" in resolve("pourit_runtime::frame_loop::FrameLoop::arrive_twice")
+    assert "not defined" in resolve("pourit_runtime::frame_loop::FrameLoops")
+    assert "not defined" in resolve("pourit_runtime::no_such_module::Thing")
+    assert resolve("pourit_nothing::x") == "no crate pourit_nothing"
+
+
+def test_every_name_the_pipeline_walk_uses_exists():
+    for doc in DOCS:
+        found = names(doc)
+        # The walk names both shells, the loop, the processor, the pipeline and the sinks.
+        assert len(found) >= 40, found
+        for must in ("pourit_daemon::", "pourit_cli::commands::replay::", "pourit_runtime::frame_loop::", "pourit_core::pipeline::"):
+            assert any(n.startswith(must) for n in found), must
+        missing = {n: why for n in found if (why := resolve(n))}
+        assert missing == {}, f"{doc} names items that do not exist: {missing}"
