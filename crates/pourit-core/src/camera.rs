@@ -9,8 +9,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, IntrinsicsError, Result};
 
-/// Pinhole intrinsics without distortion (the images are rectified upstream).
+/// Pinhole intrinsics without distortion (the images are rectified upstream). Also robot.toml's
+/// `[camera]` section (required, no defaults; checked by [`Intrinsics::validate`] at load).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Intrinsics {
     pub fx: f64,
     pub fy: f64,

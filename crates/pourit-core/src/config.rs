@@ -16,18 +16,6 @@ use crate::mask::MaskParams;
 use crate::stream::StreamParams;
 use crate::sync::PoseHealthParams;
 
-/// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraConfig {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub width: u32,
-    pub height: u32,
-}
-
 /// `[hand_eye]`: the camera's pose in the robot base (`Tcam2base`), a 4x4 row-major matrix.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -234,7 +222,8 @@ pub struct StageParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotConfig {
-    pub camera: CameraConfig,
+    /// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
+    pub camera: Intrinsics,
     pub hand_eye: HandEyeConfig,
     #[serde(default)]
     pub source: SourceParams,
@@ -390,8 +379,8 @@ impl RobotConfig {
     }
 
     pub fn intrinsics(&self) -> Result<Intrinsics> {
-        let c = &self.camera;
-        Intrinsics::new(c.fx, c.fy, c.cx, c.cy, c.width, c.height).map_err(|e| bad("camera", e.to_string()))
+        self.camera.validate().map_err(|e| bad("camera", e.to_string()))?;
+        Ok(self.camera)
     }
 
     pub fn base_from_camera(&self) -> Result<Isometry3<f64>> {
