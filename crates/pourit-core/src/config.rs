@@ -78,131 +78,6 @@ impl LimitsParams {
     }
 }
 
-/// `[model]`: the exported ONNX CAM model and its runtime. Read and validated by pourit-model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ModelConfig {
-    /// Path to the ONNX model (relative paths resolve against the config file's folder).
-    pub path: String,
-    /// Path to the ONNX Runtime shared library; empty = the `ORT_DYLIB_PATH` environment variable.
-    pub onnxruntime_lib: String,
-    /// Intra-op threads for inference.
-    pub intra_threads: usize,
-    /// "cpu" or "cuda" (falls back to CPU with a warning).
-    pub execution_provider: String,
-    /// Horizontal-flip test-time augmentation (max of the CAM and the flipped-back flipped CAM).
-    pub flip_tta: bool,
-    /// Whether idle inference threads spin-wait for work (ONNX Runtime's own default) instead of
-    /// sleeping. Off by default: on shared cores the spinning steals CPU from Zenoh and the rest
-    /// of the frame (docs/benchmarks.md).
-    pub spin_wait: bool,
-}
-
-impl Default for ModelConfig {
-    fn default() -> Self {
-        Self {
-            path: "models/pourit-lite0.int8.onnx".into(),
-            onnxruntime_lib: String::new(),
-            intra_threads: 2,
-            execution_provider: "cpu".into(),
-            flip_tta: false,
-            spin_wait: false,
-        }
-    }
-}
-
-/// The daemon's default listen endpoint (and the CLI network tools' default connect endpoint).
-pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
-
-/// `[zenoh]`: transport settings for the daemon. Read and validated by pourit-transport.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ZenohConfig {
-    /// A Zenoh JSON5 configuration file; empty = built-in defaults plus the fields below.
-    pub config_file: String,
-    /// "peer" or "client" (or "router").
-    pub mode: String,
-    pub connect: Vec<String>,
-    pub listen: Vec<String>,
-    /// Multicast scouting (off by default: peers are configured, not discovered).
-    pub multicast_scouting: bool,
-    /// Use camera calibration and hand-eye messages that arrive over the network (they then win
-    /// over `[camera]` / `[hand_eye]`). Off: any peer could move the robot by publishing a wrong
-    /// hand-eye; the messages are recorded and counted, not used.
-    pub accept_network_calibration: bool,
-    /// Security the final Zenoh configuration must provide, else the daemon refuses to start:
-    /// any of "mtls", "usrpwd", "access_control" (checked by pourit-transport).
-    pub require: Vec<String>,
-}
-
-impl Default for ZenohConfig {
-    fn default() -> Self {
-        // Reachable from this host only, no discovery: other hosts need an explicit listen
-        // endpoint (docs/daemon.md), so the network is never open by default.
-        Self { config_file: String::new(), mode: "peer".into(), connect: Vec::new(), listen: vec![DEFAULT_LISTEN.into()], multicast_scouting: false, accept_network_calibration: false, require: Vec::new() }
-    }
-}
-
-/// `[topics]`: key expressions are `<prefix>/<robot_id>/...`. Validated by pourit-transport.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TopicsConfig {
-    pub prefix: String,
-    pub robot_id: String,
-    /// Also publish feedback as JSON on `.../feedback/json`.
-    pub json_mirror: bool,
-}
-
-impl Default for TopicsConfig {
-    fn default() -> Self {
-        Self { prefix: "pourit/v1".into(), robot_id: "robot1".into(), json_mirror: true }
-    }
-}
-
-/// `[viewer]`: the live view, a Foxglove WebSocket server (docs/viewer.md). Off by default; it
-/// has no authentication. Read and validated by the viewer adapter (pourit-viewer).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ViewerConfig {
-    /// Serve the live view (`--viewer ADDR` turns it on too).
-    pub enabled: bool,
-    /// Address and port to listen on.
-    pub bind: String,
-    /// Allow a bind address other than loopback (anyone who reaches the port sees the camera).
-    pub allow_remote: bool,
-    /// Connected viewers at most.
-    pub max_clients: usize,
-    /// Messages waiting for one viewer at most (the oldest are dropped past it).
-    pub client_queue_messages: usize,
-    /// Bytes waiting for one viewer at most (the oldest messages are dropped past it).
-    pub client_queue_bytes: usize,
-    /// Largest message a viewer may send (its subscriptions).
-    pub max_client_message_bytes: usize,
-    /// Time a viewer has to complete the WebSocket handshake (ms).
-    pub handshake_timeout_ms: u64,
-    /// How often the daemon's status goes to `/pourit/status` (ms).
-    pub status_period_ms: u64,
-}
-
-/// The viewer's default address: this host only.
-pub const DEFAULT_VIEWER_BIND: &str = "127.0.0.1:8765";
-
-impl Default for ViewerConfig {
-    fn default() -> Self {
-        Self {
-            enabled: false,
-            bind: DEFAULT_VIEWER_BIND.into(),
-            allow_remote: false,
-            max_clients: 4,
-            client_queue_messages: 256,
-            client_queue_bytes: 32 << 20,
-            max_client_message_bytes: 64 << 10,
-            handshake_timeout_ms: 5000,
-            status_period_ms: 1000,
-        }
-    }
-}
-
 /// The processing parameters every stage reads (everything in robot.toml but calibration and adapters).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct StageParams {
@@ -218,9 +93,10 @@ pub struct StageParams {
     pub limits: LimitsParams,
 }
 
-/// The whole `robot.toml`.
+/// The pipeline's sections of `robot.toml` (calibration and stage parameters). The file's other
+/// sections belong to the adapters and the runtime; whoever reads the whole file names them to
+/// [`RobotConfig::from_toml_str_beside`], and any other top-level key is an error naming it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RobotConfig {
     /// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
     pub camera: Intrinsics,
@@ -245,14 +121,6 @@ pub struct RobotConfig {
     pub pose_health: PoseHealthParams,
     #[serde(default)]
     pub limits: LimitsParams,
-    #[serde(default)]
-    pub model: ModelConfig,
-    #[serde(default)]
-    pub zenoh: ZenohConfig,
-    #[serde(default)]
-    pub topics: TopicsConfig,
-    #[serde(default)]
-    pub viewer: ViewerConfig,
 }
 
 fn bad(key: &str, reason: impl Into<String>) -> Error {
@@ -355,8 +223,23 @@ impl StageParams {
 }
 
 impl RobotConfig {
-    /// Parses and validates robot.toml text.
+    /// The top-level sections [`RobotConfig`] reads.
+    pub const SECTIONS: [&'static str; 12] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits"];
+
+    /// Parses and validates robot.toml text that holds core's sections only.
     pub fn from_toml_str(text: &str) -> Result<Self> {
+        Self::from_toml_str_beside(text, &[])
+    }
+
+    /// Parses and validates core's sections of robot.toml text whose top-level sections `others`
+    /// belong to someone else (not read here). Unknown keys inside core's sections, and top-level
+    /// keys that are neither core's nor in `others`, are errors naming the key.
+    pub fn from_toml_str_beside(text: &str, others: &[&str]) -> Result<Self> {
+        let table: toml::Table = toml::from_str(text).map_err(|e| Error::ConfigParse(e.to_string()))?;
+        if let Some(unknown) = table.keys().find(|k| !Self::SECTIONS.contains(&k.as_str()) && !others.contains(&k.as_str())) {
+            let known: Vec<&str> = Self::SECTIONS.iter().chain(others).copied().collect();
+            return Err(bad(unknown, format!("unknown section, expected one of {}", known.join(", "))));
+        }
         let cfg: RobotConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
@@ -392,9 +275,9 @@ impl RobotConfig {
         Ok(Calibration { intrinsics: self.intrinsics()?, base_from_camera: self.base_from_camera()? })
     }
 
-    /// Validation of what core reads: calibration and stage parameters. The adapters' sections
-    /// (`[model]`, `[zenoh]`, `[topics]`) are validated by their adapters (pourit-model,
-    /// pourit-transport); `pourit_runtime::config` runs every check at load.
+    /// Validation of what core reads: calibration and stage parameters. The other sections are
+    /// validated by their owners (pourit-model, pourit-transport, pourit-viewer, pourit-runtime);
+    /// `pourit_shell::config` runs every check at load.
     pub fn validate(&self) -> Result<()> {
         let k = self.calibration()?.intrinsics;
         self.stage_params().validate()?;
@@ -433,8 +316,23 @@ base_from_camera = [
         assert_eq!(c.mask.sigma, 0.7);
         assert_eq!(c.lift.plane_normal_axis, crate::lift::Axis::Z);
         assert_eq!(c.control.feedback_timeout_ms, 200);
-        assert_eq!(c.topics.prefix, "pourit/v1");
+        assert_eq!(c.camera.width, 480);
         c.calibration().unwrap();
+    }
+
+    #[test]
+    fn sections_lists_every_section_and_other_top_level_keys_are_named() {
+        let c = RobotConfig::from_toml_str(MINIMAL).unwrap();
+        let v = serde_json::to_value(&c).unwrap();
+        let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(keys, RobotConfig::SECTIONS);
+        let e = err_for("[modle]\npath = \"x\"");
+        assert!(e.contains("`modle`") && e.contains("unknown section"), "{e}");
+        let e = err_for("stray = 1");
+        assert!(e.contains("`stray`"), "{e}");
+        let beside = RobotConfig::from_toml_str_beside(&format!("{MINIMAL}\n[model]\npath = \"x\"\n"), &["model"]).unwrap();
+        assert_eq!(beside, c);
+        assert!(RobotConfig::from_toml_str(&format!("{MINIMAL}\n[model]\n")).is_err());
     }
 
     fn err_for(extra: &str) -> String {
@@ -508,13 +406,9 @@ mod example_file_tests {
     fn committed_example_documents_the_defaults() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml");
         let text = std::fs::read_to_string(path).unwrap();
-        let c = RobotConfig::from_toml_str(&text).unwrap();
+        let others = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog"];
+        let c = RobotConfig::from_toml_str_beside(&text, &others).unwrap();
         assert_eq!(c.stage_params(), StageParams::default());
-        let ModelConfig { path: model_path, .. } = &c.model;
-        assert_eq!(model_path, "../models/pourit-lite0.int8.onnx");
-        assert_eq!(ModelConfig { path: ModelConfig::default().path, ..c.model.clone() }, ModelConfig::default());
-        assert_eq!(c.zenoh, ZenohConfig::default());
-        assert_eq!(c.topics, TopicsConfig::default());
-        assert_eq!(c.viewer, ViewerConfig::default());
+        // The other sections' defaults are checked by pourit-shell's test of the same file.
     }
 }

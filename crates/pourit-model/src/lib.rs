@@ -17,11 +17,10 @@ use std::sync::{Arc, OnceLock};
 use ort::session::Session;
 use ort::value::TensorRef;
 use pourit_core::cam::{Cam, CamGeometry, CamOutput};
-use pourit_core::config::ModelConfig;
 use pourit_core::pipeline::Stopwatch;
 use pourit_core::frames::Calibration;
 use pourit_core::preprocess::{letterbox_box, network_input, roi_box, CropBox, RgbView, RoiParams};
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 use thiserror::Error;
 
 /// The element type of an ONNX tensor (in [`ContractError`]), re-exported from `ort`.
@@ -288,12 +287,61 @@ pub fn check_threads(key: &'static str, n: usize) -> Result<(), SectionError> {
     }
 }
 
-/// Validates robot.toml's `[model]` section (the adapter's own settings): the load options it
-/// gives, without the library path (resolved against the config file by the caller).
-pub fn options_from_section(section: &ModelConfig) -> Result<ModelOptions, SectionError> {
-    check_threads("model.intra_threads", section.intra_threads)?;
-    let provider = section.execution_provider.parse().map_err(|e: UnknownProvider| SectionError { key: "model.execution_provider", reason: e.to_string() })?;
-    Ok(ModelOptions { onnxruntime_lib: None, intra_threads: section.intra_threads, provider, flip_tta: section.flip_tta, spin_wait: section.spin_wait })
+/// The shipped model, relative to the repository root (`model.path`'s default).
+pub const SHIPPED_MODEL: &str = "models/pourit-lite0.int8.onnx";
+
+/// Default intra-op threads (`model.intra_threads`).
+pub const DEFAULT_INTRA_THREADS: usize = 2;
+
+/// robot.toml's `[model]`: the exported ONNX CAM model and its runtime. Every value is checked
+/// while the section is read (a bad value is a parse error naming its key).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// Path to the ONNX model (relative paths resolve against the config file's folder).
+    /// Default [`SHIPPED_MODEL`].
+    pub path: PathBuf,
+    /// Path to the ONNX Runtime shared library; empty (the default) = the `ORT_DYLIB_PATH`
+    /// environment variable.
+    pub onnxruntime_lib: PathBuf,
+    /// Intra-op threads for inference, 1..=[`MAX_INTRA_THREADS`]. Default 2.
+    #[serde(deserialize_with = "intra_threads_at_load")]
+    pub intra_threads: usize,
+    /// "cpu" (default) or "cuda" (falls back to CPU with a warning).
+    #[serde(deserialize_with = "provider_at_load")]
+    pub execution_provider: Provider,
+    /// Horizontal-flip test-time augmentation (max of the CAM and the flipped-back flipped CAM).
+    /// Default off.
+    pub flip_tta: bool,
+    /// Whether idle inference threads spin-wait for work (ONNX Runtime's own default) instead of
+    /// sleeping. Off by default: on shared cores the spinning steals CPU from Zenoh and the rest
+    /// of the frame (docs/benchmarks.md).
+    pub spin_wait: bool,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        Self { path: SHIPPED_MODEL.into(), onnxruntime_lib: PathBuf::new(), intra_threads: DEFAULT_INTRA_THREADS, execution_provider: Provider::Cpu, flip_tta: false, spin_wait: false }
+    }
+}
+
+fn intra_threads_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    let n = usize::deserialize(d)?;
+    check_threads("model.intra_threads", n).map_err(serde::de::Error::custom)?;
+    Ok(n)
+}
+
+fn provider_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<Provider, D::Error> {
+    let name = String::deserialize(d)?;
+    name.parse().map_err(|e: UnknownProvider| serde::de::Error::custom(SectionError { key: "model.execution_provider", reason: e.to_string() }))
+}
+
+impl ModelSection {
+    /// The load options this section gives, without the library path (resolved against the
+    /// config file by the caller).
+    pub fn options(&self) -> ModelOptions {
+        ModelOptions { onnxruntime_lib: None, intra_threads: self.intra_threads, provider: self.execution_provider, flip_tta: self.flip_tta, spin_wait: self.spin_wait }
+    }
 }
 
 /// How the model wants its input cropped.
@@ -337,7 +385,7 @@ pub struct ModelOptions {
 
 impl Default for ModelOptions {
     fn default() -> Self {
-        Self { onnxruntime_lib: None, intra_threads: 2, provider: Provider::Cpu, flip_tta: false, spin_wait: false }
+        Self { onnxruntime_lib: None, intra_threads: DEFAULT_INTRA_THREADS, provider: Provider::Cpu, flip_tta: false, spin_wait: false }
     }
 }
 
@@ -672,17 +720,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_model_section_is_validated_here() {
-        let ok = options_from_section(&ModelConfig::default()).unwrap();
-        assert_eq!((ok.intra_threads, ok.provider, ok.flip_tta), (2, Provider::Cpu, false));
-        let cuda = options_from_section(&ModelConfig { execution_provider: "cuda".into(), ..ModelConfig::default() }).unwrap();
-        assert_eq!(cuda.provider, Provider::Cuda);
-        let e = options_from_section(&ModelConfig { execution_provider: "tpu".into(), ..ModelConfig::default() }).unwrap_err();
-        assert_eq!(e.key, "model.execution_provider");
-        assert!(e.to_string().contains("\"tpu\""), "{e}");
-        assert_eq!(options_from_section(&ModelConfig { intra_threads: 0, ..ModelConfig::default() }).unwrap_err().key, "model.intra_threads");
-        assert_eq!(options_from_section(&ModelConfig { intra_threads: 100_000, ..ModelConfig::default() }).unwrap_err().key, "model.intra_threads");
-        assert!(options_from_section(&ModelConfig { intra_threads: MAX_INTRA_THREADS, ..ModelConfig::default() }).is_ok());
+    fn the_model_section_is_validated_at_load() {
+        let read = |text: &str| toml::from_str::<ModelSection>(text);
+        let ok = read("").unwrap().options();
+        assert_eq!((ok.intra_threads, ok.provider, ok.flip_tta, ok.spin_wait), (2, Provider::Cpu, false, false));
+        assert_eq!(read("execution_provider = \"cuda\"").unwrap().execution_provider, Provider::Cuda);
+        let e = read("execution_provider = \"tpu\"").unwrap_err().to_string();
+        assert!(e.contains("model.execution_provider") && e.contains("\"tpu\""), "{e}");
+        for bad in ["intra_threads = 0", "intra_threads = 100000"] {
+            let e = read(bad).unwrap_err().to_string();
+            assert!(e.contains("model.intra_threads") && e.contains("1..=256"), "{bad}: {e}");
+        }
+        assert_eq!(read(&format!("intra_threads = {MAX_INTRA_THREADS}")).unwrap().intra_threads, MAX_INTRA_THREADS);
+        assert!(read("intra_thread = 2").unwrap_err().to_string().contains("intra_thread"));
+        assert_eq!(read("").unwrap(), ModelSection::default());
     }
 
     fn props(pairs: &[(&str, &str)]) -> BTreeMap<String, String> {

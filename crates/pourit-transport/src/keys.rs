@@ -1,6 +1,6 @@
 //! The key table: key expressions `<prefix>/<robot_id>/<suffix>`, one per channel of the
 //! interface, plus the liveliness token and the status queryable. What each key carries (its
-//! schema, its session topic) is joined in `pourit_runtime::channels`.
+//! schema, its session topic) is joined in `pourit_shell::channels`.
 
 use crate::SectionError;
 

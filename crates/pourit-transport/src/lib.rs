@@ -2,6 +2,7 @@
 //! `pourit-cli` network tools (publish, record, status) talk to the network through it.
 //!
 //! * [`keys`]: the key table: key expressions `<prefix>/<robot_id>/...`.
+//! * [`section`]: robot.toml's `[zenoh]` and `[topics]`, typed and checked at load.
 //! * [`Transport`]: a Zenoh session opened from a config file plus overrides, with publishers,
 //!   subscribers, a liveliness token, a JSON queryable and queries.
 //!
@@ -9,6 +10,7 @@
 //! Foxglove messages, `application/json` for the JSON mirror and the status.
 
 pub mod keys;
+pub mod section;
 pub mod security;
 
 use std::path::PathBuf;
@@ -45,7 +47,8 @@ pub struct SectionError {
 }
 
 /// Zenoh's session mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Mode {
     Peer,
     Client,
@@ -72,12 +75,6 @@ impl std::str::FromStr for Mode {
             other => Err(format!("must be \"peer\", \"client\" or \"router\", got {other:?}")),
         }
     }
-}
-
-/// Validates robot.toml's `zenoh.mode` (the rest of `[zenoh]` is endpoints and a file path,
-/// checked when the session opens).
-pub fn check_mode(mode: &str) -> Result<Mode, SectionError> {
-    mode.parse().map_err(|reason| SectionError { key: "zenoh.mode", reason })
 }
 
 /// How to open the session: a Zenoh JSON5 config file, then these overrides.

@@ -19,7 +19,8 @@ use serde_json::Value;
 use crate::{Mode, SectionError};
 
 /// A security property a deployment requires (robot.toml `zenoh.require`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Requirement {
     /// Mutual TLS: every link is TLS and both sides show a certificate from the CA.
     Mtls,
