@@ -5,38 +5,32 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Matrix3};
-use pourit_core::config::{LimitsParams, RobotConfig};
+use pourit_core::config::LimitsParams;
 use pourit_core::frames::{camera_matrix_from_text, isometry_from_text};
 use pourit_core::mask::Mask;
+use pourit_shell::config::RobotToml;
 
-/// An error caused by the user's input (missing or malformed file, bad value): exit code 2.
-#[derive(Debug)]
-pub struct InputError(pub String);
+use crate::input_error::{ImageStep, InputError};
 
-impl std::fmt::Display for InputError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+fn read_err(path: &Path) -> impl FnOnce(std::io::Error) -> anyhow::Error + '_ {
+    move |source| InputError::Read { path: path.to_path_buf(), source }.into_anyhow()
 }
 
-impl std::error::Error for InputError {}
+fn content_err(path: &Path) -> impl FnOnce(pourit_core::Error) -> anyhow::Error + '_ {
+    move |source| InputError::Content { path: path.to_path_buf(), source }.into_anyhow()
+}
 
-fn input_err(path: &Path, what: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::Error::new(InputError(format!("{}: {what}", path.display())))
+fn image_err(path: &Path, step: ImageStep) -> impl FnOnce(image::ImageError) -> anyhow::Error + '_ {
+    move |source| InputError::Image { path: path.to_path_buf(), step, source }.into_anyhow()
 }
 
 pub fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| input_err(path, format!("cannot read: {e}")))
+    std::fs::read_to_string(path).map_err(read_err(path))
 }
 
 /// The size an image file's header claims (nothing is decompressed).
 pub fn image_dimensions(path: &Path) -> Result<(u32, u32)> {
-    image::ImageReader::open(path)
-        .map_err(|e| input_err(path, format!("cannot read: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| input_err(path, format!("cannot read: {e}")))?
-        .into_dimensions()
-        .map_err(|e| input_err(path, format!("cannot decode image header: {e}")))
+    image::ImageReader::open(path).map_err(read_err(path))?.with_guessed_format().map_err(read_err(path))?.into_dimensions().map_err(image_err(path, ImageStep::Header))
 }
 
 /// Fails naming the file when a `width` x `height` picture is above `limits.max_image_pixels`.
@@ -44,7 +38,7 @@ pub fn check_image_size(path: &Path, (width, height): (u32, u32), limits: &Limit
     if limits.allows(width, height) {
         Ok(())
     } else {
-        Err(input_err(path, format!("{width}x{height} is above limits.max_image_pixels = {}", limits.max_image_pixels)))
+        Err(InputError::ImageTooLarge { path: path.to_path_buf(), width, height, max_pixels: limits.max_image_pixels }.into())
     }
 }
 
@@ -52,23 +46,23 @@ pub fn check_image_size(path: &Path, (width, height): (u32, u32), limits: &Limit
 /// against `limits` before it is decoded.
 pub fn read_mask(path: &Path, limits: &LimitsParams) -> Result<Mask> {
     check_image_size(path, image_dimensions(path)?, limits)?;
-    let img = image::open(path).map_err(|e| input_err(path, format!("cannot decode mask image: {e}")))?;
+    let img = image::open(path).map_err(image_err(path, ImageStep::Mask))?;
     let grey = img.to_luma8();
-    Mask::from_bytes(grey.width(), grey.height(), grey.as_raw()).map_err(|e| input_err(path, e))
+    Mask::from_bytes(grey.width(), grey.height(), grey.as_raw()).map_err(content_err(path))
 }
 
 pub fn read_camera_matrix(path: &Path) -> Result<Matrix3<f64>> {
-    camera_matrix_from_text(&read_text(path)?, &path.display().to_string()).map_err(|e| input_err(path, e))
+    camera_matrix_from_text(&read_text(path)?, &path.display().to_string()).map_err(content_err(path))
 }
 
 pub fn read_transform(path: &Path) -> Result<Isometry3<f64>> {
-    isometry_from_text(&read_text(path)?, &path.display().to_string()).map_err(|e| input_err(path, e))
+    isometry_from_text(&read_text(path)?, &path.display().to_string()).map_err(content_err(path))
 }
 
 /// Reads and validates robot.toml (every section, each by its owner).
-pub fn read_config(path: &Path) -> Result<RobotConfig> {
+pub fn read_config(path: &Path) -> Result<RobotToml> {
     let text = read_text(path)?;
-    pourit_runtime::config::parse(&text).map_err(|e| input_err(path, e))
+    pourit_shell::config::parse(&text).map_err(|source| InputError::Config { path: path.to_path_buf(), source }.into())
 }
 
 /// Writes a file, creating its folder, naming the path on error.

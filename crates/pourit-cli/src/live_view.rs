@@ -7,12 +7,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use pourit_core::config::ViewerConfig;
 use pourit_session::topics::SchemaDef;
-use pourit_viewer::{Viewer, STATUS_TOPIC};
+use pourit_viewer::{Viewer, ViewerSection, STATUS_TOPIC};
 use serde_json::json;
 
-use crate::files::InputError;
+use crate::input_error::InputError;
 
 /// How often replay's status goes to `/pourit/status`.
 const STATUS_PERIOD: Duration = Duration::from_secs(1);
@@ -29,7 +28,7 @@ pub struct ViewRequest<'a> {
     pub rate: f64,
     /// Wait up to this long for a first viewer before starting.
     pub wait: Duration,
-    pub section: &'a ViewerConfig,
+    pub section: &'a ViewerSection,
     pub session: String,
 }
 
@@ -52,13 +51,11 @@ impl LiveView {
     /// Starts the server and waits for a first viewer (up to `wait`, or Ctrl-C).
     pub fn start(req: ViewRequest<'_>, interrupted: Arc<AtomicBool>) -> Result<Self> {
         if !(req.rate.is_finite() && req.rate >= 0.0) {
-            return Err(InputError(format!("--rate must be a finite number >= 0, got {}", req.rate)).into());
+            return Err(InputError::FlagValue { flag: "--rate", expected: "a finite number >= 0", got: req.rate }.into());
         }
-        let mut o = pourit_viewer::section::options_with_flag(req.section, Some(req.addr), req.allow_remote).map_err(|e| InputError(e.to_string()))?;
-        o.name = "pourit-cli replay".into();
-        o.metadata = [("session".to_string(), req.session.clone())].into();
+        let o = pourit_shell::viewer::viewer_options(req.section, Some(req.addr), req.allow_remote).map_err(InputError::from)?.unwrap_or_default();
         let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).thread_name("viewer").enable_all().build().context("starting the viewer's runtime")?;
-        let viewer = Viewer::start(o, runtime.handle()).map_err(|e| InputError(e.to_string()))?;
+        let viewer = pourit_shell::viewer::start_viewer(o, "pourit-cli replay", [("session".to_string(), req.session.clone())].into(), runtime.handle()).map_err(InputError::from)?;
         let addr = viewer.local_addr();
         eprintln!("viewer: serving ws://{addr} (Foxglove WebSocket protocol, no authentication)");
         if !req.wait.is_zero() {

@@ -5,6 +5,7 @@
 
 mod commands;
 mod files;
+mod input_error;
 mod live_view;
 
 use std::process::ExitCode;
@@ -63,11 +64,11 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", input_error::report(&e));
             // Bad user input (files, values) -> 2; interrupted replay -> 130; anything else -> 1.
             if e.chain().any(|c| c.is::<commands::replay::Interrupted>()) {
                 ExitCode::from(130)
-            } else if e.chain().any(|c| c.is::<files::InputError>()) {
+            } else if e.chain().any(|c| c.is::<input_error::InputError>()) {
                 ExitCode::from(2)
             } else {
                 ExitCode::from(1)

@@ -21,18 +21,18 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use pourit_core::config::RobotConfig;
 use pourit_core::pipeline::Pipeline;
 use pourit_model::CamModel;
-use pourit_runtime::channels::Channel;
 use pourit_runtime::clock::{wall_ns, Monotonic};
-use pourit_runtime::frame_loop::{Arrival, FrameLoop, InputCopy, Intake, LoopConfig, Schedule, WatchdogTiming};
-use pourit_runtime::model_source::{load_model, ModelOverrides};
+use pourit_runtime::frame_loop::{Arrival, FrameLoop, InputCopy, Intake, LoopConfig, Schedule};
 use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::loop_keys;
 use pourit_session::inputs::{decode, InputIssue};
 use pourit_session::outputs::OutputOptions;
 use pourit_session::writer::OutMessage;
+use pourit_shell::channels::Channel;
+use pourit_shell::config::{RobotToml, ZenohOverrides};
+use pourit_shell::model_source::ModelArgs;
 use pourit_transport::keys::{self, Keys};
 use pourit_transport::{Payload, SessionOptions, Traffic, Transport};
 use serde_json::json;
@@ -42,13 +42,6 @@ use crate::recorder::Recorder;
 use crate::sink::{LiveSink, Outputs};
 use crate::status::{IssueLog, Status};
 use crate::tap::Tap;
-
-/// How often the watchdog checks (ms).
-const WATCHDOG_TICK_MS: u64 = 10;
-/// HOLD period while there is no fresh valid feedback (ms: 20 Hz).
-const HOLD_PERIOD_MS: u64 = 50;
-/// Inputs waiting for the frame loop at most.
-const INTAKE_CAPACITY: usize = 1024;
 
 #[derive(Debug, Parser)]
 #[command(name = "pourit-daemon", version, about = "PourIt! live perception and pour-control daemon (Zenoh)")]
@@ -84,15 +77,8 @@ struct Args {
     /// crash loses at most about this much of the recording.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     record_flush_ms: u64,
-    /// ONNX model (default: robot.toml's model.path, relative to the file).
-    #[arg(long)]
-    model: Option<PathBuf>,
-    /// ONNX Runtime shared library (default: robot.toml's model.onnxruntime_lib, else ORT_DYLIB_PATH).
-    #[arg(long)]
-    onnxruntime_lib: Option<PathBuf>,
-    /// Intra-op threads (default: robot.toml's model.intra_threads).
-    #[arg(long)]
-    threads: Option<usize>,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Serve the live view on ADDR (e.g. 127.0.0.1:8765): a Foxglove WebSocket server the
     /// Foxglove app or Lichtblick connects to (default: robot.toml's [viewer], off). It has NO
     /// AUTHENTICATION: anyone who reaches the port sees the camera, so an address other than
@@ -121,38 +107,33 @@ impl std::fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-fn load_config(path: &Path) -> Result<(RobotConfig, String)> {
-    let (cfg, text) = pourit_runtime::config::read(path).map_err(|e| match e {
-        e @ pourit_runtime::config::ConfigError::Read { .. } => ConfigError(e.to_string()),
+fn load_config(path: &Path) -> Result<(RobotToml, String)> {
+    let (cfg, text) = pourit_shell::config::read(path).map_err(|e| match e {
+        e @ pourit_shell::config::ConfigError::Read { .. } => ConfigError(e.to_string()),
         e => ConfigError(format!("{}: {e}", path.display())),
     })?;
-    let cal = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
-    Pipeline::new(cal, cfg.stage_params()).map_err(|e| ConfigError(format!("{}: building the pipeline: {e}", path.display())))?;
+    let cal = cfg.core.calibration().map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
+    Pipeline::new(cal, cfg.core.stage_params()).map_err(|e| ConfigError(format!("{}: building the pipeline: {e}", path.display())))?;
     Ok((cfg, text))
 }
 
-fn session_options(args: &Args, cfg: &RobotConfig) -> Result<SessionOptions> {
-    let o = pourit_runtime::config::ZenohOverrides { config_file: args.zenoh_config.clone(), mode: args.mode.clone(), connect: args.connect.clone(), listen: args.listen.clone(), no_multicast_scouting: args.no_multicast_scouting };
-    pourit_runtime::config::session_options(&args.config, cfg, &o).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())).into())
+fn session_options(args: &Args, cfg: &RobotToml) -> SessionOptions {
+    let o = ZenohOverrides { config_file: args.zenoh_config.clone(), mode: args.mode.clone(), connect: args.connect.clone(), listen: args.listen.clone(), no_multicast_scouting: args.no_multicast_scouting };
+    pourit_shell::config::session_options(&args.config, &cfg.zenoh, &o)
 }
 
 /// The live view's options, `None` when it is off (robot.toml's [viewer] with --viewer's address).
-fn viewer_options(args: &Args, cfg: &RobotConfig) -> Result<Option<pourit_viewer::ServerOptions>> {
-    if args.viewer.is_none() && !cfg.viewer.enabled {
-        return Ok(None);
-    }
-    let o = pourit_viewer::section::options_with_flag(&cfg.viewer, args.viewer.as_deref(), args.viewer_allow_remote).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
-    Ok(Some(o))
+fn viewer_options(args: &Args, cfg: &RobotToml) -> Result<Option<pourit_viewer::ServerOptions>> {
+    pourit_shell::viewer::viewer_options(&cfg.viewer, args.viewer.as_deref(), args.viewer_allow_remote).map_err(|e| ConfigError(format!("{}: {e}", args.config.display())).into())
 }
 
 /// Starts the live view with robot.toml's calibration and hand-eye as its first (latched)
 /// messages, so a viewer has the tf tree before any frame.
-fn start_viewer(mut o: pourit_viewer::ServerOptions, cfg: &RobotConfig, robot_id: &str, model_meta: &std::collections::BTreeMap<String, String>) -> Result<Arc<pourit_viewer::Viewer>> {
+fn start_viewer(o: pourit_viewer::ServerOptions, cfg: &RobotToml, robot_id: &str, model_meta: &std::collections::BTreeMap<String, String>) -> Result<Arc<pourit_viewer::Viewer>> {
     use pourit_session::topics::{self, Topic};
-    o.name = "pourit-daemon".into();
-    o.metadata = [("robot_id".to_string(), robot_id.to_string()), ("model".to_string(), model_meta.get("file").cloned().unwrap_or_default())].into();
-    let viewer = Arc::new(pourit_viewer::Viewer::start(o, &tokio::runtime::Handle::current()).map_err(|e| ConfigError(e.to_string()))?);
-    let cal = cfg.calibration().map_err(|e| ConfigError(e.to_string()))?;
+    let metadata = [("robot_id".to_string(), robot_id.to_string()), ("model".to_string(), model_meta.get("file").cloned().unwrap_or_default())].into();
+    let viewer = Arc::new(pourit_shell::viewer::start_viewer(o, "pourit-daemon", metadata, &tokio::runtime::Handle::current()).map_err(|e| ConfigError(e.to_string()))?);
+    let cal = cfg.core.calibration().map_err(|e| ConfigError(e.to_string()))?;
     let k = pourit_session::outputs::calibration(0, &cal.intrinsics);
     let tf = pourit_session::outputs::frame_transform(0, topics::BASE_FRAME, topics::CAMERA_FRAME, &cal.base_from_camera);
     viewer.send(topics::CALIBRATION, &Topic::Calibration.schema(), 0, &pourit_session::writer::encode(&k)?);
@@ -184,9 +165,8 @@ async fn status_to_viewer(viewer: Arc<pourit_viewer::Viewer>, status: Arc<Status
     }
 }
 
-fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
-    let o = ModelOverrides { model: args.model.clone(), onnxruntime_lib: args.onnxruntime_lib.clone(), threads: args.threads, ..ModelOverrides::default() };
-    load_model(&o, Some((&args.config, cfg))).map_err(|e| ConfigError(e.to_string()).into())
+fn model(args: &Args, cfg: &RobotToml) -> Result<CamModel> {
+    args.model.load(Some((&args.config, &cfg.model))).map_err(|e| ConfigError(e.to_string()).into())
 }
 
 /// The Zenoh callback's side of the frame loop: decodes each sample by its key's channel, its
@@ -257,14 +237,14 @@ async fn shutdown_signal() -> Result<&'static str> {
     })
 }
 
-async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
+async fn run(args: Args, cfg: RobotToml, config_text: String) -> Result<()> {
     let clock = Monotonic::anchored();
-    let calibration = cfg.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
-    let jobs = 1usize;
+    let calibration = cfg.core.calibration().map_err(|e| ConfigError(format!("{}: {e}", args.config.display())))?;
+    let jobs = cfg.frame_loop.jobs;
     if args.oracle_mask {
         let model_json = json!({ "perception": "oracle_mask" });
         let meta = [("perception".to_string(), "oracle_mask".to_string())].into();
-        let processor = FrameProcessor::new(cfg.stage_params(), Some(calibration), OutputOptions::live()).with_oracle_masks();
+        let processor = FrameProcessor::new(cfg.core.stage_params(), Some(calibration), OutputOptions::live()).with_oracle_masks();
         serve(args, cfg, config_text, processor, (0..jobs).map(|_| None).collect(), model_json, meta, clock).await
     } else {
         let mut perceivers: Vec<Option<Box<dyn Perceiver>>> = Vec::new();
@@ -277,7 +257,7 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
         for _ in 1..jobs {
             perceivers.push(Some(Box::new(model(&args, &cfg)?)));
         }
-        let processor = FrameProcessor::new(cfg.stage_params(), Some(calibration), OutputOptions::live());
+        let processor = FrameProcessor::new(cfg.core.stage_params(), Some(calibration), OutputOptions::live());
         serve(args, cfg, config_text, processor, perceivers, model_json, meta, clock).await
     }
 }
@@ -286,7 +266,7 @@ async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
 #[allow(clippy::too_many_arguments)]
 async fn serve(
     args: Args,
-    cfg: RobotConfig,
+    cfg: RobotToml,
     config_text: String,
     processor: FrameProcessor,
     perceivers: Vec<Option<Box<dyn Perceiver>>>,
@@ -296,16 +276,16 @@ async fn serve(
 ) -> Result<()> {
     let robot_id = args.robot_id.clone().unwrap_or_else(|| cfg.topics.robot_id.clone());
     let keys = Keys::new(&cfg.topics.prefix, &robot_id);
-    let opts = session_options(&args, &cfg)?;
+    let opts = session_options(&args, &cfg);
     // Refused here (exit 2) rather than by the session: a configuration that asks for security
     // it would not get is a configuration error.
     opts.zenoh_config().map_err(|e| ConfigError(e.to_string()))?;
     let loop_cfg = LoopConfig {
         schedule: Schedule::Live,
         jobs: perceivers.len(),
-        watchdog: WatchdogTiming::from_ms(WATCHDOG_TICK_MS, HOLD_PERIOD_MS, cfg.control.feedback_timeout_ms),
+        watchdog: cfg.watchdog.timing(cfg.core.control.feedback_timeout_ms),
         accept_input_calibration: cfg.zenoh.accept_network_calibration,
-        intake_capacity: INTAKE_CAPACITY,
+        intake_capacity: cfg.frame_loop.intake_queue,
     };
     let mut frame_loop = FrameLoop::start(loop_cfg, processor, perceivers, Arc::new(clock)).context("starting the frame loop")?;
     let transport = Transport::open(&opts).await.context("opening the Zenoh session")?;
@@ -428,7 +408,7 @@ fn main() -> ExitCode {
     if args.check_config {
         // What the daemon would load: the Zenoh configuration and (unless oracle masks replace
         // it) the model with its ONNX Runtime library.
-        let loaded = viewer_options(&args, &cfg).and_then(|_| session_options(&args, &cfg)).and_then(|o| o.zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string())))).and_then(|_| {
+        let loaded = viewer_options(&args, &cfg).and_then(|_| session_options(&args, &cfg).zenoh_config().map_err(|e| anyhow::Error::new(ConfigError(e.to_string())))).and_then(|_| {
             if args.oracle_mask {
                 Ok("oracle masks (no model)".to_string())
             } else {
@@ -442,7 +422,7 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
         };
-        println!("{}: valid; camera {}x{}, perception {perception}, keys under {}/{}", args.config.display(), cfg.camera.width, cfg.camera.height, cfg.topics.prefix, cfg.topics.robot_id);
+        println!("{}: valid; camera {}x{}, perception {perception}, keys under {}/{}", args.config.display(), cfg.core.camera.width, cfg.core.camera.height, cfg.topics.prefix, cfg.topics.robot_id);
         return ExitCode::SUCCESS;
     }
     let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {

@@ -9,7 +9,7 @@ use std::sync::Mutex;
 
 use pourit_core::control::CommandMode;
 use pourit_core::pipeline::Stopwatch;
-use pourit_runtime::channels::Channel;
+use pourit_shell::channels::Channel;
 use pourit_runtime::clock::Monotonic;
 use pourit_runtime::stats::{lock, SharedStats};
 use pourit_session::topics::Topic;

@@ -1,102 +1,137 @@
-//! robot.toml at load: core parses it and checks what core reads; each adapter checks its own
-//! section (`[model]`: pourit-model, `[zenoh]` and `[topics]`: pourit-transport, `[viewer]`:
-//! pourit-viewer). Every shell loads its configuration through here, so a file is valid for all
-//! or for none.
+//! The runtime's own sections of robot.toml: `[frame_loop]` (the daemon's frame loop) and
+//! `[watchdog]` (the live HOLD schedule). Defaults are documented on each field and in
+//! config/robot.toml; [`FrameLoopSection::validate`] and [`WatchdogSection::validate`] run at
+//! load (pourit-shell's robot.toml loader), so a bad value stops a shell before it starts.
 
-use std::path::Path;
+use serde::{Deserialize, Serialize};
 
-use pourit_core::config::RobotConfig;
+use crate::frame_loop::WatchdogTiming;
 
-/// Why a configuration is unusable; the message names the key.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{path}: cannot read: {reason}")]
-    Read { path: String, reason: String },
-    #[error("{0}")]
-    Core(#[from] pourit_core::Error),
-    #[error("{0}")]
-    Model(#[from] pourit_model::SectionError),
-    #[error("{0}")]
-    Transport(#[from] pourit_transport::SectionError),
-    #[error("{0}")]
-    Viewer(#[from] pourit_viewer::SectionError),
+/// Most perception workers a frame loop may run (each holds its own copy of the model).
+pub const MAX_JOBS: usize = 64;
+
+/// A runtime section's value out of range; names the key.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SectionError {
+    #[error("config key `frame_loop.jobs`: must be in 1..={MAX_JOBS}, got {got}")]
+    Jobs { got: usize },
+    #[error("config key `frame_loop.intake_queue`: must be >= 1, got {got}")]
+    IntakeQueue { got: usize },
+    #[error("config key `watchdog.tick_ms`: must be >= 1, got {got}")]
+    Tick { got: u64 },
+    #[error("config key `watchdog.hold_period_ms`: must be >= watchdog.tick_ms = {tick_ms}, got {got}")]
+    HoldPeriod { got: u64, tick_ms: u64 },
+    #[error("config key `watchdog.tick_ms`: must be below control.feedback_timeout_ms = {feedback_timeout_ms} (the HOLD must be out within the timeout), got {got}")]
+    TickNotBelowTimeout { got: u64, feedback_timeout_ms: u64 },
 }
 
-/// Parses and validates robot.toml text: core's sections, then the adapters'.
-pub fn parse(text: &str) -> Result<RobotConfig, ConfigError> {
-    let cfg = RobotConfig::from_toml_str(text)?;
-    validate_adapters(&cfg)?;
-    Ok(cfg)
+impl SectionError {
+    /// The dotted key of the offending value.
+    pub fn key(&self) -> &'static str {
+        match self {
+            SectionError::Jobs { .. } => "frame_loop.jobs",
+            SectionError::IntakeQueue { .. } => "frame_loop.intake_queue",
+            SectionError::Tick { .. } | SectionError::TickNotBelowTimeout { .. } => "watchdog.tick_ms",
+            SectionError::HoldPeriod { .. } => "watchdog.hold_period_ms",
+        }
+    }
 }
 
-/// The adapters' checks of their sections.
-pub fn validate_adapters(cfg: &RobotConfig) -> Result<(), ConfigError> {
-    pourit_model::options_from_section(&cfg.model)?;
-    pourit_transport::check_mode(&cfg.zenoh.mode)?;
-    pourit_transport::security::check_requirements(&cfg.zenoh.require)?;
-    pourit_transport::keys::check_key_part("topics.prefix", &cfg.topics.prefix, false)?;
-    pourit_transport::keys::check_key_part("topics.robot_id", &cfg.topics.robot_id, true)?;
-    pourit_viewer::options_from_section(&cfg.viewer)?;
-    Ok(())
+/// `[frame_loop]`: the daemon's frame loop (replay sizes its own from `--jobs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FrameLoopSection {
+    /// Perception workers, 1..=[`MAX_JOBS`]; each loads its own copy of the model. Default 1.
+    pub jobs: usize,
+    /// Inputs waiting in the live intake at most (>= 1; more are dropped and counted). Default 1024.
+    pub intake_queue: usize,
 }
 
-/// Command-line overrides of robot.toml's `[zenoh]` (the daemon's flags).
-#[derive(Debug, Clone, Default)]
-pub struct ZenohOverrides {
-    pub config_file: Option<std::path::PathBuf>,
-    pub mode: Option<String>,
-    pub connect: Vec<String>,
-    pub listen: Vec<String>,
-    pub no_multicast_scouting: bool,
+impl Default for FrameLoopSection {
+    fn default() -> Self {
+        Self { jobs: 1, intake_queue: 1024 }
+    }
 }
 
-/// The Zenoh session options robot.toml at `config_path` describes, with the overrides applied:
-/// the Zenoh file (`--zenoh-config`, else `zenoh.config_file` relative to robot.toml), then
-/// robot.toml's endpoints, then the flags. `mode` and `multicast_scouting` come from robot.toml
-/// only without a file (the file's otherwise); non-empty endpoint lists replace the file's. The
-/// result carries `zenoh.require`, checked when the configuration is built.
-pub fn session_options(config_path: &Path, cfg: &RobotConfig, o: &ZenohOverrides) -> Result<pourit_transport::SessionOptions, ConfigError> {
-    let require = pourit_transport::security::check_requirements(&cfg.zenoh.require)?;
-    let file = o.config_file.clone().or_else(|| (!cfg.zenoh.config_file.is_empty()).then(|| crate::model_source::relative_to(config_path, &cfg.zenoh.config_file)));
-    let from_toml = file.is_none();
-    Ok(pourit_transport::SessionOptions {
-        mode: o.mode.clone().or_else(|| from_toml.then(|| cfg.zenoh.mode.clone())),
-        connect: if o.connect.is_empty() { cfg.zenoh.connect.clone() } else { o.connect.clone() },
-        listen: if o.listen.is_empty() { cfg.zenoh.listen.clone() } else { o.listen.clone() },
-        multicast_scouting: if o.no_multicast_scouting { Some(false) } else { from_toml.then_some(cfg.zenoh.multicast_scouting) },
-        config_file: file,
-        require,
-    })
+impl FrameLoopSection {
+    pub fn validate(&self) -> Result<(), SectionError> {
+        if !(1..=MAX_JOBS).contains(&self.jobs) {
+            return Err(SectionError::Jobs { got: self.jobs });
+        }
+        if self.intake_queue == 0 {
+            return Err(SectionError::IntakeQueue { got: self.intake_queue });
+        }
+        Ok(())
+    }
 }
 
-/// Reads and validates `path`; returns the configuration and its text (recorded in sessions).
-pub fn read(path: &Path) -> Result<(RobotConfig, String), ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
-    Ok((parse(&text)?, text))
+/// `[watchdog]`: the HOLD schedule while no valid feedback is fresh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WatchdogSection {
+    /// How often the watchdog checks (ms, >= 1, below `control.feedback_timeout_ms`). Default 10.
+    pub tick_ms: u64,
+    /// HOLD period while there is no fresh valid feedback (ms, >= `tick_ms`). Default 50 (20 Hz).
+    pub hold_period_ms: u64,
+}
+
+impl Default for WatchdogSection {
+    fn default() -> Self {
+        Self { tick_ms: 10, hold_period_ms: 50 }
+    }
+}
+
+impl WatchdogSection {
+    /// Checks the values against each other and against core's `control.feedback_timeout_ms`.
+    pub fn validate(&self, feedback_timeout_ms: u64) -> Result<(), SectionError> {
+        if self.tick_ms == 0 {
+            return Err(SectionError::Tick { got: self.tick_ms });
+        }
+        if self.hold_period_ms < self.tick_ms {
+            return Err(SectionError::HoldPeriod { got: self.hold_period_ms, tick_ms: self.tick_ms });
+        }
+        if self.tick_ms >= feedback_timeout_ms {
+            return Err(SectionError::TickNotBelowTimeout { got: self.tick_ms, feedback_timeout_ms });
+        }
+        Ok(())
+    }
+
+    /// The frame loop's watchdog timing with core's feedback timeout.
+    pub fn timing(&self, feedback_timeout_ms: u64) -> WatchdogTiming {
+        WatchdogTiming::from_ms(self.tick_ms, self.hold_period_ms, feedback_timeout_ms)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const BASE: &str = "[camera]\nfx = 600.0\nfy = 600.0\ncx = 320.0\ncy = 240.0\nwidth = 640\nheight = 480\n[hand_eye]\nbase_from_camera = [[1.0,0.0,0.0,0.0],[0.0,1.0,0.0,0.0],[0.0,0.0,1.0,0.0],[0.0,0.0,0.0,1.0]]\n";
+    #[test]
+    fn defaults_are_the_daemons_former_constants_and_valid() {
+        let (f, w) = (FrameLoopSection::default(), WatchdogSection::default());
+        assert_eq!((f.jobs, f.intake_queue, w.tick_ms, w.hold_period_ms), (1, 1024, 10, 50));
+        f.validate().unwrap();
+        w.validate(200).unwrap();
+        assert_eq!(w.timing(200), WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000 });
+    }
 
     #[test]
-    fn every_section_is_checked_by_its_owner() {
-        assert!(parse(BASE).is_ok());
-        for (extra, key) in [
-            ("[model]\nintra_threads = 0", "model.intra_threads"),
-            ("[model]\nexecution_provider = \"tpu\"", "model.execution_provider"),
-            ("[zenoh]\nmode = \"server\"", "zenoh.mode"),
-            ("[zenoh]\nrequire = [\"tls\"]", "zenoh.require"),
-            ("[topics]\nrobot_id = \"a/b\"", "topics.robot_id"),
-            ("[topics]\nprefix = \"pourit/*\"", "topics.prefix"),
-            ("[control]\nkp = -1.0", "control.kp"),
-        ] {
-            let e = parse(&format!("{BASE}{extra}\n")).unwrap_err().to_string();
-            assert!(e.contains(key), "{extra:?}: error {e:?} does not name {key}");
+    fn out_of_range_values_name_their_key() {
+        let cases: [(Result<(), SectionError>, &str); 7] = [
+            (FrameLoopSection { jobs: 0, ..Default::default() }.validate(), "frame_loop.jobs"),
+            (FrameLoopSection { jobs: 65, ..Default::default() }.validate(), "frame_loop.jobs"),
+            (FrameLoopSection { intake_queue: 0, ..Default::default() }.validate(), "frame_loop.intake_queue"),
+            (WatchdogSection { tick_ms: 0, hold_period_ms: 50 }.validate(200), "watchdog.tick_ms"),
+            (WatchdogSection { tick_ms: 20, hold_period_ms: 10 }.validate(200), "watchdog.hold_period_ms"),
+            (WatchdogSection { tick_ms: 200, hold_period_ms: 200 }.validate(200), "watchdog.tick_ms"),
+            (WatchdogSection { tick_ms: 250, hold_period_ms: 300 }.validate(200), "watchdog.tick_ms"),
+        ];
+        for (r, key) in cases {
+            let e = r.unwrap_err();
+            assert_eq!(e.key(), key);
+            assert!(e.to_string().contains(key), "{e}");
         }
-        let e = read(Path::new("/nonexistent/robot.toml")).unwrap_err();
-        assert!(matches!(e, ConfigError::Read { .. }) && e.to_string().starts_with("/nonexistent/robot.toml: cannot read"));
+        assert!(FrameLoopSection { jobs: MAX_JOBS, intake_queue: 1 }.validate().is_ok());
+        assert!(WatchdogSection { tick_ms: 199, hold_period_ms: 199 }.validate(200).is_ok());
     }
 }

@@ -1,7 +1,7 @@
 //! Seeded mutation fuzzing of the frame path's other inputs: image bytes (PNG and JPEG) through
-//! the frame processor's decode path, oracle masks, robot.toml text through the config loader,
-//! and random masks (single pixels, lines, noise) through the whole pipeline with the component
-//! filter. Every case ends in a value or a named error, never a panic.
+//! the frame processor's decode path, oracle masks, and random masks (single pixels, lines,
+//! noise) through the whole pipeline with the component filter. Every case ends in a value or a
+//! named error, never a panic. (robot.toml text is fuzzed by pourit-shell's loader test.)
 //!
 //! `POURIT_FUZZ_CASES` (default 2000 per target) sets the count; the long run is
 //! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-runtime --test mutation`.
@@ -116,20 +116,3 @@ fn random_masks_never_panic_the_pipeline() {
     }
 }
 
-#[test]
-fn mutated_configs_never_panic_the_loader() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml")).unwrap();
-    assert!(pourit_runtime::config::parse(&text).is_ok());
-    let bytes = text.as_bytes();
-    let mut errors = 0usize;
-    for case in 0..cases() {
-        let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (case as u64 + 3));
-        let mutated = mutate(&mut rng, bytes);
-        let Ok(t) = std::str::from_utf8(&mutated) else { continue };
-        if let Err(e) = pourit_runtime::config::parse(t) {
-            errors += 1;
-            assert!(!e.to_string().is_empty());
-        }
-    }
-    assert!(errors > 0);
-}

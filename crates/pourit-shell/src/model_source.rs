@@ -1,13 +1,14 @@
 //! Which model and ONNX Runtime library to load, from command-line overrides and robot.toml's
-//! `[model]` section: the one resolution the CLI and the daemon share.
+//! `[model]` section: the one resolution (and the one set of model flags, [`ModelArgs`]) the CLI
+//! and the daemon share.
 
 use std::path::{Path, PathBuf};
 
-use pourit_core::config::{ModelConfig, RobotConfig};
-use pourit_model::{options_from_section, CamModel, ModelError, Provider, SectionError, UnknownProvider};
+use pourit_model::{CamModel, ModelError, ModelSection, Provider, SectionError, UnknownProvider};
 
-/// The shipped model, relative to the repository root.
-pub const SHIPPED_MODEL: &str = "models/pourit-lite0.int8.onnx";
+use crate::config::relative_to;
+
+pub use pourit_model::SHIPPED_MODEL;
 
 /// Command-line overrides of `[model]` (each `None`/`false`: the config's, else the default).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -21,35 +22,63 @@ pub struct ModelOverrides {
     pub no_spin_wait: bool,
 }
 
+/// The model flags of every shell that loads the model (`pourit-daemon`, `pourit-cli infer`,
+/// `replay`, `bench`, `check-config`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ModelArgs {
+    /// ONNX model (default: robot.toml's model.path, relative to the file, else the shipped
+    /// models/pourit-lite0.int8.onnx).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// ONNX Runtime shared library (default: robot.toml's model.onnxruntime_lib, else ORT_DYLIB_PATH).
+    #[arg(long)]
+    pub onnxruntime_lib: Option<PathBuf>,
+    /// Intra-op threads (default: robot.toml's model.intra_threads, else 2).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Execution provider: cpu or cuda (falls back to CPU with a warning).
+    #[arg(long)]
+    pub provider: Option<String>,
+    /// Horizontal-flip test-time augmentation.
+    #[arg(long)]
+    pub flip_tta: bool,
+    /// Idle inference threads sleep instead of spin-waiting (robot.toml's model.spin_wait = false).
+    #[arg(long)]
+    pub no_spin_wait: bool,
+}
+
+impl ModelArgs {
+    /// The overrides these flags give.
+    pub fn overrides(&self) -> ModelOverrides {
+        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta, no_spin_wait: self.no_spin_wait }
+    }
+
+    /// Loads the model from these flags and `[model]` of the config at the given path.
+    pub fn load(&self, config: Option<(&Path, &ModelSection)>) -> Result<CamModel, LoadError> {
+        load_model(&self.overrides(), config)
+    }
+}
+
 /// Why the model could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
-    #[error("{0}")]
-    Section(#[from] SectionError),
+    /// `--threads` out of range.
+    #[error(transparent)]
+    Threads(#[from] SectionError),
     #[error("--provider: {0}")]
     Provider(#[from] UnknownProvider),
-    #[error("{0}")]
+    #[error(transparent)]
     Model(#[from] ModelError),
-}
-
-/// A path from robot.toml: absolute as is, relative against the config file's folder.
-pub fn relative_to(config_path: &Path, p: &str) -> PathBuf {
-    let p = Path::new(p);
-    if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        config_path.parent().unwrap_or(Path::new(".")).join(p)
-    }
 }
 
 /// The model path: the flag, then the config's `model.path` (relative to the config file), then
 /// the shipped model relative to the working directory or to the repository this was built in.
-pub fn model_path(flag: Option<&Path>, config: Option<(&Path, &RobotConfig)>) -> PathBuf {
+pub fn model_path(flag: Option<&Path>, config: Option<(&Path, &ModelSection)>) -> PathBuf {
     if let Some(p) = flag {
         return p.to_path_buf();
     }
-    if let Some((cfg_path, cfg)) = config {
-        return relative_to(cfg_path, &cfg.model.path);
+    if let Some((cfg_path, section)) = config {
+        return relative_to(cfg_path, &section.path);
     }
     let here = PathBuf::from(SHIPPED_MODEL);
     if here.is_file() {
@@ -62,12 +91,12 @@ pub fn model_path(flag: Option<&Path>, config: Option<(&Path, &RobotConfig)>) ->
     here
 }
 
-/// The load options: `[model]` (validated by pourit-model) with the overrides applied; the
+/// The load options: `[model]` (typed and checked at load) with the overrides applied; the
 /// library path relative to the config file.
-pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) -> Result<pourit_model::ModelOptions, LoadError> {
-    let default = ModelConfig::default();
-    let section = config.map_or(&default, |(_, c)| &c.model);
-    let mut opts = options_from_section(section)?;
+pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &ModelSection)>) -> Result<pourit_model::ModelOptions, LoadError> {
+    let default = ModelSection::default();
+    let section = config.map_or(&default, |(_, s)| s);
+    let mut opts = section.options();
     if let Some(p) = &o.provider {
         opts.provider = p.parse::<Provider>()?;
     }
@@ -78,14 +107,14 @@ pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) 
     opts.flip_tta |= o.flip_tta;
     opts.spin_wait &= !o.no_spin_wait;
     opts.onnxruntime_lib = o.onnxruntime_lib.clone().or_else(|| {
-        let (cfg_path, c) = config?;
-        (!c.model.onnxruntime_lib.is_empty()).then(|| relative_to(cfg_path, &c.model.onnxruntime_lib))
+        let (cfg_path, s) = config?;
+        (!s.onnxruntime_lib.as_os_str().is_empty()).then(|| relative_to(cfg_path, &s.onnxruntime_lib))
     });
     Ok(opts)
 }
 
 /// Loads the model the overrides and config name.
-pub fn load_model(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) -> Result<CamModel, LoadError> {
+pub fn load_model(o: &ModelOverrides, config: Option<(&Path, &ModelSection)>) -> Result<CamModel, LoadError> {
     let opts = model_options(o, config)?;
     Ok(CamModel::load(&model_path(o.model.as_deref(), config), &opts)?)
 }
@@ -94,16 +123,13 @@ pub fn load_model(o: &ModelOverrides, config: Option<(&Path, &RobotConfig)>) -> 
 mod tests {
     use super::*;
 
-    fn config(extra: &str) -> RobotConfig {
-        let text = format!(
-            "[camera]\nfx = 600.0\nfy = 600.0\ncx = 320.0\ncy = 240.0\nwidth = 640\nheight = 480\n[hand_eye]\nbase_from_camera = [[1.0,0.0,0.0,0.0],[0.0,1.0,0.0,0.0],[0.0,0.0,1.0,0.0],[0.0,0.0,0.0,1.0]]\n{extra}"
-        );
-        RobotConfig::from_toml_str(&text).unwrap()
+    fn section(text: &str) -> ModelSection {
+        toml::from_str(text).unwrap()
     }
 
     #[test]
     fn flags_then_config_then_defaults() {
-        let cfg = config("[model]\npath = \"m/x.onnx\"\nonnxruntime_lib = \"/opt/ort/libonnxruntime.so\"\nintra_threads = 3\n");
+        let cfg = section("path = \"m/x.onnx\"\nonnxruntime_lib = \"/opt/ort/libonnxruntime.so\"\nintra_threads = 3\n");
         let at = Path::new("/robots/r1/robot.toml");
         assert_eq!(model_path(None, Some((at, &cfg))), PathBuf::from("/robots/r1/m/x.onnx"));
         assert_eq!(model_path(Some(Path::new("y.onnx")), Some((at, &cfg))), PathBuf::from("y.onnx"));
@@ -116,7 +142,9 @@ mod tests {
         assert_eq!((o.intra_threads, o.provider, o.onnxruntime_lib), (2, Provider::Cpu, None));
         let e = model_options(&ModelOverrides { provider: Some("tpu".into()), ..Default::default() }, None).unwrap_err();
         assert!(e.to_string().starts_with("--provider: "), "{e}");
-        let bad = config("[model]\nexecution_provider = \"tpu\"\n");
-        assert!(matches!(model_options(&ModelOverrides::default(), Some((at, &bad))), Err(LoadError::Section(SectionError { key: "model.execution_provider", .. }))));
+        let e = model_options(&ModelOverrides { threads: Some(0), ..Default::default() }, None).unwrap_err();
+        assert!(matches!(&e, LoadError::Threads(SectionError { key: "--threads", .. })), "{e}");
+        let relative = section("onnxruntime_lib = \"lib/libonnxruntime.so\"\n");
+        assert_eq!(model_options(&ModelOverrides::default(), Some((at, &relative))).unwrap().onnxruntime_lib, Some(PathBuf::from("/robots/r1/lib/libonnxruntime.so")));
     }
 }

@@ -16,10 +16,12 @@ use pourit_runtime::processor::FrameProcessor;
 use pourit_runtime::stats::spread;
 use pourit_session::inputs::Input;
 use pourit_session::outputs::OutputOptions;
+use pourit_shell::model_source::ModelArgs;
 use serde_json::json;
 
-use crate::commands::infer::{image_message, ModelArgs};
-use crate::files::{self, InputError};
+use crate::commands::infer::image_message;
+use crate::files;
+use crate::input_error::{ImageStep, InputError};
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -48,7 +50,7 @@ struct Frame {
 
 fn load_frames(dir: &Path, max: usize) -> Result<Vec<Frame>> {
     let mut stems: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| InputError(format!("{}: cannot list: {e}", dir.display())))?
+        .map_err(|source| InputError::List { path: dir.to_path_buf(), source })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter_map(|p| p.to_str().and_then(|s| s.strip_suffix("_rgb.png")).map(PathBuf::from))
         .filter(|s| PathBuf::from(format!("{}_Tobj2cam.txt", s.display())).is_file())
@@ -59,13 +61,13 @@ fn load_frames(dir: &Path, max: usize) -> Result<Vec<Frame>> {
     for s in stems {
         let p = |suffix: &str| PathBuf::from(format!("{}_{suffix}", s.display()));
         let png = std::fs::read(p("rgb.png")).with_context(|| format!("{}", p("rgb.png").display()))?;
-        let (w, h) = image::load_from_memory(&png).map_err(|e| InputError(format!("{}: {e}", p("rgb.png").display())))?.to_rgb8().dimensions();
-        let intrinsics = Intrinsics::from_matrix(&files::read_camera_matrix(&p("camK.txt"))?, w, h).map_err(|e| InputError(format!("{}: {e}", p("camK.txt").display())))?;
+        let (w, h) = image::load_from_memory(&png).map_err(|source| InputError::Image { path: p("rgb.png"), step: ImageStep::Picture, source })?.to_rgb8().dimensions();
+        let intrinsics = Intrinsics::from_matrix(&files::read_camera_matrix(&p("camK.txt"))?, w, h).map_err(|source| InputError::Content { path: p("camK.txt"), source })?;
         let calibration = Calibration { intrinsics, base_from_camera: files::read_transform(&p("Tcam2base.txt"))? };
         frames.push(Frame { name: s.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), png, calibration, camera_from_source: files::read_transform(&p("Tobj2cam.txt"))? });
     }
     if frames.is_empty() {
-        return Err(InputError(format!("{}: no frames (<stem>_rgb.png with _camK/_Tobj2cam/_Tcam2base.txt)", dir.display())).into());
+        return Err(InputError::NoFrames { path: dir.to_path_buf() }.into());
     }
     Ok(frames)
 }
@@ -82,7 +84,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for d in &args.frames {
         frames.extend(load_frames(d, args.max_frames)?);
     }
-    let mut model = args.model.load(None)?;
+    let mut model = args.model.load(None).map_err(InputError::from)?;
     let clock = Monotonic::start();
     let names = ["decode", "preprocess", "inference", "postprocess", "lift_feedback_control", "encode_outputs", "total"];
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
@@ -92,10 +94,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let mut processor = FrameProcessor::new(StageParams::default(), Some(f.calibration), OutputOptions::live());
         for rep in 0..=args.repeats {
             let stamp_ns = rep as u64 * 33_333_333;
-            processor.handle(Input::SourcePose { stamp_ns, camera_from_source: f.camera_from_source }).map_err(|e| InputError(format!("{}: pose {}", f.name, e.kind())))?;
+            processor.handle(Input::SourcePose { stamp_ns, camera_from_source: f.camera_from_source }).map_err(|e| InputError::FramePose { frame: f.name.clone(), kind: e.kind() })?;
             let msg = image_message(Path::new(&f.name), f.png.clone(), stamp_ns)?;
             let t0 = clock.now_ns();
-            let p = processor.process_image(&msg, &mut model, &clock).map_err(|e| InputError(format!("{}: {e}", f.name)))?;
+            let p = processor.process_image(&msg, &mut model, &clock).map_err(|source| InputError::Frame { frame: f.name.clone(), source })?;
             let total = clock.now_ns() - t0;
             if rep == 0 {
                 continue; // warm-up

@@ -5,10 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
+use pourit_shell::model_source::ModelArgs;
 
-
-use crate::commands::infer::ModelArgs;
-use crate::files::{read_config, InputError};
+use crate::files::read_config;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct CheckConfigArgs {
@@ -19,12 +19,11 @@ pub struct CheckConfigArgs {
 pub fn run(args: &CheckConfigArgs) -> Result<()> {
     let cfg = read_config(&args.config)?;
     // What the daemon would load: its model with the ONNX Runtime library, and the Zenoh file.
-    let model = ModelArgs::default().load(Some((&args.config, &cfg)))?;
+    let model = ModelArgs::default().load(Some((&args.config, &cfg.model))).map_err(InputError::from)?;
     // The Zenoh configuration the daemon would build, with its security requirements checked.
-    pourit_runtime::config::session_options(&args.config, &cfg, &Default::default())
-        .map_err(|e| InputError(format!("{}: {e}", args.config.display())))?
+    pourit_shell::config::session_options(&args.config, &cfg.zenoh, &Default::default())
         .zenoh_config()
-        .map_err(|e| InputError(format!("{}: [zenoh]: {e}", args.config.display())))?;
+        .map_err(|source| InputError::Zenoh { path: args.config.clone(), source })?;
     println!("# model {} loads ({})", model.path().display(), model.spec().backbone);
     let effective = toml_like(&serde_json::to_value(&cfg)?);
     println!("# {}: valid. Effective configuration (defaults filled in):", args.config.display());

@@ -5,40 +5,19 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_core::config::RobotConfig;
 use pourit_core::preprocess::RgbView;
 use pourit_model::CamModel;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::model_source::{load_model, ModelOverrides};
 use pourit_runtime::processor::{FrameProcessor, Processed};
 use pourit_session::inputs::{ImageMsg, Input};
 use pourit_session::outputs::OutputOptions;
 use serde_json::json;
 
 use crate::commands::scene::SceneArgs;
-use crate::files::{self, InputError};
+use pourit_shell::model_source::ModelArgs;
 
-#[derive(Debug, Clone, Default, Args)]
-pub struct ModelArgs {
-    /// ONNX model (default: robot.toml's model.path, else the shipped models/pourit-lite0.int8.onnx).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// ONNX Runtime shared library (default: robot.toml's model.onnxruntime_lib, else ORT_DYLIB_PATH).
-    #[arg(long)]
-    pub onnxruntime_lib: Option<PathBuf>,
-    /// Intra-op threads (default: robot.toml's model.intra_threads, else 2).
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Execution provider: cpu or cuda (falls back to CPU with a warning).
-    #[arg(long)]
-    pub provider: Option<String>,
-    /// Horizontal-flip test-time augmentation.
-    #[arg(long)]
-    pub flip_tta: bool,
-    /// Idle inference threads sleep instead of spin-waiting (robot.toml's model.spin_wait = false).
-    #[arg(long)]
-    pub no_spin_wait: bool,
-}
+use crate::files;
+use crate::input_error::{ImageStep, InputError};
 
 #[derive(Debug, Args)]
 pub struct InferArgs {
@@ -65,50 +44,38 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-impl ModelArgs {
-    /// The overrides these flags give.
-    pub fn overrides(&self) -> ModelOverrides {
-        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta, no_spin_wait: self.no_spin_wait }
-    }
-
-    /// Loads the model from these flags and the config (path relative to the config file).
-    pub fn load(&self, config: Option<(&Path, &RobotConfig)>) -> Result<CamModel> {
-        load_model(&self.overrides(), config).map_err(|e| anyhow::Error::new(InputError(e.to_string())))
-    }
-}
-
 /// An image file as the camera would send it: its bytes and format, capture stamp `stamp_ns`.
 pub fn image_message(path: &Path, bytes: Vec<u8>, stamp_ns: u64) -> Result<ImageMsg> {
     let format = match image::guess_format(&bytes) {
         Ok(image::ImageFormat::Png) => "png",
         Ok(image::ImageFormat::Jpeg) => "jpeg",
-        Ok(other) => return Err(InputError(format!("{}: {other:?} image; pourit reads PNG and JPEG", path.display())).into()),
-        Err(e) => return Err(InputError(format!("{}: cannot decode image: {e}", path.display())).into()),
+        Ok(format) => return Err(InputError::ImageFormat { path: path.to_path_buf(), format }.into()),
+        Err(source) => return Err(InputError::Image { path: path.to_path_buf(), step: ImageStep::Picture, source }.into()),
     };
     Ok(ImageMsg { raw: None, stamp_ns, format: format.into(), data: bytes })
 }
 
 pub fn run(args: &InferArgs) -> Result<()> {
     let clock = Monotonic::start();
-    let bytes = std::fs::read(&args.image).map_err(|e| InputError(format!("{}: cannot read: {e}", args.image.display())))?;
+    let bytes = std::fs::read(&args.image).map_err(|source| InputError::Read { path: args.image.clone(), source })?;
     let (width, height) = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
-        .map_err(|e| InputError(format!("{}: {e}", args.image.display())))?
+        .map_err(|source| InputError::Read { path: args.image.clone(), source })?
         .into_dimensions()
-        .map_err(|e| InputError(format!("{}: cannot decode image: {e}", args.image.display())))?;
+        .map_err(|source| InputError::Image { path: args.image.clone(), step: ImageStep::Picture, source })?;
     let scene = args.scene.load(&args.image, width, height)?;
     let calibration = scene.calibration;
-    let mut model = args.model.load(scene.config.as_ref().map(|(p, c)| (p.as_path(), c)))?;
+    let mut model = args.model.load(scene.config.as_ref().map(|(p, c)| (p.as_path(), &c.model))).map_err(InputError::from)?;
     // The frame path of the daemon and replay: one frame at capture time 0 with its poses.
     let mut processor = FrameProcessor::new(scene.params, Some(calibration), OutputOptions::live());
     if let Some(camera_from_source) = scene.camera_from_source {
-        processor.handle(Input::SourcePose { stamp_ns: 0, camera_from_source }).map_err(|e| InputError(format!("--object-pose: {}", e.kind())))?;
+        processor.handle(Input::SourcePose { stamp_ns: 0, camera_from_source }).map_err(|e| InputError::PoseFlag { flag: "--object-pose", kind: e.kind() })?;
     }
     if let Some(camera_from_target) = scene.camera_from_target {
-        processor.handle(Input::TargetPose { stamp_ns: 0, camera_from_target }).map_err(|e| InputError(format!("--target-pose: {}", e.kind())))?;
+        processor.handle(Input::TargetPose { stamp_ns: 0, camera_from_target }).map_err(|e| InputError::PoseFlag { flag: "--target-pose", kind: e.kind() })?;
     }
     let msg = image_message(&args.image, bytes, 0)?;
-    let p = processor.process_image(&msg, &mut model, &clock).map_err(|e| InputError(format!("{}: {e}", args.image.display())))?;
+    let p = processor.process_image(&msg, &mut model, &clock).map_err(|source| InputError::Frame { frame: args.image.display().to_string(), source })?;
     let model = &model;
     if let Some(dir) = &args.dump {
         dump(dir, model, &p, args.model.flip_tta)?;

@@ -11,7 +11,7 @@ use pourit_session::reader::{decode_record, SessionReader};
 use pourit_session::topics;
 use serde_json::json;
 
-use crate::files::InputError;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct InfoArgs {
@@ -24,10 +24,10 @@ pub struct InfoArgs {
 
 pub fn run(args: &InfoArgs) -> Result<()> {
     // Streamed: memory does not grow with the file's length.
-    let mut s = SessionReader::open(&args.session).map_err(|e| InputError(e.to_string()))?;
+    let mut s = SessionReader::open(&args.session).map_err(InputError::from)?;
     s.peek_start();
     if !s.has_pending() && s.read_error.is_some() {
-        return Err(InputError(format!("{}: not a readable MCAP session: {}", args.session.display(), s.read_error.unwrap_or_default())).into());
+        return Err(InputError::NotASession { path: args.session.clone(), reason: s.read_error.unwrap_or_default() }.into());
     }
     let (mut count, mut t0, mut t1) = (0usize, u64::MAX, 0u64);
     // topic -> (schema, count, first, last)

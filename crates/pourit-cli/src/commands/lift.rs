@@ -12,7 +12,8 @@ use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseS
 use serde_json::json;
 
 use crate::commands::scene::SceneArgs;
-use crate::files::{self, InputError};
+use crate::files;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct LiftArgs {
@@ -46,7 +47,7 @@ pub fn run(args: &LiftArgs) -> Result<()> {
     let limits = args.scene.limits()?;
     let mask = files::read_mask(&args.mask, &limits)?;
     let scene = args.scene.load(&args.mask, mask.width, mask.height)?;
-    let camera_from_source = scene.camera_from_source.ok_or_else(|| InputError("--object-pose is required".into()))?;
+    let camera_from_source = scene.camera_from_source.ok_or(InputError::MissingFlag { flags: "--object-pose" })?;
     let (calibration, params, camera_from_target) = (scene.calibration, scene.params, scene.camera_from_target);
     let mut pipeline = Pipeline::new(calibration, params).context("building the pipeline")?;
     let out = pipeline.process(

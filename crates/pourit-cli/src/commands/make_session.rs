@@ -8,7 +8,8 @@ use clap::Args;
 use pourit_session::folder::{make_session_with_progress, MakeOptions};
 use pourit_session::SessionError;
 
-use crate::files::{self, InputError};
+use crate::files;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct MakeSessionArgs {
@@ -72,7 +73,7 @@ pub fn run(args: &MakeSessionArgs) -> Result<()> {
             // Leave no half-written session behind.
             let _ = std::fs::remove_file(&args.out);
             return Err(match e {
-                SessionError::File { .. } => InputError(e.to_string()).into(),
+                SessionError::File { .. } => InputError::Session(e).into(),
                 other => anyhow::Error::new(other).context(format!("writing {}", args.out.display())),
             });
         }

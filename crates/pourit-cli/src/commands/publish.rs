@@ -14,7 +14,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, RawImage};
 use foxglove::{Decode, Encode};
-use pourit_runtime::channels::Channel;
+use pourit_shell::channels::Channel;
 use pourit_runtime::clock::wall_ns;
 use pourit_runtime::stats;
 use pourit_session::reader::read_session;
@@ -23,7 +23,8 @@ use pourit_transport::keys::Keys;
 use pourit_transport::{Payload, Publisher, SessionOptions, Traffic, Transport};
 use serde_json::json;
 
-use crate::files::{self, InputError};
+use crate::files;
+use crate::input_error::InputError;
 
 /// Zenoh session and key-space options shared by publish, record and status.
 #[derive(Debug, Clone, Args)]
@@ -62,7 +63,7 @@ impl NetArgs {
         SessionOptions {
             config_file: self.zenoh_config.clone(),
             mode: self.mode.clone(),
-            connect: if unconfigured { vec![pourit_core::config::DEFAULT_LISTEN.to_string()] } else { self.connect.clone() },
+            connect: if unconfigured { vec![pourit_transport::section::DEFAULT_LISTEN.to_string()] } else { self.connect.clone() },
             listen: self.listen.clone(),
             multicast_scouting: Some(self.multicast_scouting),
             // The always-on check still applies (TLS certificates next to a plain endpoint).
@@ -184,9 +185,9 @@ struct Message {
 
 pub fn run(args: &PublishArgs) -> Result<()> {
     if !(args.rate > 0.0 && args.rate.is_finite()) {
-        return Err(InputError(format!("--rate must be > 0, got {}", args.rate)).into());
+        return Err(InputError::FlagValue { flag: "--rate", expected: "> 0", got: args.rate }.into());
     }
-    let bytes = std::fs::read(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let bytes = std::fs::read(&args.session).map_err(|source| InputError::Read { path: args.session.clone(), source })?;
     let session = read_session(&bytes);
     drop(bytes);
     let messages: Vec<Message> = session
@@ -195,7 +196,7 @@ pub fn run(args: &PublishArgs) -> Result<()> {
         .filter_map(|m| Topic::from_name(&m.channel.topic).filter(|t| live_input(*t, &args.only)).map(|topic| Message { topic, raw: m.channel.schema.as_ref().is_some_and(|s| s.name == topics::RAW_IMAGE_SCHEMA), log_time: m.log_time, data: m.data.clone() }))
         .collect();
     let (Some(first), Some(last)) = (messages.first(), messages.last()) else {
-        return Err(InputError(format!("{}: no input messages to publish", args.session.display())).into());
+        return Err(InputError::NoInputs { path: args.session.clone() }.into());
     };
     let (t_first, span) = (first.log_time, last.log_time - first.log_time);
     let period = messages.iter().filter(|m| m.topic == Topic::Image).map(|m| m.log_time).collect::<Vec<_>>().windows(2).map(|w| w[1] - w[0]).min().unwrap_or(33_333_333);
@@ -276,7 +277,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             }
             let offset_stamp = m.log_time - t_first + pass * pass_ns;
             let stamp = if args.keep_stamps { t_first + offset_stamp } else { wall_start + ((offset_stamp as f64) / args.rate) as u64 };
-            let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, m.raw, &m.data, stamp).map_err(|e| InputError(format!("{}: {} at {} ns: {e}", args.session.display(), m.topic, m.log_time)))? };
+            let data = if stamp == m.log_time { m.data.clone() } else { restamp(m.topic, m.raw, &m.data, stamp).map_err(|reason| InputError::Restamp { path: args.session.clone(), topic: m.topic, log_time: m.log_time, reason })? };
             let is_pose = m.topic == Topic::SourcePose || m.topic == Topic::TargetPose;
             if is_pose && poses_stop.is_some_and(|t| Instant::now() >= t) {
                 if let Some(t) = last_pose_unix.take() {

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_runtime::channels::Channel;
+use pourit_shell::channels::Channel;
 use pourit_session::inputs::decode;
 use pourit_session::proto;
 use pourit_session::topics::Topic;

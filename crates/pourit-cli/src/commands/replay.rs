@@ -12,11 +12,10 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use pourit_core::config::RobotConfig;
 use pourit_core::control::Command;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
-use pourit_runtime::frame_loop::{FrameDone, FrameLoop, InputCopy, LoopConfig, Schedule, Sink, SinkError, WatchdogTiming};
+use pourit_runtime::frame_loop::{FrameDone, FrameLoop, InputCopy, LoopConfig, Schedule, Sink, SinkError};
 use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::{has_loop_events, loop_keys, SessionFeed, LOOP_METADATA};
 use pourit_runtime::stats::Summary;
@@ -28,8 +27,11 @@ use pourit_session::topics::{SchemaDef, Topic};
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
-use crate::commands::infer::ModelArgs;
-use crate::files::{self, InputError};
+use pourit_shell::config::RobotToml;
+use pourit_shell::model_source::ModelArgs;
+
+use crate::files;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -90,18 +92,15 @@ pub struct ReplayArgs {
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
 const WARN_LIMIT: usize = 3;
-/// The watchdog's tick and HOLD period (ms), as the daemon's.
-const WATCHDOG_TICK_MS: u64 = 10;
-const HOLD_PERIOD_MS: u64 = 50;
 
-fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotConfig>, Option<String>, &'static str)> {
+fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotToml>, Option<String>, &'static str)> {
     if let Some(p) = &args.config {
         let cfg = files::read_config(p)?;
         return Ok((Some(cfg), Some(files::read_text(p)?), "--config"));
     }
     match recorded {
         Some(text) => {
-            let cfg = pourit_runtime::config::parse(text).map_err(|e| InputError(format!("{}: the config recorded in the session (metadata pourit.config) is invalid: {e}", args.session.display())))?;
+            let cfg = pourit_shell::config::parse(text).map_err(|source| InputError::RecordedConfig { session: args.session.clone(), source })?;
             Ok((Some(cfg), Some(text.clone()), "session metadata"))
         }
         None => Ok((None, None, "built-in defaults")),
@@ -124,12 +123,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     // The session streams: memory does not grow with its length. A first look at its start
     // gives the metadata pourit writes before the messages (format, config, input provenance,
     // the daemon's loop settings).
-    let open = || SessionReader::open(&args.session).map_err(|e| InputError(e.to_string()));
+    let open = || SessionReader::open(&args.session).map_err(InputError::from);
     let mut head = open()?;
     head.peek_start();
     if !head.has_pending() {
         let why = head.read_error.clone().unwrap_or_else(|| "it holds no messages".into());
-        return Err(InputError(format!("{}: nothing to replay: {why}", args.session.display())).into());
+        return Err(InputError::NothingToReplay { path: args.session.clone(), reason: why }.into());
     }
     let session = head;
     match session.session_format() {
@@ -144,12 +143,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     drop(session);
     let recorded = recorded.as_ref();
     let (config, config_text, config_from) = config_source(args, recorded)?;
-    let params = config.as_ref().map(|c| c.stage_params()).unwrap_or_default();
+    let params = config.as_ref().map(|c| c.core.stage_params()).unwrap_or_default();
     let fallback = match &config {
-        Some(c) => Some(c.calibration().map_err(|e| InputError(format!("config calibration: {e}")))?),
+        Some(c) => Some(c.core.calibration().map_err(|source| InputError::ConfigCalibration { source })?),
         None => None,
     };
-    let model_cfg = args.config.as_deref().zip(config.as_ref());
+    // The daemon's watchdog schedule: the config's `[watchdog]`, else its defaults.
+    let watchdog = config.as_ref().map(|c| c.watchdog).unwrap_or_default();
+    let model_cfg = args.config.as_deref().zip(config.as_ref().map(|c| &c.model));
     let jobs = args.jobs.map_or_else(available_cores, usize::from).max(1);
     // The perceivers: none with oracle masks, else one model per job, the cores split between
     // them unless --threads says otherwise.
@@ -158,12 +159,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     } else {
         let mut model_args = args.model.clone();
         model_args.threads = model_args.threads.or(Some((available_cores() / jobs).max(1)));
-        let first = model_args.load(model_cfg)?;
+        let first = model_args.load(model_cfg).map_err(InputError::from)?;
         let mut meta: BTreeMap<String, String> = first.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         meta.insert("file".into(), first.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
         let mut perceivers: Vec<Option<Box<dyn Perceiver>>> = vec![Some(Box::new(first))];
         for _ in 1..jobs {
-            perceivers.push(Some(Box::new(model_args.load(model_cfg)?)));
+            perceivers.push(Some(Box::new(model_args.load(model_cfg).map_err(InputError::from)?)));
         }
         (perceivers, meta)
     };
@@ -182,7 +183,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let loop_cfg = LoopConfig {
         schedule: if recorded_loop { Schedule::Recorded } else { Schedule::EveryFrame },
         jobs,
-        watchdog: WatchdogTiming::from_ms(WATCHDOG_TICK_MS, HOLD_PERIOD_MS, params.control.feedback_timeout_ms),
+        watchdog: watchdog.timing(params.control.feedback_timeout_ms),
         accept_input_calibration,
         intake_capacity: 1,
     };
@@ -221,7 +222,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let view = match &args.viewer {
         Some(addr) => {
             if !(args.viewer_wait_s.is_finite() && args.viewer_wait_s >= 0.0) {
-                return Err(InputError(format!("--viewer-wait-s must be a finite number >= 0, got {}", args.viewer_wait_s)).into());
+                return Err(InputError::FlagValue { flag: "--viewer-wait-s", expected: "a finite number >= 0", got: args.viewer_wait_s }.into());
             }
             let section = config.as_ref().map(|c| c.viewer.clone()).unwrap_or_default();
             let req = crate::live_view::ViewRequest { addr, allow_remote: args.viewer_allow_remote, rate: args.rate, wait: std::time::Duration::from_secs_f64(args.viewer_wait_s), section: &section, session: args.session.display().to_string() };
@@ -232,7 +233,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let request = PictureRequest { pictures: !args.no_images && (writer.is_some() || view.is_some()), overlay: args.overlays.is_some() };
     let mut files = Files { writer, jsonl, overlays: args.overlays.clone(), frames: 0, view };
 
-    let file = std::fs::File::open(&args.session).map_err(|e| InputError(format!("{}: cannot read: {e}", args.session.display())))?;
+    let file = std::fs::File::open(&args.session).map_err(|source| InputError::Read { path: args.session.clone(), source })?;
     let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
     let read_bytes = Arc::new(AtomicU64::new(0));
     let reader = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
@@ -324,7 +325,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     if summary.processed == 0 {
         let why = summary.skipped.iter().max_by_key(|(_, n)| **n).map(|(k, n)| format!("{n} frames skipped: {k}")).unwrap_or_else(|| "the session has no /camera/image messages".into());
-        return Err(InputError(format!("{}: no frame could be processed ({why})", args.session.display())).into());
+        return Err(InputError::NoFrameProcessed { path: args.session.clone(), reason: why }.into());
     }
     Ok(())
 }

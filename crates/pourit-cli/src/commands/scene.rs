@@ -6,11 +6,14 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::{LimitsParams, RobotConfig, StageParams};
+use pourit_core::config::{LimitsParams, StageParams};
 use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::Isometry3;
 
-use crate::files::{self, InputError};
+use pourit_shell::config::RobotToml;
+
+use crate::files;
+use crate::input_error::InputError;
 
 #[derive(Debug, Args)]
 pub struct SceneArgs {
@@ -33,7 +36,7 @@ pub struct SceneArgs {
 
 /// A resolved scene.
 pub struct Scene {
-    pub config: Option<(PathBuf, RobotConfig)>,
+    pub config: Option<(PathBuf, RobotToml)>,
     pub params: StageParams,
     pub calibration: Calibration,
     pub camera_from_source: Option<Isometry3<f64>>,
@@ -44,7 +47,7 @@ impl SceneArgs {
     /// The input limits: the config's `[limits]`, else the defaults.
     pub fn limits(&self) -> Result<LimitsParams> {
         Ok(match &self.config {
-            Some(p) => files::read_config(p)?.limits,
+            Some(p) => files::read_config(p)?.core.limits,
             None => LimitsParams::default(),
         })
     }
@@ -52,21 +55,21 @@ impl SceneArgs {
     /// Reads every file; `image` names the picture whose size the camera must have.
     pub fn load(&self, image: &Path, width: u32, height: u32) -> Result<Scene> {
         let config = self.config.as_deref().map(|p| files::read_config(p).map(|c| (p.to_path_buf(), c))).transpose()?;
-        let cfg = config.as_ref().map(|(_, c)| c);
+        let cfg = config.as_ref().map(|(_, c)| &c.core);
         files::check_image_size(image, (width, height), &cfg.map(|c| c.limits).unwrap_or_default())?;
         let params = cfg.map(|c| c.stage_params()).unwrap_or_default();
         let intrinsics = match (&self.intrinsics, cfg) {
-            (Some(p), _) => Intrinsics::from_matrix(&files::read_camera_matrix(p)?, width, height).map_err(|e| InputError(format!("{}: {e}", p.display())))?,
+            (Some(p), _) => Intrinsics::from_matrix(&files::read_camera_matrix(p)?, width, height).map_err(|source| InputError::Content { path: p.clone(), source })?,
             (None, Some(c)) => c.intrinsics()?,
-            (None, None) => return Err(InputError("--intrinsics or --config is required".into()).into()),
+            (None, None) => return Err(InputError::MissingFlag { flags: "--intrinsics or --config" }.into()),
         };
         if (intrinsics.width, intrinsics.height) != (width, height) {
-            return Err(InputError(format!("{}: image is {width}x{height} but the camera is {}x{}", image.display(), intrinsics.width, intrinsics.height)).into());
+            return Err(InputError::ImageSize { path: image.to_path_buf(), width, height, camera_width: intrinsics.width, camera_height: intrinsics.height }.into());
         }
         let base_from_camera = match (&self.hand_eye, cfg) {
             (Some(p), _) => files::read_transform(p)?,
             (None, Some(c)) => c.base_from_camera()?,
-            (None, None) => return Err(InputError("--hand-eye or --config is required".into()).into()),
+            (None, None) => return Err(InputError::MissingFlag { flags: "--hand-eye or --config" }.into()),
         };
         Ok(Scene {
             params,
