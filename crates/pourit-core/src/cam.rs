@@ -317,7 +317,7 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
     }
     let full = *g == CamGeometry::full(width, height);
     // Thresholds at or below 0 select pixels outside the crop too: the dense path says which.
-    if !(sigma > 1e-3) {
+    if sigma.is_nan() || sigma <= 1e-3 {
         let img = cam_to_image(output, width, height)?;
         return Ok(crate::mask::threshold(&img, sigma));
     }

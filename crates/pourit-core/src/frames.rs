@@ -148,6 +148,8 @@ mod tests {
     use super::*;
     use nalgebra::Matrix4;
 
+    // The digits are the example file's, verbatim (more than an f64 holds).
+    #[allow(clippy::excessive_precision)]
     fn example_tcam2base() -> Matrix4<f64> {
         // The real example frames' hand-eye transform.
         Matrix4::new(

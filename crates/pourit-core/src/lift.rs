@@ -137,15 +137,16 @@ pub fn lift_uv(
 ) -> std::result::Result<LiftedPoint, LiftMiss> {
     let d = intrinsics.ray(u, v);
     let dn = d.dot(&plane.normal_camera);
-    if !(dn.abs() >= p.min_ray_plane_cosine * d.norm()) {
+    // NaN compares false: a NaN ray or bound is a miss too.
+    if dn.abs().partial_cmp(&(p.min_ray_plane_cosine * d.norm())).is_none_or(|o| o.is_lt()) {
         return Err(LiftMiss::GrazingRay);
     }
     let kappa = plane.offset / dn;
-    if !(kappa > 0.0) {
+    if kappa.is_nan() || kappa <= 0.0 {
         return Err(LiftMiss::BehindCamera);
     }
     let pc = d * kappa;
-    if !(pc.norm() <= p.max_range_m) {
+    if pc.norm().partial_cmp(&p.max_range_m).is_none_or(|o| o.is_gt()) {
         return Err(LiftMiss::OutOfRange);
     }
     let pb = base_from_camera * Point3::from(pc);

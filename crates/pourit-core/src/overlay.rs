@@ -59,8 +59,8 @@ pub fn draw(image: &RgbImage, out: &FrameOutput, calibration: &Calibration) -> R
                     continue;
                 }
                 let c = jet(cam.values[i]);
-                for k in 0..3 {
-                    p.0[k] = ((1.0 - HEAT_ALPHA) * p.0[k] as f32 + HEAT_ALPHA * c[k] as f32).round() as u8;
+                for (channel, heat) in p.0.iter_mut().zip(c) {
+                    *channel = ((1.0 - HEAT_ALPHA) * *channel as f32 + HEAT_ALPHA * heat as f32).round() as u8;
                 }
             }
         }

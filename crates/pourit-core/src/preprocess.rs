@@ -185,6 +185,7 @@ pub fn crop_resize_map(src: &[f32], width: usize, height: usize, b: &CropBox, ou
 /// [`crop_resize_map`] evaluated only at the output pixels whose source taps touch the source box
 /// `(x_lo, x_hi, y_lo, y_hi)` (inclusive), with the source read through `src(x, y)`: the same
 /// arithmetic, so each value is bit-identical to the dense map's; `each(u, v, value)` receives them.
+#[allow(clippy::too_many_arguments)] // the dense map's arguments plus the region, the source and the sink
 pub fn crop_resize_region(
     b: &CropBox,
     width: usize,

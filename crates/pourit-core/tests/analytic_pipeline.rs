@@ -2,6 +2,9 @@
 //! and rasterised into a mask; the pipeline must recover its landing point at the target's rim
 //! height, both when the stream is seen crossing the rim and when it must be extrapolated.
 
+// Calibration digits are the example files', verbatim (more than an f64 holds).
+#![allow(clippy::excessive_precision)]
+
 use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
 use pourit_core::camera::Intrinsics;
 use pourit_core::config::StageParams;

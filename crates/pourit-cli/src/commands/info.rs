@@ -35,7 +35,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let mut issues: BTreeMap<String, usize> = BTreeMap::new();
     let mut first_issue: BTreeMap<String, String> = BTreeMap::new();
     let mut good: BTreeMap<&'static str, usize> = BTreeMap::new();
-    while let Some(m) = s.next() {
+    for m in s.by_ref() {
         count += 1;
         t0 = t0.min(m.log_time);
         t1 = t1.max(m.log_time);
@@ -66,7 +66,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         }
     }
     let t0 = t0.min(t1);
-    let has_config = s.metadata.get("pourit.config").is_some();
+    let has_config = s.metadata.contains_key("pourit.config");
     let mut missing = Vec::new();
     for (k, what) in [
         ("images", format!("{} (camera images)", topics::IMAGE)),

@@ -183,6 +183,9 @@ struct Message {
     data: Vec<u8>,
 }
 
+/// What `--measure` collects: three series of latencies (ms).
+type Measured = (Vec<f64>, Vec<f64>, Vec<f64>);
+
 pub fn run(args: &PublishArgs) -> Result<()> {
     if !(args.rate > 0.0 && args.rate.is_finite()) {
         return Err(InputError::FlagValue { flag: "--rate", expected: "> 0", got: args.rate }.into());
@@ -218,7 +221,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
     };
     // stamp -> publish instant of the last images (bounded).
     let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
-    let measured: std::sync::Arc<std::sync::Mutex<(Vec<f64>, Vec<f64>, Vec<f64>)>> = Default::default();
+    let measured: std::sync::Arc<std::sync::Mutex<Measured>> = Default::default();
     // The receipt instant is taken on Zenoh's receiving thread (callback subscriber).
     let collector = if args.measure {
         let (sent, measured) = (sent.clone(), measured.clone());

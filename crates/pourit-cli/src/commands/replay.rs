@@ -93,6 +93,9 @@ pub struct ReplayArgs {
 /// Warnings per kind printed before going quiet (all are counted in the summary).
 const WARN_LIMIT: usize = 3;
 
+/// One perceiver per job (`None`: oracle masks).
+type Perceivers = Vec<Option<Box<dyn Perceiver>>>;
+
 fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotToml>, Option<String>, &'static str)> {
     if let Some(p) = &args.config {
         let cfg = files::read_config(p)?;
@@ -123,7 +126,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     // The session streams: memory does not grow with its length. A first look at its start
     // gives the metadata pourit writes before the messages (format, config, input provenance,
     // the daemon's loop settings).
-    let open = || SessionReader::open(&args.session).map_err(InputError::from);
+    let open = || SessionReader::open(&args.session).map_err(|e| InputError::from(e).into_anyhow());
     let mut head = open()?;
     head.peek_start();
     if !head.has_pending() {
@@ -154,7 +157,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let jobs = args.jobs.map_or_else(available_cores, usize::from).max(1);
     // The perceivers: none with oracle masks, else one model per job, the cores split between
     // them unless --threads says otherwise.
-    let (perceivers, model_meta): (Vec<Option<Box<dyn Perceiver>>>, BTreeMap<String, String>) = if args.oracle_mask {
+    let (perceivers, model_meta): (Perceivers, BTreeMap<String, String>) = if args.oracle_mask {
         ((0..jobs).map(|_| None).collect(), [("perception".to_string(), "oracle_mask".to_string())].into())
     } else {
         let mut model_args = args.model.clone();
