@@ -46,6 +46,13 @@ pub enum InputError {
         #[source]
         source: std::io::Error,
     },
+    /// A recording's `pourit.loop` metadata is malformed.
+    #[error("{}: {source}", path.display())]
+    LoopMetadata {
+        path: PathBuf,
+        #[source]
+        source: pourit_runtime::session_feed::LoopMetadataError,
+    },
     /// An image file cannot be decoded.
     #[error("{}: {step}: {source}", path.display())]
     Image {

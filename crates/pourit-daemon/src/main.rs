@@ -26,7 +26,7 @@ use pourit_model::CamModel;
 use pourit_runtime::clock::{wall_ns, Monotonic};
 use pourit_runtime::frame_loop::{Arrival, FrameLoop, InputCopy, Intake, LoopConfig, Schedule};
 use pourit_runtime::processor::{FrameProcessor, Perceiver};
-use pourit_runtime::session_feed::loop_keys;
+use pourit_runtime::session_feed::loop_metadata;
 use pourit_session::inputs::{decode, InputIssue};
 use pourit_session::outputs::OutputOptions;
 use pourit_session::writer::OutMessage;
@@ -296,12 +296,7 @@ async fn serve(
         Some(o) => Some(start_viewer(o, &cfg, &robot_id, &model_meta)?),
         None => None,
     };
-    let loop_meta = [
-        (loop_keys::EVENTS.to_string(), "1".to_string()),
-        (loop_keys::ACCEPT_INPUT_CALIBRATION.to_string(), loop_cfg.accept_input_calibration.to_string()),
-        (loop_keys::JOBS.to_string(), frame_loop.config().jobs.to_string()),
-    ]
-    .into();
+    let loop_meta = loop_metadata(frame_loop.config());
     let (recorder, record) = match &args.record {
         Some(p) => {
             let (r, tx) = Recorder::start(p, &config_text, model_meta, loop_meta, status.clone(), Duration::from_millis(args.record_flush_ms))?;

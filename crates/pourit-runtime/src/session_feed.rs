@@ -15,7 +15,9 @@ use pourit_session::reader::{decode_record, RawMessage};
 use pourit_session::topics;
 use pourit_session::writer::OutMessage;
 
-use crate::frame_loop::{Arrival, FrameLoop, InputCopy, LoopError, Schedule, Sink};
+use std::collections::BTreeMap;
+
+use crate::frame_loop::{Arrival, FrameLoop, InputCopy, LoopConfig, LoopError, Schedule, Sink, WatchdogTiming};
 
 /// The metadata record a daemon's recording carries when its `/pourit/loop` events are complete
 /// enough to replay: `events` = "1", and the loop's settings.
@@ -29,6 +31,53 @@ pub mod loop_keys {
     pub const ACCEPT_INPUT_CALIBRATION: &str = "accept_input_calibration";
     /// The live loop's worker count.
     pub const JOBS: &str = "jobs";
+    /// The watchdog's timing the live loop ran with (ns): replay uses these, not its config's,
+    /// so that the recorded HOLDs are due when the recording says.
+    pub const TICK_NS: &str = "watchdog_tick_ns";
+    pub const HOLD_PERIOD_NS: &str = "watchdog_hold_period_ns";
+    pub const TIMEOUT_NS: &str = "watchdog_timeout_ns";
+}
+
+/// The [`LOOP_METADATA`] record of a live loop's recording.
+pub fn loop_metadata(cfg: &LoopConfig) -> BTreeMap<String, String> {
+    [
+        (loop_keys::EVENTS, "1".to_string()),
+        (loop_keys::ACCEPT_INPUT_CALIBRATION, cfg.accept_input_calibration.to_string()),
+        (loop_keys::JOBS, cfg.jobs.to_string()),
+        (loop_keys::TICK_NS, cfg.watchdog.tick_ns.to_string()),
+        (loop_keys::HOLD_PERIOD_NS, cfg.watchdog.hold_period_ns.to_string()),
+        (loop_keys::TIMEOUT_NS, cfg.watchdog.timeout_ns.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// A [`LOOP_METADATA`] value that is not what its key needs.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("metadata {LOOP_METADATA}.{key}: {value:?} is not {expected}")]
+pub struct LoopMetadataError {
+    pub key: &'static str,
+    pub value: String,
+    pub expected: &'static str,
+}
+
+/// The watchdog timing a recording's loop ran with (`None`: a recording from before these keys,
+/// which ran with the defaults of its configuration).
+pub fn recorded_timing(meta: &BTreeMap<String, String>) -> Result<Option<WatchdogTiming>, LoopMetadataError> {
+    let get = |key: &'static str, min: u64| -> Result<Option<u64>, LoopMetadataError> {
+        match meta.get(key) {
+            None => Ok(None),
+            Some(v) => match v.parse::<u64>() {
+                Ok(n) if n >= min => Ok(Some(n)),
+                _ => Err(LoopMetadataError { key, value: v.clone(), expected: if min > 0 { "a positive integer (ns)" } else { "an integer (ns)" } }),
+            },
+        }
+    };
+    match (get(loop_keys::TICK_NS, 1)?, get(loop_keys::HOLD_PERIOD_NS, 1)?, get(loop_keys::TIMEOUT_NS, 0)?) {
+        (Some(tick_ns), Some(hold_period_ns), Some(timeout_ns)) => Ok(Some(WatchdogTiming { tick_ns, hold_period_ns, timeout_ns })),
+        _ => Ok(None),
+    }
 }
 
 /// An ARRIVAL event waiting for the input it announces.
@@ -127,6 +176,31 @@ fn announced_stamp(input: &Input) -> Option<u64> {
 }
 
 /// Whether a session's metadata says it is a recording to replay event by event.
-pub fn has_loop_events(metadata: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>) -> bool {
+pub fn has_loop_events(metadata: &BTreeMap<String, BTreeMap<String, String>>) -> bool {
     metadata.get(LOOP_METADATA).and_then(|m| m.get(loop_keys::EVENTS)).is_some_and(|v| v == "1")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame_loop::Schedule;
+
+    #[test]
+    fn a_recording_carries_the_watchdog_timing_its_loop_ran_with() {
+        let cfg = LoopConfig { schedule: Schedule::Live, jobs: 2, watchdog: WatchdogTiming::from_ms(10, 50, 200), accept_input_calibration: false, intake_capacity: 8 };
+        let meta = loop_metadata(&cfg);
+        assert_eq!(meta.get(loop_keys::EVENTS).map(String::as_str), Some("1"));
+        assert_eq!(meta.get(loop_keys::JOBS).map(String::as_str), Some("2"));
+        assert_eq!(meta.get(loop_keys::ACCEPT_INPUT_CALIBRATION).map(String::as_str), Some("false"));
+        // 10 ms ticks, 50 ms HOLD period, stale after 200 ms less one tick.
+        assert_eq!(recorded_timing(&meta), Ok(Some(WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000 })));
+        let mut old = meta.clone();
+        old.remove(loop_keys::TIMEOUT_NS);
+        assert_eq!(recorded_timing(&old), Ok(None));
+        let mut bad = meta;
+        bad.insert(loop_keys::TICK_NS.into(), "0".into());
+        let e = recorded_timing(&bad).unwrap_err();
+        assert_eq!(e.key, loop_keys::TICK_NS);
+        assert!(e.to_string().contains("pourit.loop.watchdog_tick_ns"), "{e}");
+    }
 }

@@ -17,7 +17,7 @@ use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
 use pourit_runtime::frame_loop::{FrameDone, FrameLoop, InputCopy, LoopConfig, Schedule, Sink, SinkError};
 use pourit_runtime::processor::{FrameProcessor, Perceiver};
-use pourit_runtime::session_feed::{has_loop_events, loop_keys, SessionFeed, LOOP_METADATA};
+use pourit_runtime::session_feed::{has_loop_events, loop_keys, recorded_timing, SessionFeed, LOOP_METADATA};
 use pourit_runtime::stats::Summary;
 use pourit_runtime::workers::PictureRequest;
 use pourit_session::outputs::OutputOptions;
@@ -186,7 +186,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let loop_cfg = LoopConfig {
         schedule: if recorded_loop { Schedule::Recorded } else { Schedule::EveryFrame },
         jobs,
-        watchdog: watchdog.timing(params.control.feedback_timeout_ms),
+        watchdog: match (&loop_meta, recorded_loop) {
+            // A recording replays with the timing its loop ran with.
+            (Some(m), true) => recorded_timing(m).map_err(|source| InputError::LoopMetadata { path: args.session.clone(), source })?,
+            _ => None,
+        }
+        .unwrap_or_else(|| watchdog.timing(params.control.feedback_timeout_ms)),
         accept_input_calibration,
         intake_capacity: 1,
     };
