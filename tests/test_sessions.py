@@ -134,8 +134,15 @@ def test_every_output_message_decodes(sample_replay):
     for topic, schema, log_time, p in msgs:
         assert FORMAT_TOPICS[topic] == schema, topic
         counts[topic] = counts.get(topic, 0) + 1
-    for t in ("/pourit/mask", "/pourit/cam", "/pourit/overlay", "/pourit/scene", "/pourit/feedback", "/pourit/command", "/camera/image"):
+    for t in ("/pourit/mask", "/pourit/cam", "/pourit/overlay", "/pourit/scene", "/pourit/feedback", "/camera/image"):
         assert counts[t] == 90, (t, counts)
+    # One command per frame, and the watchdog's HOLDs (no_feedback before the first valid frame,
+    # stale_feedback in the pour's gaps), ticking on the session's clock as the daemon would.
+    summary = json.loads((tmp / "a.summary.json").read_text())
+    watchdog = [p for t, _, _, p in msgs if t == "/pourit/command" and p.hold_reason in (1, 2)]
+    assert len(watchdog) == sum(summary["watchdog_holds"].values()) > 0, summary["watchdog_holds"]
+    assert counts["/pourit/command"] == 90 + len(watchdog), counts
+    assert all(p.mode == 2 and p.velocity_base_xy.x == 0 and p.velocity_base_xy.y == 0 for p in watchdog)
     # The protobuf feedback equals the JSON lines (independent decoding of pourit.v1.Feedback).
     lines = jsonl(jl)
     fbs = [p for t, _, _, p in msgs if t == "/pourit/feedback"]
@@ -151,8 +158,10 @@ def test_every_output_message_decodes(sample_replay):
             assert not pb.HasField("distance_m")
         else:
             assert pb.distance_m == f["distance_m"]
-    cmds = [p for t, _, _, p in msgs if t == "/pourit/command"]
+    cmds = [p for t, _, _, p in msgs if t == "/pourit/command" and p.hold_reason not in (1, 2)]
+    assert len(cmds) == len(lines) == 90
     for pb, line in zip(cmds, lines):
+        assert pb.stamp_ns == line["stamp_ns"]
         c = line["command"]
         assert (pb.mode == 2) == (c["mode"] == "hold")
         assert [pb.velocity_base_xy.x, pb.velocity_base_xy.y] == c["velocity_base_xy"]

@@ -24,29 +24,6 @@ fn cases() -> usize {
     std::env::var("POURIT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000)
 }
 
-fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
-    let mut b = bytes.to_vec();
-    for _ in 0..1 + rng.below(4) {
-        if b.is_empty() {
-            break;
-        }
-        let at = rng.below(b.len());
-        match rng.below(4) {
-            0 => b[at] = rng.next() as u8,
-            1 => b[at] ^= 1 << rng.below(8),
-            2 => {
-                for (j, x) in rng.next().to_be_bytes().iter().take(4).enumerate() {
-                    if let Some(y) = b.get_mut(at + j) {
-                        *y = *x;
-                    }
-                }
-            }
-            _ => b.truncate(at),
-        }
-    }
-    b
-}
-
 /// A camera looking along base +x from 1 m up, 32x24.
 fn calibration() -> Calibration {
     let r = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
@@ -66,8 +43,8 @@ fn mutated_images_and_masks_never_panic_the_processor() {
     for case in 0..cases() {
         let mut rng = Rng(0x5851_f42d_4c95_7f2d ^ (case as u64 + 1));
         let stamp_ns = (case as u64 + 1) * 1_000_000;
-        let (format, image) = if case % 2 == 0 { ("png", mutate(&mut rng, &png)) } else { ("jpeg", mutate(&mut rng, &jpeg)) };
-        let m = if rng.below(2) == 0 { mutate(&mut rng, &mask) } else { mask.clone() };
+        let (format, image) = if case % 2 == 0 { ("png", rng.mutate(&png)) } else { ("jpeg", rng.mutate(&jpeg)) };
+        let m = if rng.below(2) == 0 { rng.mutate(&mask) } else { mask.clone() };
         p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns, format: "png".into(), data: m })).unwrap();
         match p.process_image(&ImageMsg { raw: None, stamp_ns, format: format.into(), data: image }, &mut NoModel, &NoStopwatch) {
             Ok(_) => ok += 1,
