@@ -16,7 +16,9 @@ pub const HEAT_ALPHA: f32 = 0.45;
 /// The "jet" colour map on [0, 1].
 pub fn jet(t: f32) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
-    let f = |x: f32| (255.0 * x.clamp(0.0, 1.0)).round() as u8;
+    // `(255 x).round()` without the libm call (a third of the CAM picture's cost): for y >= 0,
+    // y + 0.5 is exact in f64 and truncation is its floor, so this is f32::round exactly.
+    let f = |x: f32| ((255.0 * x.clamp(0.0, 1.0)) as f64 + 0.5) as u8;
     [f(1.5 - (4.0 * t - 3.0).abs()), f(1.5 - (4.0 * t - 2.0).abs()), f(1.5 - (4.0 * t - 1.0).abs())]
 }
 
@@ -237,6 +239,31 @@ pub fn draw_text(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn jet_rounds_as_f32_round_does() {
+        let reference = |t: f32| {
+            let t = t.clamp(0.0, 1.0);
+            let f = |x: f32| (255.0 * x.clamp(0.0, 1.0)).round() as u8;
+            [f(1.5 - (4.0 * t - 3.0).abs()), f(1.5 - (4.0 * t - 2.0).abs()), f(1.5 - (4.0 * t - 1.0).abs())]
+        };
+        // Every f32 from 0 to 1 a CAM value can take near the colour map's breakpoints, and a dense grid.
+        let mut t = 0.0f32;
+        while t <= 1.0 {
+            assert_eq!(jet(t), reference(t), "t = {t}");
+            t += 1.0 / 262_144.0;
+        }
+        for k in 0..=2040u32 {
+            // 255 x = k / 8 lands on every half-integer: the rounding ties.
+            let x = k as f32 / 2040.0;
+            for t in [(x + 3.0 - 1.5) / 4.0, (x + 2.0 - 1.5) / 4.0, (x + 1.0 - 1.5) / 4.0, (1.5 - x + 1.0) / 4.0] {
+                let t = f32::from_bits(t.to_bits());
+                for u in [t, f32::from_bits(t.to_bits().wrapping_add(1)), f32::from_bits(t.to_bits().saturating_sub(1))] {
+                    assert_eq!(jet(u), reference(u), "t = {u}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn jet_endpoints() {
