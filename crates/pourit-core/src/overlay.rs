@@ -14,6 +14,7 @@ use crate::pipeline::FrameOutput;
 pub const HEAT_ALPHA: f32 = 0.45;
 
 /// The "jet" colour map on [0, 1].
+#[inline]
 pub fn jet(t: f32) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
     // `(255 x).round()` without the libm call (a third of the CAM picture's cost): for y >= 0,
@@ -62,7 +63,8 @@ pub fn draw(image: &RgbImage, out: &FrameOutput, calibration: &Calibration) -> R
                 }
                 let c = jet(cam.values[i]);
                 for (channel, heat) in p.0.iter_mut().zip(c) {
-                    *channel = ((1.0 - HEAT_ALPHA) * *channel as f32 + HEAT_ALPHA * heat as f32).round() as u8;
+                    // f32::round of a non-negative value, without the libm call (see `jet`).
+                    *channel = (((1.0 - HEAT_ALPHA) * *channel as f32 + HEAT_ALPHA * heat as f32) as f64 + 0.5) as u8;
                 }
             }
         }
