@@ -123,11 +123,11 @@ pub struct RobotConfig {
     pub limits: LimitsParams,
 }
 
-fn bad(key: &str, reason: impl Into<String>) -> Error {
+pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
     Error::Config { key: key.to_string(), reason: reason.into() }
 }
 
-fn finite(key: &str, v: f64) -> Result<f64> {
+pub(crate) fn finite(key: &str, v: f64) -> Result<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
@@ -135,7 +135,7 @@ fn finite(key: &str, v: f64) -> Result<f64> {
     }
 }
 
-fn positive(key: &str, v: f64) -> Result<()> {
+pub(crate) fn positive(key: &str, v: f64) -> Result<()> {
     if finite(key, v)? > 0.0 {
         Ok(())
     } else {

@@ -2,8 +2,8 @@
 //! command. One module per stage, named for what flows:
 //!
 //! `camera`/`frames` (geometry) -> `cam` (model output on image pixels) -> `mask` -> `skeleton`
-//! -> `stream` (2D polyline) -> `lift` (3D) -> `feedback` -> `control`; `config` is robot.toml and
-//! `pipeline` ties the stages together. Nothing here touches files, the network, a clock or threads.
+//! -> `stream` (2D polyline) -> `lift` (3D) -> `feedback` -> `track` (across frames) -> `control`;
+//! `config` is robot.toml and `pipeline` ties the stages together. Nothing here touches files, the network, a clock or threads.
 
 pub mod cam;
 pub mod camera;
@@ -20,6 +20,7 @@ pub mod preprocess;
 pub mod skeleton;
 pub mod stream;
 pub mod sync;
+pub mod track;
 
 pub use error::{Error, Result};
 /// Re-exported so adapters use the same linear-algebra types as the core.
