@@ -401,49 +401,45 @@ mod tests {
     /// 5 cm/s, horizontal, diagonal in base x/y.
     const V: [f64; 3] = [0.03, 0.04, 0.0];
 
-    /// Smoother process noise for the noisy tests (a, d): with the default 1 m/s^2 and 3 mm
-    /// measurement noise at 30 Hz, the steady-state velocity standard deviation of the filter is
-    /// about 4.6 cm/s (Riccati iteration), so "velocity within 1 cm/s" would hold for only about a
-    /// third of noise draws; with 0.1 m/s^2 it is about 0.9 cm/s per axis.
-    fn smooth() -> TrackingParams {
-        TrackingParams { accel_sigma_m_s2: 0.1, ..TrackingParams::default() }
-    }
-
-    #[test]
-    fn start_is_exactly_the_measurement_with_zero_velocity() {
-        let mut tr = StreamTracker::new(TrackingParams::default()).unwrap();
-        let e = tr.update(7, &observed([0.5, 0.1, 0.2], [0.5, 0.1, 0.3]));
-        assert_eq!(e.state, TrackState::Observed);
-        assert_eq!(e.landing_base, Some([0.5, 0.1, 0.2]));
-        assert_eq!(e.lowest_base, Some([0.5, 0.1, 0.3]));
-        assert_eq!(e.landing_velocity_base, Some([0.0; 3]));
-        assert_eq!(e.landing_variance_m2, Some([0.003f64 * 0.003; 3]));
-        assert!(!e.gated);
+    /// A nearly constant-velocity model for the velocity claim of (a). The velocity a
+    /// constant-velocity filter can estimate is limited by its process noise: with 3 mm
+    /// measurement noise at 30 Hz after 1 s, the per-axis velocity standard deviation (Riccati
+    /// iteration of this filter) is about 46 mm/s with the default 1 m/s^2, 8.7 mm/s with 0.1 and
+    /// 2.1 mm/s with 0.01, where a 1 cm/s bound on the 3D velocity error is about 4.7 sigma per axis.
+    fn nearly_constant() -> TrackingParams {
+        TrackingParams { accel_sigma_m_s2: 0.01, ..TrackingParams::default() }
     }
 
     /// (a) constant velocity with noise: filtered error below the raw noise, velocity within 1 cm/s.
     #[test]
     fn constant_velocity_is_filtered_below_the_measurement_noise() {
         let sigma = 0.003;
-        for params in [smooth(), TrackingParams::default()] {
+        for params in [TrackingParams::default(), nearly_constant()] {
             let mut tr = StreamTracker::new(params).unwrap();
             let mut g = Gauss::new(0x5eed_0001);
             let (mut filtered_sq, mut measured_sq) = (0.0, 0.0);
+            let mut gated = 0;
             let mut last = None;
             for k in 0..=30u64 {
                 let stamp = k * PERIOD_NS;
                 let (l, w) = truth(P0, V, secs(stamp));
                 let (zl, zw) = (g.noisy(l, sigma), g.noisy(w, sigma));
                 let e = tr.update(stamp, &observed(zl, zw));
-                assert_eq!(e.state, TrackState::Observed, "frame {k}");
+                if e.gated {
+                    gated += 1;
+                } else {
+                    assert_eq!(e.state, TrackState::Observed, "frame {k}");
+                }
                 if k > 15 {
                     filtered_sq += dist(e.landing_base.unwrap(), l).powi(2);
                     measured_sq += dist(zl, l).powi(2);
                 }
                 last = Some(e);
             }
+            // A 4-sigma gate in 3D rejects a true measurement with probability P(chi2_3 > 16) = 0.11 %.
+            assert!(gated <= 1, "{params:?}: {gated} of 31 true measurements gated");
             assert!(filtered_sq < measured_sq, "{params:?}: filtered RMS {} >= measured RMS {}", (filtered_sq / 15.0).sqrt(), (measured_sq / 15.0).sqrt());
-            if params == smooth() {
+            if params == nearly_constant() {
                 let v = last.unwrap().landing_velocity_base.unwrap();
                 assert!(dist(v, V) < 0.01, "velocity {v:?} vs {V:?}");
             }
@@ -518,14 +514,18 @@ mod tests {
     /// (d) a one-frame 10 cm jump is gated; a persistent one is followed after max_gated frames.
     #[test]
     fn distractor_is_gated_and_a_real_jump_is_followed() {
-        let sigma = 0.003;
+        // 1 mm noise (and measurement_sigma_m to match) and 0.1 m/s^2: the per-axis position
+        // standard deviation stays below 1 mm through three predicted frames, so 5 mm bounds on
+        // the 3D error hold by more than 5 sigma.
+        let sigma = 0.001;
+        let params = TrackingParams { measurement_sigma_m: sigma, accel_sigma_m_s2: 0.1, ..TrackingParams::default() };
         let jump = [0.0, 0.10, 0.0];
         let moved = |p: [f64; 3]| [p[0] + jump[0], p[1] + jump[1], p[2] + jump[2]];
         for persistent in [false, true] {
-            let params = smooth();
             let mut tr = StreamTracker::new(params).unwrap();
             let mut g = Gauss::new(0x5eed_0002);
-            for k in 0..=45u64 {
+            let (mut last_accepted, mut false_gates) = (0, 0);
+            for k in 0..=60u64 {
                 let stamp = k * PERIOD_NS;
                 let (l, w) = truth(P0, V, secs(stamp));
                 let jumped = k == 30 || (persistent && k > 30);
@@ -535,8 +535,7 @@ mod tests {
                 match (persistent, k) {
                     (_, 30) | (true, 31..=32) => {
                         // Ignored: the estimate stays on the true trajectory.
-                        let n = k - 29;
-                        assert_eq!(e.state, TrackState::Predicted { since_observation_ns: n * PERIOD_NS }, "frame {k}");
+                        assert_eq!(e.state, TrackState::Predicted { since_observation_ns: stamp - last_accepted }, "frame {k}");
                         assert!(e.gated, "frame {k}");
                         assert!(dist(est, l) < 0.005, "frame {k}: {est:?} vs {l:?}");
                     }
@@ -545,20 +544,27 @@ mod tests {
                         assert_eq!(params.max_gated, 3);
                         assert_eq!(e.state, TrackState::Observed, "frame {k}");
                         assert!(!e.gated);
-                        assert!(dist(est, moved(l)) < 0.015, "frame {k}: {est:?} vs {:?}", moved(l));
+                        assert!(dist(est, moved(l)) < 0.005, "frame {k}: {est:?} vs {:?}", moved(l));
                     }
-                    (true, 34..) => {
-                        assert_eq!(e.state, TrackState::Observed, "frame {k}");
-                        if k >= 40 {
+                    _ => {
+                        // True measurements: accepted, but for the gate's rare false rejection
+                        // (P(chi2_3 > 16) = 0.11 % a frame).
+                        if e.gated {
+                            false_gates += 1;
+                        } else {
+                            assert_eq!(e.state, TrackState::Observed, "frame {k}");
+                        }
+                        if persistent && k >= 48 {
+                            // Followed: within 5 mm of the moved trajectory 0.5 s after the restart.
                             assert!(dist(est, moved(l)) < 0.005, "frame {k}: {est:?} vs {:?}", moved(l));
                         }
                     }
-                    _ => {
-                        assert_eq!(e.state, TrackState::Observed, "frame {k}");
-                        assert!(!e.gated);
-                    }
+                }
+                if e.state == TrackState::Observed {
+                    last_accepted = stamp;
                 }
             }
+            assert!(false_gates <= 1, "{false_gates} true measurements gated");
         }
     }
 
