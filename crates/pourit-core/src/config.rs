@@ -15,6 +15,7 @@ use crate::lift::LiftParams;
 use crate::mask::MaskParams;
 use crate::stream::StreamParams;
 use crate::sync::PoseHealthParams;
+use crate::track::TrackingParams;
 
 /// `[hand_eye]`: the camera's pose in the robot base (`Tcam2base`), a 4x4 row-major matrix.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -91,6 +92,7 @@ pub struct StageParams {
     pub sync: SyncParams,
     pub pose_health: PoseHealthParams,
     pub limits: LimitsParams,
+    pub tracking: TrackingParams,
 }
 
 /// The pipeline's sections of `robot.toml` (calibration and stage parameters). The file's other
@@ -121,6 +123,8 @@ pub struct RobotConfig {
     pub pose_health: PoseHealthParams,
     #[serde(default)]
     pub limits: LimitsParams,
+    #[serde(default)]
+    pub tracking: TrackingParams,
 }
 
 pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
@@ -218,13 +222,14 @@ impl StageParams {
         }
         positive("pose_health.max_mean_rotation_deg", h.max_mean_rotation_deg)?;
         positive("pose_health.max_mean_translation_m", h.max_mean_translation_m)?;
+        self.tracking.validate()?;
         Ok(())
     }
 }
 
 impl RobotConfig {
     /// The top-level sections [`RobotConfig`] reads.
-    pub const SECTIONS: [&'static str; 12] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits"];
+    pub const SECTIONS: [&'static str; 13] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits", "tracking"];
 
     /// Parses and validates robot.toml text that holds core's sections only.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -258,6 +263,7 @@ impl RobotConfig {
             sync: self.sync,
             pose_health: self.pose_health,
             limits: self.limits,
+            tracking: self.tracking,
         }
     }
 
@@ -366,6 +372,12 @@ base_from_camera = [
             ("[sync]\nmax_pose_skew_ms = 0", "sync.max_pose_skew_ms"),
             ("[pose_health]\nwindow_frames = 0", "pose_health.window_frames"),
             ("[pose_health]\nmax_mean_translation_m = -0.01", "pose_health.max_mean_translation_m"),
+            ("[tracking]\nmax_coast_ms = 0", "tracking.max_coast_ms"),
+            ("[tracking]\ngate_sigma = 0.0", "tracking.gate_sigma"),
+            ("[tracking]\nmeasurement_sigma_m = nan", "tracking.measurement_sigma_m"),
+            ("[tracking]\naccel_sigma_m_s2 = -1.0", "tracking.accel_sigma_m_s2"),
+            ("[tracking]\ninitial_velocity_sigma_m_s = inf", "tracking.initial_velocity_sigma_m_s"),
+            ("[tracking]\nmax_gated = 0", "tracking.max_gated"),
         ];
         for (extra, key) in cases {
             let e = err_for(extra);
@@ -375,6 +387,8 @@ base_from_camera = [
 
     #[test]
     fn unknown_keys_and_types_are_parse_errors_naming_the_key() {
+        let e = err_for("[tracking]\ngate_sigmaa = 4.0");
+        assert!(e.contains("gate_sigmaa"), "{e}");
         let e = err_for("[mask]\nsigmaa = 0.7");
         assert!(e.contains("sigmaa"), "{e}");
         let e = err_for("[mask]\nsigma = \"high\"");

@@ -65,6 +65,9 @@ pub enum LandingModel {
     Observed,
     Parabola,
     Linear,
+    /// Not measured this frame: the stream tracker's prediction through a perception gap
+    /// (`Feedback::predicted_from` says why the frame itself had no landing point).
+    Predicted,
 }
 
 /// Why feedback is not valid.
@@ -127,6 +130,15 @@ pub struct Feedback {
     pub inside_mouth: Option<bool>,
     /// 3D length of the lifted polyline (metres).
     pub stream_length_m: f64,
+    /// The stream tracker's estimate for this frame (`None` with `tracking.enabled = false`).
+    /// The fields above are this frame's own measurement, except on a predicted frame.
+    #[serde(default)]
+    pub track: Option<crate::track::TrackEstimate>,
+    /// On a predicted frame (`landing_model = predicted`): why the frame itself was invalid.
+    /// Its landing and lowest points are the tracker's prediction, and offset, distance and
+    /// inside_mouth are computed from them and this frame's mouth centre.
+    #[serde(default)]
+    pub predicted_from: Option<InvalidReason>,
 }
 
 impl Feedback {
@@ -146,6 +158,8 @@ impl Feedback {
             distance_m: None,
             inside_mouth: None,
             stream_length_m: 0.0,
+            track: None,
+            predicted_from: None,
         }
     }
 }

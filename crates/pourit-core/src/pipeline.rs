@@ -9,12 +9,13 @@ use crate::cam::{cam_to_image, mask_at_least, CamOutput, ImageCam};
 use crate::config::StageParams;
 use crate::control::{Command, Controller};
 use crate::error::Result;
-use crate::feedback::{self, Feedback, InvalidReason};
+use crate::feedback::{self, Feedback, InvalidReason, LandingModel};
 use crate::frames::{Calibration, ContainerPoses};
 use crate::lift::{lift_all, LiftedSet, StreamPlane};
 use crate::mask::{filter_components, passes_gate, EmptyReason, Mask, MaskResult};
 use crate::skeleton::Thinner;
 use crate::stream::{polyline, Polyline2};
+use crate::track::{Measurement, StreamTracker, TrackEstimate, TrackState};
 
 /// A monotonic reading in nanoseconds, injected by the shell for stage timings.
 pub trait Stopwatch {
@@ -121,6 +122,8 @@ pub struct Pipeline {
     calibration: Calibration,
     params: StageParams,
     thinner: Thinner,
+    /// The stream tracker (`None` with `tracking.enabled = false`).
+    tracker: Option<StreamTracker>,
     controller: Controller,
 }
 
@@ -129,7 +132,8 @@ impl Pipeline {
     pub fn new(calibration: Calibration, params: StageParams) -> Result<Self> {
         params.validate()?;
         calibration.intrinsics.validate()?;
-        Ok(Self { calibration, params, thinner: Thinner::default(), controller: Controller::new(params.control) })
+        let tracker = if params.tracking.enabled { Some(StreamTracker::new(params.tracking)?) } else { None };
+        Ok(Self { calibration, params, thinner: Thinner::default(), tracker, controller: Controller::new(params.control) })
     }
 
     pub fn calibration(&self) -> &Calibration {
@@ -233,6 +237,18 @@ impl Pipeline {
         if let Some(pl) = plane {
             feedback = self.feedback(input.stamp_ns, probability, &mask, &mask_points, &polyline_points, &path_points, &pl, input.poses.as_ref());
         }
+        if let Some(tracker) = self.tracker.as_mut() {
+            // A frame without a target pose cannot be steered on, whatever perception saw.
+            let measurement = match Measurement::from_feedback(&feedback) {
+                Measurement::PerceptionGap if input.poses.as_ref().and_then(|p| p.camera_from_target).is_none() => Measurement::Lost,
+                m => m,
+            };
+            let estimate = tracker.update(input.stamp_ns, &measurement);
+            if matches!(measurement, Measurement::PerceptionGap) {
+                self.predict_feedback(&mut feedback, &estimate, input.poses.as_ref());
+            }
+            feedback.track = Some(estimate);
+        }
         lap(&mut timings.feedback_ns);
         let command = self.controller.update(input.stamp_ns, Some(&feedback));
         lap(&mut timings.control_ns);
@@ -253,6 +269,28 @@ impl Pipeline {
             command,
             timings,
         })
+    }
+
+    /// Turns the invalid feedback of a perception gap into predicted feedback when the tracker
+    /// predicted through it: the tracker's landing and lowest points, with offset, distance and
+    /// inside_mouth from this frame's mouth centre; `predicted_from` keeps the frame's own reason.
+    fn predict_feedback(&self, fb: &mut Feedback, estimate: &TrackEstimate, poses: Option<&ContainerPoses>) {
+        let (TrackState::Predicted { .. }, Some(landing), Some(lowest), Some(camera_from_target)) =
+            (estimate.state, estimate.landing_base, estimate.lowest_base, poses.and_then(|p| p.camera_from_target))
+        else {
+            return;
+        };
+        let mouth = feedback::mouth_center_base(&self.calibration.base_from_camera, &camera_from_target, &self.params.target);
+        let (off, d, inside) = feedback::offset_to_mouth(&Vector3::from(landing), &mouth, &self.params.target);
+        fb.predicted_from = fb.invalid_reason.take();
+        fb.valid = true;
+        fb.lowest_point_base = Some(lowest);
+        fb.landing_point_base = Some(landing);
+        fb.landing_model = Some(LandingModel::Predicted);
+        fb.mouth_center_base = Some([mouth.x, mouth.y, mouth.z]);
+        fb.offset_base_xy = Some([off.x, off.y]);
+        fb.distance_m = Some(d);
+        fb.inside_mouth = Some(inside);
     }
 
     #[allow(clippy::too_many_arguments)]

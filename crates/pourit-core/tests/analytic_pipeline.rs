@@ -175,3 +175,79 @@ fn lowest_point_is_the_stream_end() {
     // The rasterised disk reaches ~2 px (~2 mm at 0.55 m) past the end.
     assert!((low - truth).norm() < 0.004, "lowest point {low:?} vs {truth:?}");
 }
+
+fn frame(stamp_ns: u64, mask: Mask, pose: Isometry3<f64>, target: Option<Isometry3<f64>>, pose_status: PoseStatus) -> FrameInput {
+    FrameInput { stamp_ns, perception: Perception::Mask { mask, filter: true }, poses: Some(ContainerPoses { camera_from_source: pose, camera_from_target: target }), pose_status }
+}
+
+fn tracked_pipeline(cal: Calibration, enabled: bool) -> Pipeline {
+    let mut params = StageParams::default();
+    params.mask.neck_max_distance_px = 200.0;
+    params.tracking.enabled = enabled;
+    Pipeline::new(cal, params).unwrap()
+}
+
+/// A frame where the mask is empty is predicted from the track: the controller keeps tracking,
+/// on the predicted landing point against this frame's mouth; past max_coast_ms it holds again.
+/// Observed frames keep their measured feedback exactly.
+#[test]
+fn perception_gap_is_predicted_and_observed_frames_are_unchanged() {
+    use pourit_core::control::CommandMode;
+    use pourit_core::feedback::InvalidReason;
+    use pourit_core::track::TrackState;
+    let (cal, pose, stream) = scene();
+    let z_rim = stream.start.z - 0.08;
+    let truth = stream.at(stream.s_at_height(z_rim));
+    let mouth = truth + Vector3::new(0.02, 0.0, 0.0);
+    let seen = rasterise(&cal, &stream, stream.s_at_height(z_rim) * 1.25, 2.5);
+    let empty = Mask::empty(cal.intrinsics.width, cal.intrinsics.height);
+    let (mut on, mut off) = (tracked_pipeline(cal, true), tracked_pipeline(cal, false));
+    let t0 = 5_000_000_000u64;
+
+    let a = on.process(frame(t0, seen.clone(), pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
+    let b = off.process(frame(t0, seen.clone(), pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
+    assert_eq!(b.track, None);
+    let track = a.track.unwrap();
+    assert_eq!(track.state, TrackState::Observed);
+    // A new track starts exactly at the measurement.
+    assert_eq!(track.landing_base, a.landing_point_base);
+    assert_eq!(pourit_core::feedback::Feedback { track: None, ..a.clone() }, b);
+
+    // 100 ms later the mask is empty and the target moved 1 cm along base y.
+    let mouth2 = mouth + Vector3::new(0.0, 0.01, 0.0);
+    let out = on.process(frame(t0 + 100_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth2)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    let fb = &out.feedback;
+    assert!(fb.valid);
+    assert_eq!((fb.landing_model, fb.predicted_from, fb.invalid_reason), (Some(LandingModel::Predicted), Some(InvalidReason::EmptyMask), None));
+    assert_eq!(fb.track.unwrap().state, TrackState::Predicted { since_observation_ns: 100_000_000 });
+    // The track was at rest (one observation): the prediction is the observed landing point.
+    let landing = Vector3::from(fb.landing_point_base.unwrap());
+    assert!((landing - Vector3::from(a.landing_point_base.unwrap())).norm() < 1e-12);
+    assert_eq!(fb.lowest_point_base, a.lowest_point_base);
+    let m = Vector3::from(fb.mouth_center_base.unwrap());
+    assert!((m - mouth2).norm() < 1e-9, "{m:?} vs {mouth2:?}");
+    let o = fb.offset_base_xy.unwrap();
+    assert!((o[0] - (mouth2.x - landing.x)).abs() < 1e-12 && (o[1] - (mouth2.y - landing.y)).abs() < 1e-12);
+    assert!((fb.distance_m.unwrap() - (o[0].hypot(o[1]))).abs() < 1e-12);
+    assert_eq!(out.command.mode, CommandMode::Track);
+    // Without tracking the same frame holds.
+    let held = off.process(frame(t0 + 100_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth2)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((held.feedback.valid, held.command.mode), (false, CommandMode::Hold));
+
+    // Past max_coast_ms (250 ms after the observation): invalid as before, HOLD.
+    let out = on.process(frame(t0 + 251_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth2)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((out.feedback.valid, out.feedback.invalid_reason, out.feedback.landing_model), (false, Some(InvalidReason::EmptyMask), None));
+    assert_eq!(out.feedback.track.unwrap().state, TrackState::Lost);
+    assert_eq!(out.command.mode, CommandMode::Hold);
+
+    // A stale pose drops the track at once, and a gap right after has nothing to predict from;
+    // so does a gap without a target pose.
+    on.process(frame(t0 + 300_000_000, seen.clone(), pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    let stale = on.process(frame(t0 + 333_000_000, seen.clone(), pose, Some(target_pose(&cal, mouth)), PoseStatus::Stale), &NoStopwatch).unwrap();
+    assert_eq!((stale.feedback.invalid_reason, stale.feedback.track.unwrap().state), (Some(InvalidReason::StalePose), TrackState::Lost));
+    let gap = on.process(frame(t0 + 366_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((gap.feedback.valid, gap.command.mode), (false, CommandMode::Hold));
+    on.process(frame(t0 + 400_000_000, seen, pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap();
+    let no_target = on.process(frame(t0 + 433_000_000, empty, pose, None, PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((no_target.feedback.valid, no_target.feedback.track.unwrap().state), (false, TrackState::Lost));
+}
