@@ -4,6 +4,7 @@
 
 use pourit_core::control::{Command as CoreCommand, CommandMode as CoreMode, HoldReason as CoreHold};
 use pourit_core::feedback::{Feedback as CoreFeedback, InvalidReason as CoreInvalid, LandingModel as CoreLanding};
+use pourit_core::track::{TrackEstimate as CoreTrack, TrackState as CoreTrackState};
 
 /// The binary FileDescriptorSet of `pourit/v1/pourit.proto`.
 pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!("../../../proto/pourit/v1/pourit.fds");
@@ -51,6 +52,34 @@ pub enum LandingModel {
     Observed = 1,
     Parabola = 2,
     Linear = 3,
+    Predicted = 4,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, ::prost::Enumeration)]
+#[repr(i32)]
+pub enum TrackState {
+    Unspecified = 0,
+    Observed = 1,
+    Predicted = 2,
+    Lost = 3,
+}
+
+#[derive(Clone, Copy, PartialEq, ::prost::Message)]
+pub struct TrackEstimate {
+    #[prost(enumeration = "TrackState", tag = "1")]
+    pub state: i32,
+    #[prost(uint64, optional, tag = "2")]
+    pub since_observation_ns: Option<u64>,
+    #[prost(message, optional, tag = "3")]
+    pub landing_base: Option<Vector3>,
+    #[prost(message, optional, tag = "4")]
+    pub lowest_base: Option<Vector3>,
+    #[prost(message, optional, tag = "5")]
+    pub landing_velocity_base: Option<Vector3>,
+    #[prost(message, optional, tag = "6")]
+    pub landing_variance_m2: Option<Vector3>,
+    #[prost(bool, tag = "7")]
+    pub gated: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, ::prost::Enumeration)]
@@ -105,6 +134,10 @@ pub struct Feedback {
     pub source_pose_skew_ns: Option<u64>,
     #[prost(uint64, optional, tag = "16")]
     pub target_pose_skew_ns: Option<u64>,
+    #[prost(message, optional, tag = "17")]
+    pub track: Option<TrackEstimate>,
+    #[prost(enumeration = "InvalidReason", tag = "18")]
+    pub predicted_from: i32,
 }
 
 #[derive(Clone, PartialEq, ::prost::Message)]
@@ -211,6 +244,7 @@ impl Feedback {
                 Some(CoreLanding::Observed) => LandingModel::Observed,
                 Some(CoreLanding::Parabola) => LandingModel::Parabola,
                 Some(CoreLanding::Linear) => LandingModel::Linear,
+                Some(CoreLanding::Predicted) => LandingModel::Predicted,
             } as i32,
             mouth_center_base: f.mouth_center_base.map(v3),
             offset_base_xy: f.offset_base_xy.map(v2),
@@ -219,6 +253,28 @@ impl Feedback {
             stream_length_m: f.stream_length_m,
             source_pose_skew_ns: source_skew_ns,
             target_pose_skew_ns: target_skew_ns,
+            track: f.track.as_ref().map(TrackEstimate::from_core),
+            predicted_from: f.predicted_from.map_or(InvalidReason::Unspecified, InvalidReason::from) as i32,
+        }
+    }
+}
+
+impl TrackEstimate {
+    /// The wire form of the stream tracker's estimate.
+    pub fn from_core(t: &CoreTrack) -> Self {
+        let (state, since) = match t.state {
+            CoreTrackState::Observed => (TrackState::Observed, None),
+            CoreTrackState::Predicted { since_observation_ns } => (TrackState::Predicted, Some(since_observation_ns)),
+            CoreTrackState::Lost => (TrackState::Lost, None),
+        };
+        Self {
+            state: state as i32,
+            since_observation_ns: since,
+            landing_base: t.landing_base.map(v3),
+            lowest_base: t.lowest_base.map(v3),
+            landing_velocity_base: t.landing_velocity_base.map(v3),
+            landing_variance_m2: t.landing_variance_m2.map(v3),
+            gated: t.gated,
         }
     }
 }
@@ -259,7 +315,7 @@ mod tests {
     #[test]
     fn descriptor_lists_the_struct_fields() {
         let text = String::from_utf8_lossy(FILE_DESCRIPTOR_SET);
-        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point_base", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME", "LoopEvent", "LOOP_EVENT_KIND_PERCEIVED", "clock_ns"] {
+        for name in ["pourit/v1/pourit.proto", "pourit.v1", "Feedback", "Command", "GroundTruth", "landing_point_base", "source_pose_skew_ns", "invalid_feedback_reason", "INVALID_REASON_EXTRAPOLATION_TOO_FAR", "HOLD_REASON_NON_MONOTONIC_TIME", "LoopEvent", "LOOP_EVENT_KIND_PERCEIVED", "clock_ns", "TrackEstimate", "TRACK_STATE_PREDICTED", "LANDING_MODEL_PREDICTED", "predicted_from", "since_observation_ns", "landing_variance_m2"] {
             assert!(text.contains(name), "{name} missing from pourit.fds");
         }
     }
@@ -273,5 +329,26 @@ mod tests {
         assert_eq!(back.invalid_reason, InvalidReason::StalePose as i32);
         assert!(back.distance_m.is_none() && back.landing_point_base.is_none() && back.target_pose_skew_ns.is_none());
         assert_eq!(back.source_pose_skew_ns, Some(3));
+        assert!(back.track.is_none());
+        assert_eq!(back.predicted_from, InvalidReason::Unspecified as i32);
+    }
+
+    #[test]
+    fn predicted_feedback_round_trips_with_its_track() {
+        use pourit_core::track::{TrackEstimate as T, TrackState as S};
+        let mut core = CoreFeedback::invalid(9, CoreInvalid::NoLiquid, 0.1, 0);
+        core.valid = true;
+        core.predicted_from = core.invalid_reason.take();
+        core.landing_model = Some(CoreLanding::Predicted);
+        core.landing_point_base = Some([0.5, 0.1, 0.2]);
+        core.track = Some(T { state: S::Predicted { since_observation_ns: 66 }, landing_base: Some([0.5, 0.1, 0.2]), lowest_base: Some([0.5, 0.1, 0.3]), landing_velocity_base: Some([0.01, 0.0, 0.0]), landing_variance_m2: Some([1e-5, 2e-5, 3e-5]), gated: true });
+        let f = Feedback::from_core(&core, None, None);
+        let back = Feedback::decode(f.encode_to_vec().as_slice()).unwrap();
+        assert_eq!(back, f);
+        assert_eq!((back.landing_model, back.predicted_from, back.invalid_reason), (LandingModel::Predicted as i32, InvalidReason::NoLiquid as i32, InvalidReason::Unspecified as i32));
+        let t = back.track.unwrap();
+        assert_eq!((t.state, t.since_observation_ns, t.gated), (TrackState::Predicted as i32, Some(66), true));
+        assert_eq!(t.landing_variance_m2, Some(Vector3 { x: 1e-5, y: 2e-5, z: 3e-5 }));
+        assert_eq!(t.lowest_base, Some(Vector3 { x: 0.5, y: 0.1, z: 0.3 }));
     }
 }
