@@ -230,7 +230,7 @@ def landing_errors(lines, gt):
     for line in lines:
         g = by_stamp[line["stamp_ns"]]
         f = line["feedback"]
-        if g["pouring"] and g["landing_point_base"] and f["valid"] and f["landing_point_base"]:
+        if g["pouring"] and g["landing_point_base"] and f["valid"] and f["landing_point_base"] and f.get("landing_model") != "predicted":
             errs.append(math.hypot(f["landing_point_base"][0] - g["landing_point_base"][0], f["landing_point_base"][1] - g["landing_point_base"][1]))
     return sorted(errs)
 
@@ -239,10 +239,12 @@ def test_feedback_against_ground_truth(sample_replay):
     """Replayed landing points against the renderer's true stream crossing of the mouth height.
 
     Measured with the shipped model (data/sample/golden_model.json, EfficientNet-Lite0): 57 of 59
-    pouring frames give valid feedback, with a landing error of median 0.9 mm, p90 2.9 mm (mouth
+    pouring frames give observed feedback, with a landing error of median 0.9 mm, p90 2.9 mm (mouth
     radius of the sample target: 33 mm), and none of the 31 frames without liquid does. Bounds:
-    the issue's goals, >= 90 % of the pouring frames valid, median <= 5 mm, and valid feedback on
-    at most 5 % of the frames without liquid."""
+    >= 90 % of the pouring frames observed, median <= 5 mm, observed feedback on at most 5 % of
+    the frames without liquid. With the stream tracked (the default), from the first observed frame
+    of the pour to its end every frame is valid, observed or predicted; a frame without liquid is
+    never observed, and predicted only within tracking.max_coast_ms (150) of the last observation."""
     tmp, _, _, jl = sample_replay
     lines = jsonl(jl)
     gt = jsonl(SAMPLE / "ground_truth.jsonl")
@@ -254,7 +256,24 @@ def test_feedback_against_ground_truth(sample_replay):
     assert median <= 0.005
     by_stamp = {g["stamp_ns"]: g for g in gt}
     dry = [l for l in lines if not by_stamp[l["stamp_ns"]]["pouring"]]
-    assert sum(l["feedback"]["valid"] for l in dry) <= 0.05 * len(dry)
+    observed = [l for l in lines if l["feedback"]["valid"] and l["feedback"]["landing_model"] != "predicted"]
+    assert sum(1 for l in dry if l in observed) <= 0.05 * len(dry)
+    pour = [l for l in lines if by_stamp[l["stamp_ns"]]["pouring"]]
+    first_observed = min(l["stamp_ns"] for l in observed)
+    gaps = [l["stamp_ns"] for l in pour if l["stamp_ns"] >= first_observed and not l["feedback"]["valid"]]
+    assert gaps == [], gaps
+    last_observed = None
+    for l in lines:
+        f = l["feedback"]
+        if f["valid"] and f["landing_model"] != "predicted":
+            last_observed = l["stamp_ns"]
+        elif f["valid"]:
+            assert f["track"]["state"] == "predicted" and last_observed is not None
+            assert 0 < l["stamp_ns"] - last_observed == f["track"]["since_observation_ns"] <= 150_000_000, l
+            if not by_stamp[l["stamp_ns"]]["pouring"]:
+                assert f["predicted_from"] == "no_liquid", f
+    print(f"pouring frames valid from the first observation on: {sum(l['feedback']['valid'] for l in pour)}/{len(pour)}; "
+          f"predicted: {sum(1 for l in lines if l['feedback']['valid'] and l['feedback']['landing_model'] == 'predicted')}")
     # Frames without liquid never produce a valid landing point far from where liquid would fall:
     # every frame before the pour starts holds or reports the stream as missing.
     first_pour = min(g["stamp_ns"] for g in gt if g["pouring"])

@@ -244,7 +244,9 @@ impl Pipeline {
                 m => m,
             };
             let estimate = tracker.update(input.stamp_ns, &measurement);
-            if matches!(measurement, Measurement::PerceptionGap) {
+            // A perception gap, or an observation the gate refused (a distractor, a one-frame
+            // outlier): the command follows the track's prediction, not the frame.
+            if matches!(measurement, Measurement::PerceptionGap) || estimate.gated {
                 self.predict_feedback(&mut feedback, &estimate, input.poses.as_ref());
             }
             feedback.track = Some(estimate);
@@ -271,9 +273,10 @@ impl Pipeline {
         })
     }
 
-    /// Turns the invalid feedback of a perception gap into predicted feedback when the tracker
-    /// predicted through it: the tracker's landing and lowest points, with offset, distance and
-    /// inside_mouth from this frame's mouth centre; `predicted_from` keeps the frame's own reason.
+    /// Turns the feedback of a perception gap or of a gated observation into predicted feedback
+    /// when the tracker predicted through it: the tracker's landing and lowest points, with
+    /// offset, distance and inside_mouth from this frame's mouth centre; `predicted_from` keeps a
+    /// gap's own reason (none for a gated observation, whose `track.gated` says why).
     fn predict_feedback(&self, fb: &mut Feedback, estimate: &TrackEstimate, poses: Option<&ContainerPoses>) {
         let (TrackState::Predicted { .. }, Some(landing), Some(lowest), Some(camera_from_target)) =
             (estimate.state, estimate.landing_base, estimate.lowest_base, poses.and_then(|p| p.camera_from_target))

@@ -40,14 +40,18 @@ pub struct TrackingParams {
     /// Whether the pipeline tracks the stream at all (false: every frame is judged alone).
     pub enabled: bool,
     /// How long feedback may be predicted through perception-only gaps, counted from the last
-    /// accepted observation (ms).
+    /// accepted observation (ms). 150: four missed frames at 30 Hz; on the sample the prediction
+    /// stays within 7 mm of the last observation that long (measured with 250: 18 mm at 233 ms).
     pub max_coast_ms: u64,
     /// Gate on the landing point: measurements farther than this many standard deviations
     /// (Mahalanobis distance with the innovation covariance) from the prediction are ignored.
     pub gate_sigma: f64,
     /// Standard deviation of a measured landing or lowest point, per base axis (m).
     pub measurement_sigma_m: f64,
-    /// Standard deviation of the white acceleration of the constant-velocity model (m/s^2).
+    /// Standard deviation of the white acceleration of the constant-velocity model (m/s^2). 0.25:
+    /// the controller's own acceleration limit (`control.max_accel_m_s2`), which is how fast the
+    /// arm makes the landing point change; 1.0 let the velocity estimate follow the noise (a
+    /// 41 mm drift over 233 ms of prediction on the sample), 0.1 gated true observations.
     pub accel_sigma_m_s2: f64,
     /// Standard deviation of the velocity of a newly started track, whose velocity is 0 (m/s).
     pub initial_velocity_sigma_m_s: f64,
@@ -58,7 +62,7 @@ pub struct TrackingParams {
 
 impl Default for TrackingParams {
     fn default() -> Self {
-        Self { enabled: true, max_coast_ms: 250, gate_sigma: 4.0, measurement_sigma_m: 0.003, accel_sigma_m_s2: 1.0, initial_velocity_sigma_m_s: 0.1, max_gated: 3 }
+        Self { enabled: true, max_coast_ms: 150, gate_sigma: 4.0, measurement_sigma_m: 0.003, accel_sigma_m_s2: 0.25, initial_velocity_sigma_m_s: 0.1, max_gated: 3 }
     }
 }
 
@@ -478,10 +482,10 @@ mod tests {
         assert!(dist(e.landing_base.unwrap(), l) < 0.001);
     }
 
-    /// (c) a gap longer than max_coast_ms is lost at the first frame past it, and stays lost.
+    /// (c) a gap longer than max_coast_ms (250 ms here) is lost at the first frame past it, and stays lost.
     #[test]
     fn gap_longer_than_max_coast_is_lost_at_the_first_frame_past_it() {
-        let mut tr = StreamTracker::new(TrackingParams::default()).unwrap();
+        let mut tr = StreamTracker::new(TrackingParams { max_coast_ms: 250, ..TrackingParams::default() }).unwrap();
         let last_obs = run_observed(&mut tr, 10);
         // 7 periods = 233 ms <= 250 ms, 8 periods = 267 ms > 250 ms.
         for j in 1..=7u64 {
@@ -494,13 +498,13 @@ mod tests {
         assert_eq!(tr.update(last_obs + 9 * PERIOD_NS, &Measurement::PerceptionGap).state, TrackState::Lost);
 
         // The boundary itself: exactly 250 ms is still predicted, 1 ns more is lost.
-        let mut tr = StreamTracker::new(TrackingParams::default()).unwrap();
+        let mut tr = StreamTracker::new(TrackingParams { max_coast_ms: 250, ..TrackingParams::default() }).unwrap();
         tr.update(1_000, &observed(P0, P0));
         assert_eq!(tr.update(1_000 + 250_000_000, &Measurement::PerceptionGap).state, TrackState::Predicted { since_observation_ns: 250_000_000 });
         assert_eq!(tr.update(1_000 + 250_000_001, &Measurement::PerceptionGap).state, TrackState::Lost);
 
         // An outlier past the coast limit is lost too (gated), and the next measurement starts afresh.
-        let mut tr = StreamTracker::new(TrackingParams::default()).unwrap();
+        let mut tr = StreamTracker::new(TrackingParams { max_coast_ms: 250, ..TrackingParams::default() }).unwrap();
         let last_obs = run_observed(&mut tr, 10);
         for j in 1..=7u64 {
             tr.update(last_obs + j * PERIOD_NS, &Measurement::PerceptionGap);

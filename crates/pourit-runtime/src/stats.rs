@@ -10,6 +10,7 @@ use std::collections::{BTreeMap, VecDeque};
 use serde::Serialize;
 
 use pourit_core::control::{Command, CommandMode};
+use pourit_core::feedback::LandingModel;
 use pourit_session::proto::GroundTruth;
 
 use crate::processor::Processed;
@@ -91,6 +92,8 @@ pub struct RunStats {
     pub images: u64,
     pub processed: u64,
     pub valid: u64,
+    /// Valid feedback predicted by the stream tracker (a perception gap or a gated observation).
+    pub predicted: u64,
     /// Images not processed, by [`crate::processor::FrameSkip::kind`] (`dropped`: a newer image
     /// arrived before a worker was free).
     pub skipped: BTreeMap<String, u64>,
@@ -129,6 +132,8 @@ pub struct Summary {
     pub processed: u64,
     pub valid_feedback: u64,
     pub valid_feedback_percent: f64,
+    /// Of the valid feedback, how much the stream tracker predicted.
+    pub predicted_feedback: u64,
     pub skipped: BTreeMap<String, u64>,
     pub input_issues: BTreeMap<String, u64>,
     pub invalid_feedback: BTreeMap<String, u64>,
@@ -186,8 +191,10 @@ impl RunStats {
         self.processed += 1;
         let fb = &p.output.feedback;
         let c = &p.output.command;
+        let predicted = fb.landing_model == Some(LandingModel::Predicted);
         if fb.valid {
             self.valid += 1;
+            self.predicted += u64::from(predicted);
         }
         if fb.valid && c.mode == CommandMode::Track {
             self.last_valid_at_ns = Some(at_ns);
@@ -208,7 +215,8 @@ impl RunStats {
             if fb.valid {
                 self.gt_pouring_valid += 1;
             }
-            if let (Some(l), Some(t)) = (fb.landing_point_base, gt.landing_point_base) {
+            // The landing error measures perception: observed frames only.
+            if let (Some(l), Some(t), false) = (fb.landing_point_base, gt.landing_point_base, predicted) {
                 self.landing_errors.push((l[0] - t.x).hypot(l[1] - t.y));
             }
         }
@@ -243,6 +251,7 @@ impl RunStats {
             processed: self.processed,
             valid_feedback: self.valid,
             valid_feedback_percent: if self.processed == 0 { 0.0 } else { 100.0 * self.valid as f64 / self.processed as f64 },
+            predicted_feedback: self.predicted,
             skipped: self.skipped.clone(),
             input_issues: self.issues.clone(),
             invalid_feedback: self.invalid_reasons.clone(),

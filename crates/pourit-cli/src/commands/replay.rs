@@ -526,7 +526,7 @@ fn print_summary(s: &Summary, wall_s: f64, session: &Path, interrupted: bool, sc
     };
     line(format!("replay {} ({schedule}){}", session.display(), if interrupted { " (INTERRUPTED)" } else { "" }));
     line(format!("  frames: {} images, {} processed, skipped {:?}", s.images, s.processed, s.skipped));
-    line(format!("  valid feedback: {} ({:.1} %); invalid {:?}", s.valid_feedback, s.valid_feedback_percent, s.invalid_feedback));
+    line(format!("  valid feedback: {} ({:.1} %), {} of them predicted by the tracker; invalid {:?}", s.valid_feedback, s.valid_feedback_percent, s.predicted_feedback, s.invalid_feedback));
     line(format!("  commands: {} track, holds {:?}", s.commands_track, s.holds));
     line(format!("  watchdog: {} HOLDs {:?}", s.watchdog_holds.values().sum::<u64>(), s.watchdog_holds));
     if !s.input_issues.is_empty() {
