@@ -34,7 +34,7 @@ import time
 import pytest
 
 from rust_tools import REPO, binary, ort_library
-from test_sessions import SAMPLE, run
+from test_sessions import SAMPLE, frame_own_feedback, run
 
 zenoh = pytest.importorskip("zenoh")
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -265,8 +265,12 @@ def test_feedback_equals_replay_for_the_processed_frames(live, bins, model):
     processed = live["status1"]["frames"]["processed"]
     assert len(live_fb) == processed, (len(live_fb), live["status1"]["frames"])
     assert processed >= 20, live["status1"]["frames"]
-    mismatched = [Feedback.FromString(p).stamp_ns for p in live_fb if replayed[Feedback.FromString(p).stamp_ns] != p]
-    assert mismatched == []
+    # Per frame (the stream tracker's estimate depends on which frames the daemon processed:
+    # test_replaying_the_recording_... compares it whole, against the replay of the recording).
+    # Frames predicted in either run are the track's, not the frame's: left out.
+    own = [(Feedback.FromString(p).stamp_ns, frame_own_feedback(Feedback, replayed[Feedback.FromString(p).stamp_ns]), frame_own_feedback(Feedback, p)) for p in live_fb]
+    mismatched = [s for s, a, b in own if a is not None and b is not None and a != b]
+    assert mismatched == [] and sum(a is not None and b is not None for _, a, b in own) >= 20
     # Dropped frames are counted: received = processed + dropped.
     f = live["status1"]["frames"]
     assert f["received"] == 90 and f["processed"] + f["dropped"] == 90, f
@@ -346,10 +350,10 @@ def test_sigterm_finishes_a_replayable_recording(live, bins, model):
     assert s["processed"] == live["garbage_status"]["frames"]["processed"] >= 200, (s, live["garbage_status"]["frames"])
 
 
-def recorded_commands(path) -> list[bytes]:
-    """The /pourit/command payloads of a session in file order (the order they were written)."""
+def recorded(path, topic: str = "/pourit/command") -> list[bytes]:
+    """The payloads of a session's topic in file order (the order they were written)."""
     with open(path, "rb") as f:
-        return [m.data for _, _, m in mcap_reader.make_reader(f).iter_messages(topics=["/pourit/command"], log_time_order=False)]
+        return [m.data for _, _, m in mcap_reader.make_reader(f).iter_messages(topics=[topic], log_time_order=False)]
 
 
 def test_replaying_the_recording_gives_the_commands_the_daemon_published(live, bins, model):
@@ -365,22 +369,25 @@ def test_replaying_the_recording_gives_the_commands_the_daemon_published(live, b
     assert json.loads((tmp / "live-replay-cmds.json").read_text())["schedule"] == "recorded"
     Command = live["classes"]["Command"]
     published = [p for _, _, p in samples(live, "command")]
-    recorded = recorded_commands(tmp / "live.mcap")
-    replayed = recorded_commands(tmp / "live-replay.mcap")
+    commands_recorded = recorded(tmp / "live.mcap")
+    replayed = recorded(tmp / "live-replay.mcap")
     # The subscriber joined after the daemon started: what it saw is the recording's tail.
-    skipped = len(recorded) - len(published)
-    assert 0 <= skipped <= 60 and recorded[skipped:] == published, (len(recorded), len(published))
-    first_diff = next((i for i, (a, b) in enumerate(zip(recorded, replayed)) if a != b), None)
-    assert first_diff is None and len(replayed) == len(recorded), (
-        first_diff, len(recorded), len(replayed), first_diff is not None and (Command.FromString(recorded[first_diff]), Command.FromString(replayed[first_diff])))
+    skipped = len(commands_recorded) - len(published)
+    assert 0 <= skipped <= 60 and commands_recorded[skipped:] == published, (len(commands_recorded), len(published))
+    first_diff = next((i for i, (a, b) in enumerate(zip(commands_recorded, replayed)) if a != b), None)
+    assert first_diff is None and len(replayed) == len(commands_recorded), (
+        first_diff, len(commands_recorded), len(replayed), first_diff is not None and (Command.FromString(commands_recorded[first_diff]), Command.FromString(replayed[first_diff])))
+    # The feedback too, tracker estimates and predictions included.
+    fb_recorded, fb_replayed = recorded(tmp / "live.mcap", "/pourit/feedback"), recorded(tmp / "live-replay.mcap", "/pourit/feedback")
+    assert fb_recorded == fb_replayed and len(fb_recorded) >= 200, (len(fb_recorded), len(fb_replayed))
     kinds = {}
-    for p in recorded:
+    for p in commands_recorded:
         c = Command.FromString(p)
         key = enum(c, "mode") if enum(c, "mode") == "TRACK" else f"HOLD:{enum(c, 'hold_reason')}"
         kinds[key] = kinds.get(key, 0) + 1
     # The watchdog's HOLDs are there, and so are TRACK commands and per-frame HOLDs.
     assert kinds.get("HOLD:NO_FEEDBACK", 0) >= 20 and kinds.get("HOLD:STALE_FEEDBACK", 0) >= 5 and kinds.get("TRACK", 0) >= 20, kinds
-    print(f"\nreplay == daemon on {len(recorded)} commands {kinds}")
+    print(f"\nreplay == daemon on {len(commands_recorded)} commands {kinds}")
 
 
 def test_example_subscriber_prints_feedback_and_commands(live):

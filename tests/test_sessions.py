@@ -224,6 +224,18 @@ def test_thread_counts(cli, model, sample_replay):
     print(f"threads 1 vs 2: largest difference {worst:.3g}")
 
 
+def frame_own_feedback(feedback_cls, payload: bytes) -> bytes | None:
+    """A pourit.v1.Feedback payload without what depends on earlier frames: the stream tracker's
+    estimate (`track`) cleared; None for predicted feedback, which is the track's, not the
+    frame's. Equal for the same frame in any two runs that processed it and did not predict it,
+    whatever else they processed."""
+    fb = feedback_cls.FromString(payload)
+    if fb.landing_model == 4:  # LANDING_MODEL_PREDICTED
+        return None
+    fb.ClearField("track")
+    return fb.SerializeToString()
+
+
 def landing_errors(lines, gt):
     by_stamp = {g["stamp_ns"]: g for g in gt}
     errs = []

@@ -24,7 +24,7 @@ import pytest
 from foxglove_ws import FoxgloveClient, wait_for
 from rust_tools import REPO, ort_library
 from test_daemon import bins, finish, free_port, publish, wait_alive, zconf  # noqa: F401 - bins is a fixture
-from test_sessions import SAMPLE, read_raw, run
+from test_sessions import SAMPLE, frame_own_feedback, read_raw, run
 
 pytest.importorskip("websockets")
 zenoh = pytest.importorskip("zenoh")
@@ -253,7 +253,9 @@ def test_daemon_serves_the_live_pour_and_disconnects_garbage(bins, model, tmp_pa
     Feedback = type(whole.decode("/pourit/feedback")[0])
     replayed = {Feedback.FromString(p).stamp_ns: p for p in mcap_messages(tmp_path / "replay.mcap")[("/pourit/feedback", "pourit.v1.Feedback")]}
     live = served[("/pourit/feedback", "pourit.v1.Feedback")]
-    assert all(replayed[Feedback.FromString(p).stamp_ns] == p for p in live)
+    # Per frame: the stream tracker's estimate depends on which frames the daemon processed.
+    pairs = [(frame_own_feedback(Feedback, replayed[Feedback.FromString(p).stamp_ns]), frame_own_feedback(Feedback, p)) for p in live]
+    assert all(a == b for a, b in pairs if a is not None and b is not None) and sum(a is not None and b is not None for a, b in pairs) >= 15
 
     viewer = statuses[-1]["viewer"]
     assert viewer["clients_refused"].get("malformed_message") == 1, viewer
