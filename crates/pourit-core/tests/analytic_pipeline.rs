@@ -234,7 +234,7 @@ fn perception_gap_is_predicted_and_observed_frames_are_unchanged() {
     let held = off.process(frame(t0 + 100_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth2)), PoseStatus::Fresh), &NoStopwatch).unwrap();
     assert_eq!((held.feedback.valid, held.command.mode), (false, CommandMode::Hold));
 
-    // Past max_coast_ms (250 ms after the observation): invalid as before, HOLD.
+    // Past max_coast_ms (251 ms after the observation; the default is 150): invalid as before, HOLD.
     let out = on.process(frame(t0 + 251_000_000, empty.clone(), pose, Some(target_pose(&cal, mouth2)), PoseStatus::Fresh), &NoStopwatch).unwrap();
     assert_eq!((out.feedback.valid, out.feedback.invalid_reason, out.feedback.landing_model), (false, Some(InvalidReason::EmptyMask), None));
     assert_eq!(out.feedback.track.unwrap().state, TrackState::Lost);
@@ -250,4 +250,57 @@ fn perception_gap_is_predicted_and_observed_frames_are_unchanged() {
     on.process(frame(t0 + 400_000_000, seen, pose, Some(target_pose(&cal, mouth)), PoseStatus::Fresh), &NoStopwatch).unwrap();
     let no_target = on.process(frame(t0 + 433_000_000, empty, pose, None, PoseStatus::Fresh), &NoStopwatch).unwrap();
     assert_eq!((no_target.feedback.valid, no_target.feedback.track.unwrap().state), (false, TrackState::Lost));
+}
+
+/// A distractor (the same stream 40 px to the side: a landing point centimetres away) after ten
+/// steady observations is refused by the tracker's gate: the frame's feedback is the prediction,
+/// which for a track at rest is exactly the observed landing point, and the controller keeps
+/// tracking on it instead of jumping.
+#[test]
+fn an_outlier_observation_is_gated_and_the_command_follows_the_prediction() {
+    use pourit_core::control::CommandMode;
+    use pourit_core::track::TrackState;
+    let (cal, pose, stream) = scene();
+    let z_rim = stream.start.z - 0.08;
+    let truth = stream.at(stream.s_at_height(z_rim));
+    let mouth = truth + Vector3::new(0.02, 0.0, 0.0);
+    let seen = rasterise(&cal, &stream, stream.s_at_height(z_rim) * 1.25, 2.5);
+    let (w, h) = (cal.intrinsics.width as usize, cal.intrinsics.height as usize);
+    let bytes = seen.to_bytes();
+    let mut moved = vec![0u8; bytes.len()];
+    for v in 0..h {
+        for u in 40..w {
+            moved[v * w + u] = bytes[v * w + u - 40];
+        }
+    }
+    let distractor = Mask::from_bytes(w as u32, h as u32, &moved).unwrap();
+    let target = Some(target_pose(&cal, mouth));
+    let t0 = 5_000_000_000u64;
+    let period = 33_333_333u64;
+
+    // What the distractor alone measures: far from the stream's landing point.
+    let alone = tracked_pipeline(cal, true).process(frame(t0, distractor.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
+    assert!(alone.valid && alone.landing_model != Some(LandingModel::Predicted));
+
+    let mut on = tracked_pipeline(cal, true);
+    let mut observed = None;
+    for k in 0..10 {
+        let fb = on.process(frame(t0 + k * period, seen.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
+        assert_eq!(fb.track.unwrap().state, TrackState::Observed);
+        observed = fb.landing_point_base;
+    }
+    let observed = Vector3::from(observed.unwrap());
+    let jump = (Vector3::from(alone.landing_point_base.unwrap()) - observed).norm();
+    assert!(jump > 0.02, "the distractor moves the landing point by {jump:.4} m only");
+
+    let out = on.process(frame(t0 + 10 * period, distractor, pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap();
+    let fb = &out.feedback;
+    let track = fb.track.unwrap();
+    assert!(track.gated && fb.valid);
+    assert_eq!(track.state, TrackState::Predicted { since_observation_ns: period });
+    assert_eq!((fb.landing_model, fb.predicted_from), (Some(LandingModel::Predicted), None));
+    // Ten identical measurements: the track is at rest exactly at the observed landing point.
+    let landing = Vector3::from(fb.landing_point_base.unwrap());
+    assert!((landing - observed).norm() < 1e-9, "predicted {landing:?} vs observed {observed:?}");
+    assert_eq!(out.command.mode, CommandMode::Track);
 }
