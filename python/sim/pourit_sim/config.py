@@ -178,6 +178,9 @@ class DaemonConfig:
                                          "(10 deg, 1 cm per frame) are meant for (the paper's 20 Hz): the "
                                          "simulator's robot.toml scales them by this / camera rate, keeping "
                                          "the same limits per second (Hz)", ">0")
+    tracking: bool = _f(True, "the daemon's stream tracker ([tracking] enabled; true, its default, predicts the "
+                        "feedback through short perception gaps and gates outliers; false judges every frame alone)",
+                        choices=(True, False))
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,8 @@ def robot_toml(K: np.ndarray, width: int, height: int, base_from_camera: np.ndar
     frame: origin at the centre, +y = neck axis; robot.toml: "where the stream leaves the
     container"), the target's mouth centre [0, 0, h/2] and radius (target frame: origin at the
     centre, z up), the simulator's [control] gains, and the [pose_health] limits per frame scaled to
-    the camera rate. Every other key keeps its default (config/robot.toml)."""
+    the camera rate, and [tracking] enabled (`daemon.tracking`). Every other key keeps its default
+    (config/robot.toml)."""
     c = cfg.control
     # the DeepIM rule's defaults are per frame at 20 Hz; the same limits per second at this rate
     scale = cfg.daemon.pose_health_reference_hz / cfg.camera.rate_hz
@@ -106,6 +107,9 @@ max_speed_m_s = {c.max_speed_m_s!r}
 max_accel_m_s2 = {c.max_accel_m_s2!r}
 integral_limit_m_s = {c.integral_limit_m_s!r}
 feedback_timeout_ms = {c.feedback_timeout_ms!r}
+
+[tracking]
+enabled = {"true" if cfg.daemon.tracking else "false"}
 
 [pose_health]
 # the default limits (10 deg, 0.01 m per frame at {cfg.daemon.pose_health_reference_hz:g} Hz) at {cfg.camera.rate_hz:g} Hz
