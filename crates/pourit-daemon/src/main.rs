@@ -10,6 +10,7 @@
 //! SIGINT/SIGTERM stop it cleanly (the `--record` session is finished) with exit code 0.
 
 mod recorder;
+mod sim_clock;
 mod sink;
 mod status;
 mod tap;
@@ -23,7 +24,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use pourit_core::pipeline::Pipeline;
 use pourit_model::CamModel;
-use pourit_runtime::clock::{wall_ns, Monotonic};
+use pourit_runtime::clock::{wall_ns, Monotonic, SimClock};
 use pourit_runtime::frame_loop::{Arrival, FrameLoop, InputCopy, Intake, LoopConfig, Schedule};
 use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::loop_metadata;
@@ -93,6 +94,19 @@ struct Args {
     /// mask still goes through the component filter, lifting, feedback and control.
     #[arg(long)]
     oracle_mask: bool,
+    /// The loop's clock: `system` (the machine's monotonic clock) or `sim`: the time a simulator
+    /// publishes on `<prefix>/<robot_id>/clock` (google.protobuf.Timestamp), like ROS's
+    /// use_sim_time. With `sim`, arrival times, the watchdog's ticks and HOLD stamps, staleness
+    /// and the controller's time follow the simulated time; nothing ticks before its first sample.
+    #[arg(long, value_enum, default_value_t = ClockSource::System)]
+    clock: ClockSource,
+}
+
+/// Where the frame loop's time comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ClockSource {
+    System,
+    Sim,
 }
 
 /// A configuration problem (exit code 2).
@@ -179,6 +193,9 @@ struct ZenohIntake {
     last_stamp: Mutex<u64>,
     /// Whether the recorder or the live view want the inputs' bytes.
     copy_inputs: bool,
+    /// `--clock sim`: the simulated clock the `clock` key sets.
+    sim_clock: Option<SimClock>,
+    clock_key: String,
 }
 
 impl ZenohIntake {
@@ -188,6 +205,12 @@ impl ZenohIntake {
     }
 
     fn on_sample(&self, r: pourit_transport::Received) {
+        if r.key == self.clock_key {
+            if let Err(issue) = sim_clock::take(self.sim_clock.as_ref(), &r.encoding, &r.schema, &r.payload) {
+                self.bad(issue.kind(), &issue);
+            }
+            return;
+        }
         let Some(def) = self.keys.def_of(&r.key) else {
             if !self.keys.is_service(&r.key) {
                 self.bad("unknown_key", &r.key);
@@ -323,8 +346,17 @@ async fn serve(
     // Inputs are decoded on Zenoh's receiving thread (cheap: pictures are decompressed by the
     // workers) and handed to the loop's intake, which never blocks.
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sim_clock = (args.clock == ClockSource::Sim).then(SimClock::new);
     let sub = {
-        let intake = ZenohIntake { keys: keys.clone(), intake: frame_loop.intake(), log: log.clone(), last_stamp: Mutex::new(0), copy_inputs: tap.record.is_some() || tap.viewer.is_some() };
+        let intake = ZenohIntake {
+            keys: keys.clone(),
+            intake: frame_loop.intake(),
+            log: log.clone(),
+            last_stamp: Mutex::new(0),
+            copy_inputs: tap.record.is_some() || tap.viewer.is_some(),
+            sim_clock: sim_clock.clone(),
+            clock_key: keys.clock(),
+        };
         let stop = stop.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {
@@ -341,10 +373,14 @@ async fn serve(
     let frame_thread = {
         let mut sink = LiveSink::new(outputs.clone(), tap.clone(), log.clone(), stats.clone());
         let stop = stop.clone();
+        let loop_clock: Box<dyn pourit_core::pipeline::Stopwatch + Send> = match sim_clock.clone() {
+            Some(c) => Box::new(c),
+            None => Box::new(clock),
+        };
         std::thread::Builder::new()
             .name("pourit-loop".into())
             .spawn(move || {
-                let result = frame_loop.run_live(&clock, &stop, &mut sink);
+                let result = frame_loop.run_live(loop_clock.as_ref(), &stop, &mut sink);
                 let stopped = frame_loop.stop();
                 result.and(stopped.map(|_| ()))
             })
@@ -352,7 +388,7 @@ async fn serve(
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let viewer_task = viewer.clone().map(|v| tokio::spawn(status_to_viewer(v, status.clone(), Duration::from_millis(cfg.viewer.status_period_ms), stop_rx.clone())));
-    tracing::info!(keys = keys.base(), zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
+    tracing::info!(keys = keys.base(), clock = ?args.clock, zenoh_id = transport.id(), mode = ?opts.mode, listen = ?opts.listen, connect = ?opts.connect, "pourit-daemon running");
 
     let sig = shutdown_signal().await?;
     tracing::info!("{sig}: stopping");

@@ -32,6 +32,50 @@ impl Stopwatch for Monotonic {
     }
 }
 
+/// A simulated clock, like ROS's `use_sim_time`: it reads the latest time a simulator published
+/// (`pourit-daemon --clock sim`), 0 before the first. It never goes back: an earlier reading is
+/// refused ([`SimClock::advance`] says so) and the clock keeps its time. Clones share the time.
+#[derive(Debug, Clone, Default)]
+pub struct SimClock {
+    now_ns: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// A simulated time earlier than the clock's (the clock keeps its time).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the simulated clock went back from {now_ns} ns to {got_ns} ns; kept {now_ns} ns")]
+pub struct ClockBackwards {
+    pub now_ns: u64,
+    pub got_ns: u64,
+}
+
+impl SimClock {
+    /// A clock at 0 (not started).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets the time to `ns`; an earlier time than the clock's is refused. The same time again is fine.
+    pub fn advance(&self, ns: u64) -> Result<(), ClockBackwards> {
+        use std::sync::atomic::Ordering;
+        let prev = self.now_ns.fetch_max(ns, Ordering::SeqCst);
+        if ns < prev {
+            return Err(ClockBackwards { now_ns: prev, got_ns: ns });
+        }
+        Ok(())
+    }
+
+    /// Whether a time was ever published.
+    pub fn started(&self) -> bool {
+        self.now_ns.load(std::sync::atomic::Ordering::SeqCst) > 0
+    }
+}
+
+impl Stopwatch for SimClock {
+    fn now_ns(&self) -> u64 {
+        self.now_ns.load(std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
 /// Nanoseconds since the Unix epoch (0 if the system clock is before it).
 pub fn wall_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
@@ -54,5 +98,19 @@ mod tests {
         let a = Monotonic::anchored();
         let (w, t) = (wall_ns(), a.now_ns());
         assert!(t.abs_diff(w) < 1_000_000_000, "anchored {t} vs wall {w}");
+    }
+
+    #[test]
+    fn sim_clock_reads_what_was_published_and_never_goes_back() {
+        let c = SimClock::new();
+        let shared = c.clone();
+        assert_eq!((c.now_ns(), c.started()), (0, false));
+        shared.advance(1_000_000_000).unwrap();
+        assert_eq!((c.now_ns(), c.started()), (1_000_000_000, true));
+        shared.advance(1_000_000_000).unwrap();
+        assert_eq!(shared.advance(999_999_999), Err(ClockBackwards { now_ns: 1_000_000_000, got_ns: 999_999_999 }));
+        assert_eq!(c.now_ns(), 1_000_000_000);
+        shared.advance(1_033_333_333).unwrap();
+        assert_eq!(c.now_ns(), 1_033_333_333);
     }
 }

@@ -331,18 +331,21 @@ impl FrameLoop {
     }
 
     /// Runs a live loop until `stop` is set: inputs from the [`Intake`] and results from the
-    /// workers as they come, the watchdog's timer on `clock` (the daemon's monotonic clock).
+    /// workers as they come, the watchdog's timer on `clock` (the daemon's monotonic clock, or a
+    /// simulated one: then the timer follows the simulated time, polled at least every tick period
+    /// of wall time).
     pub fn run_live(&mut self, clock: &dyn Stopwatch, stop: &AtomicBool, sink: &mut dyn Sink) -> Result<(), LoopError> {
         let tick = self.cfg.watchdog.tick_ns;
         let mut next_tick = clock.now_ns();
         while !stop.load(Ordering::SeqCst) {
             let now = clock.now_ns();
-            if now >= next_tick {
+            // 0 is a clock that has not started (a simulated clock before its first time): no tick.
+            if now >= next_tick && now > 0 {
                 self.tick(now, sink)?;
                 // A late tick is not made up in a burst.
                 next_tick = if now - next_tick >= tick { now + tick } else { next_tick + tick };
             }
-            let wait = std::time::Duration::from_nanos(next_tick.saturating_sub(clock.now_ns()));
+            let wait = std::time::Duration::from_nanos(if now == 0 { tick } else { next_tick.saturating_sub(clock.now_ns()).min(tick) });
             match self.rx.recv_timeout(wait) {
                 Ok(LoopMsg::Arrival(a)) => {
                     self.queued.fetch_sub(1, Ordering::SeqCst);

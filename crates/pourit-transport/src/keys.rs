@@ -31,6 +31,8 @@ pub const ALL: [KeyDef; 10] = [IMAGE, ORACLE_MASK, CALIBRATION, HAND_EYE, SOURCE
 pub const ALIVE: &str = "alive";
 /// The status queryable's suffix.
 pub const STATUS: &str = "status";
+/// The simulated clock's suffix (a simulator publishes, `pourit-daemon --clock sim` follows).
+pub const CLOCK: &str = "clock";
 
 /// Checks robot.toml's `topics.prefix` / `topics.robot_id` (`key` names the field): a non-empty
 /// key expression without wildcards or edge slashes; `single_chunk` also forbids '/'.
@@ -83,9 +85,14 @@ impl Keys {
         ALL.into_iter().find(|d| d.suffix == suffix)
     }
 
-    /// Whether a received key is this robot's liveliness token or status queryable.
+    /// `<prefix>/<robot_id>/clock`.
+    pub fn clock(&self) -> String {
+        format!("{}/{CLOCK}", self.base)
+    }
+
+    /// Whether a received key is this robot's liveliness token, status queryable or clock.
     pub fn is_service(&self, key: &str) -> bool {
-        key.strip_prefix(&self.base).and_then(|k| k.strip_prefix('/')).is_some_and(|s| s == ALIVE || s == STATUS)
+        key.strip_prefix(&self.base).and_then(|k| k.strip_prefix('/')).is_some_and(|s| s == ALIVE || s == STATUS || s == CLOCK)
     }
 }
 

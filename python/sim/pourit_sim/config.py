@@ -37,8 +37,8 @@ def _f(default, doc: str, check: str = "", choices: tuple = ()):
 
 @dataclass(frozen=True)
 class CameraConfig:
-    rate_hz: float = _f(10.0, "camera frames per simulated second in lockstep mode (Hz). 10 Hz: the "
-                        "full bench fits 30 min on 2 cores (docs/sim.md, 'Budget')", ">0")
+    rate_hz: float = _f(30.0, "camera frames per simulated second in lockstep mode (Hz): the camera's "
+                        "rate (docs/sim.md, 'Budget')", ">0")
     realtime_rate_hz: float = _f(6.0, "camera rate of the real-time mode (Hz): a frame renders in about "
                                  "0.14 s on one core here, and the period must stay below the daemon's "
                                  "200 ms feedback timeout", ">0")
@@ -130,9 +130,12 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    latency_s: float = _f(0.03, "lockstep: simulated time from a frame's capture to its command's "
-                          "arrival at the robot (s); the daemon's measured frame time is 14-20 ms",
-                          ">=0")
+    latency: str = _f("measured", "lockstep: simulated time from a frame's capture to its command's arrival "
+                      "at the robot: 'measured' (the wall time from publishing the frame's image to receiving its "
+                      "command: the daemon's processing and transport on this machine) or 'fixed' (latency_s)",
+                      choices=("measured", "fixed"))
+    latency_s: float = _f(0.03, "lockstep, latency = 'fixed': the latency (s); also a watchdog HOLD's (which "
+                          "has no image)", ">=0")
 
 
 @dataclass(frozen=True)
@@ -160,15 +163,21 @@ class SuccessConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """The daemon's [control] section, written into the simulator's robot.toml."""
+    """Overrides of the daemon's [control] section in the simulator's robot.toml; an unset key keeps the daemon's default (config/robot.toml)."""
 
-    kp: float = _f(2.5, "proportional gain (1/s)", ">=0")
-    ki: float = _f(0.8, "integral gain (1/s^2)", ">=0")
-    deadband_m: float = _f(0.003, "deadband of the landing error (m)", ">=0")
-    max_speed_m_s: float = _f(0.12, "speed limit of the correction (m/s)", ">0")
-    max_accel_m_s2: float = _f(0.8, "acceleration limit of the correction (m/s^2)", ">0")
-    integral_limit_m_s: float = _f(0.04, "clamp of the integral term (m/s)", ">=0")
-    feedback_timeout_ms: int = _f(200, "feedback older than this gives HOLD (ms)", "int>0")
+    kp: float = _f(None, "proportional gain (1/s)", "opt>=0")
+    ki: float = _f(None, "integral gain (1/s^2)", "opt>=0")
+    deadband_m: float = _f(None, "deadband of the landing error (m)", "opt>=0")
+    max_speed_m_s: float = _f(None, "speed limit of the correction (m/s)", "opt>0")
+    max_accel_m_s2: float = _f(None, "acceleration limit of the correction (m/s^2)", "opt>0")
+    integral_limit_m_s: float = _f(None, "clamp of the integral term (m/s)", "opt>=0")
+    feedback_timeout_ms: int = _f(None, "feedback older than this gives HOLD (ms, an integer)", "optint>0")
+    target_feedforward: float = _f(None, "gain on the target mouth's velocity added to the command", "opt>=0")
+    latency_compensation_s: float = _f(None, "latency the error is predicted over (s)", "opt>=0")
+
+    def overrides(self) -> dict:
+        """The keys set, for the daemon's robot.toml."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if getattr(self, f.name) is not None}
 
 
 @dataclass(frozen=True)
@@ -178,6 +187,11 @@ class DaemonConfig:
                                          "(10 deg, 1 cm per frame) are meant for (the paper's 20 Hz): the "
                                          "simulator's robot.toml scales them by this / camera rate, keeping "
                                          "the same limits per second (Hz)", ">0")
+    clock: str = _f("sim", "lockstep: the daemon's loop clock: 'sim' (pourit-daemon --clock sim follows the time the "
+                    "simulator publishes on the clock key before each frame, so its watchdog, staleness and "
+                    "controller run on simulated time and its watchdog HOLDs act on the arm) or 'system' (its own "
+                    "wall clock: watchdog HOLDs are counted, not executed). Real-time mode always uses 'system'",
+                    choices=("sim", "system"))
     tracking: bool = _f(True, "the daemon's stream tracker ([tracking] enabled; true, its default, predicts the "
                         "feedback through short perception gaps and gates outliers; false judges every frame alone)",
                         choices=(True, False))
@@ -230,6 +244,10 @@ def _check(key: str, value, check: str, choices: tuple):
     def bad(msg):
         raise ConfigError(f"sim config `{key}`: {msg}, got {value!r}")
 
+    if check.startswith("opt"):
+        if value is None:
+            return
+        check = check[3:]
     if choices:
         if value not in choices:
             bad(f"must be one of {list(choices)}")
@@ -290,7 +308,7 @@ def validate(cfg: SimConfig) -> None:
             if s not in SHAPES[cfg.scene.split]:
                 raise ConfigError(f"sim config `scene.{key}`: {s!r} is not a shape of the renderer's "
                                   f"{cfg.scene.split!r} split {SHAPES[cfg.scene.split]}")
-    if cfg.control.kp == 0 and cfg.control.ki == 0:
+    if cfg.control.kp == 0 and cfg.control.ki == 0:  # both set to 0
         raise ConfigError("sim config `control.kp`: kp and ki must not both be 0, got 0")
 
 
@@ -306,7 +324,7 @@ def _section_from_dict(cls, d: dict, name: str):
             if not isinstance(v, (list, tuple)):
                 raise ConfigError(f"sim config `{name}.{k}`: must be a list, got {v!r}")
             v = tuple(v)
-        elif isinstance(default, float) and isinstance(v, int) and not isinstance(v, bool):
+        elif isinstance(v, int) and not isinstance(v, bool) and (isinstance(default, float) or (default is None and known[k].type in ("float", float))):
             v = float(v)
         vals[k] = v
     return cls(**vals)
@@ -360,6 +378,7 @@ def default_toml() -> str:
             lines.append(f"# {sec.__doc__.strip()}")
         for f in dataclasses.fields(sec):
             lines.append(f"# {f.metadata['doc']}")
-            lines.append(f"{f.name} = {_toml_value(getattr(sec, f.name))}")
+            v = getattr(sec, f.name)
+            lines.append(f"# {f.name} = (unset: the daemon's default)" if v is None else f"{f.name} = {_toml_value(v)}")
         lines.append("")
     return "\n".join(lines)

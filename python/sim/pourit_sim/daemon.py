@@ -68,10 +68,10 @@ def robot_toml(K: np.ndarray, width: int, height: int, base_from_camera: np.ndar
     hand-eye, the source's neck point = the rim point the stream leaves from (renderer source
     frame: origin at the centre, +y = neck axis; robot.toml: "where the stream leaves the
     container"), the target's mouth centre [0, 0, h/2] and radius (target frame: origin at the
-    centre, z up), the simulator's [control] gains, and the [pose_health] limits per frame scaled to
+    centre, z up), the sim config's [control] overrides (none by default: the daemon's gains), and the [pose_health] limits per frame scaled to
     the camera rate, and [tracking] enabled (`daemon.tracking`). Every other key keeps its default
     (config/robot.toml)."""
-    c = cfg.control
+    control = "\n".join(f"{k} = {v!r}" for k, v in cfg.control.overrides().items())
     # the DeepIM rule's defaults are per frame at 20 Hz; the same limits per second at this rate
     scale = cfg.daemon.pose_health_reference_hz / cfg.camera.rate_hz
     rows = ",\n".join("  " + _row(r) for r in base_from_camera)
@@ -100,13 +100,8 @@ mouth_center_m = [0.0, 0.0, {target_height / 2!r}]
 mouth_radius_m = {float(target_mouth_radius)!r}
 
 [control]
-kp = {c.kp!r}
-ki = {c.ki!r}
-deadband_m = {c.deadband_m!r}
-max_speed_m_s = {c.max_speed_m_s!r}
-max_accel_m_s2 = {c.max_accel_m_s2!r}
-integral_limit_m_s = {c.integral_limit_m_s!r}
-feedback_timeout_ms = {c.feedback_timeout_ms!r}
+# the simulator's overrides (sim config [control]); every other key: the daemon's default
+{control}
 
 [tracking]
 enabled = {"true" if cfg.daemon.tracking else "false"}
@@ -130,11 +125,13 @@ class DaemonProcess:
     """One pourit-daemon connected to the simulator's endpoint."""
 
     def __init__(self, config_path: Path, endpoint: str, robot_id: str, oracle: bool, threads: int, log_path: Path,
-                 record: Path | None = None):
+                 record: Path | None = None, clock_sim: bool = False):
         self.args = [str(daemon_binary()), "--config", str(config_path), "--model", str(model_path()),
                      "--connect", endpoint, "--no-multicast-scouting", "--robot-id", robot_id, "--threads", str(threads)]
         if oracle:
             self.args.append("--oracle-mask")
+        if clock_sim:
+            self.args += ["--clock", "sim"]
         if record is not None:
             self.args += ["--record", str(record)]
         self.log_path = log_path

@@ -41,6 +41,10 @@ PERCEPTION_GAPS = ("NO_LIQUID", "EMPTY_MASK", "NO_STREAM")  # invalid-feedback r
 EPOCH_NS = 1_000_000_000  # capture stamp of simulated time 0 (ns)
 
 
+#: The hold reasons of the daemon's watchdog (a frame's own command never has them).
+WATCHDOG = ("STALE_FEEDBACK", "NO_FEEDBACK")
+
+
 def stamp_of(t: float) -> int:
     return EPOCH_NS + int(round(t * 1e9))
 
@@ -191,7 +195,8 @@ class Publisher:
         self.rec.add("calibration", stamp, M.camera_calibration(b.K, b.width, b.height, stamp))
         self.rec.add("tf", stamp, M.frame_transform(self.ep.base_from_camera, "base", "camera", stamp))
 
-    def frame(self, tr: world.Truth, k: int, stamp: int, tally: Tally, poses_off: bool) -> None:
+    def frame(self, tr: world.Truth, k: int, stamp: int, tally: Tally, poses_off: bool) -> float | None:
+        """Publishes the frame's inputs; the wall time (time.monotonic) its image went out."""
         talk = self.link is not None or self.rec is not None
         poses = {"target": self.camera_from_base @ tr.base_from_target, "source": self.camera_from_base @ tr.base_from_source}
         for name in ("target", "source"):
@@ -203,7 +208,7 @@ class Publisher:
             if talk:
                 self._out(name, stamp, M.frame_transform(T, "camera", name, stamp))
         if not talk:
-            return
+            return None
         oracle = self.perception == "oracle"
         picture = not (oracle and self.cfg.camera.oracle_picture == "mask")
         rgb, mask = self.camera.shoot(tr, k, picture=picture, mask=oracle)
@@ -212,10 +217,13 @@ class Publisher:
         if rgb is None:
             rgb = np.repeat(mask[..., None], 3, axis=2)
         data, fmt = self.camera.encode(rgb)
-        self._out("image", stamp, M.compressed_image(data, fmt, stamp))
+        msg = M.compressed_image(data, fmt, stamp)
+        sent = time.monotonic()
+        self._out("image", stamp, msg)
         if self.rec is not None:
             lp = tr.landing.point if tr.flow.pouring else None
             self.rec.add("ground_truth", stamp, M.ground_truth(stamp, tr.flow.pouring, lp, tr.mouth_center, tr.mouth_radius))
+        return sent
 
 
 def _state_record(tr: world.Truth, s: world.State) -> dict:
@@ -253,6 +261,18 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
     gap_frames = {"during": [], "after": []}
     last_track = None
     coasted = 0
+    # --clock sim: the daemon's time is the simulator's; its watchdog HOLDs are stamped on it and act.
+    sim_clock = perception != "open-loop" and cfg.daemon.clock == "sim"
+    clock_sent: dict[int, float] = {}
+    latencies: list[float] = []
+    watchdog_executed = 0
+
+    def latency(sent_wall: float | None, r) -> float:
+        """Capture to arrival at the robot: measured (wall time from publishing to receiving) or fixed."""
+        if cfg.perception.latency == "fixed" or sent_wall is None:
+            return cfg.perception.latency_s
+        return max(0.0, r.wall_s - sent_wall)
+
     for k in range(n_frames(ep, rate)):
         t = k * period
         state = world.advance(ep, state, t)
@@ -273,22 +293,31 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
             restarts.append({"killed_at_s": down_since, "restarted_at_s": t, "startup_wall_s": time.monotonic() - w0})
             down_since = None
         gap = events.pose_gap_at_s is not None and events.pose_gap_at_s <= t < events.pose_gap_at_s + events.pose_gap_s
-        pub.frame(tr, k, stamp, tally, poses_off=gap)
+        if sim_clock:
+            clock_sent[stamp] = time.monotonic()
+            link.put_clock(stamp)
+        image_sent = pub.frame(tr, k, stamp, tally, poses_off=gap)
         cmd = fb = None
         if perception != "open-loop":
-            got = link.wait_for(lambda r: r.kind == "command" and r.msg.get("stamp_ns") == stamp,
+            got = link.wait_for(lambda r: r.kind == "command" and r.msg.get("stamp_ns") == stamp and r.msg.get("hold_reason") not in WATCHDOG,
                                 cfg.link.command_wait_s if down_since is None else min(cfg.link.command_wait_s, 0.5))
             if got and cfg.link.feedback_wait_s > 0:
                 link.wait_for(lambda r: r.kind == "feedback" and r.msg.get("stamp_ns") == stamp, cfg.link.feedback_wait_s)
             for r in link.take():
                 s_ns = r.msg.get("stamp_ns")
                 if r.kind == "command":
-                    if s_ns == stamp and cmd is None:
+                    # a frame's own command is TRACK or HOLD for its feedback; a watchdog HOLD (no or
+                    # stale feedback) carries the loop clock's time, on --clock sim a frame's stamp too
+                    if s_ns == stamp and cmd is None and r.msg.get("hold_reason") not in WATCHDOG:
                         cmd = r
-                    elif r.msg.get("hold_reason") in ("STALE_FEEDBACK", "NO_FEEDBACK") and s_ns != stamp:
+                    elif r.msg.get("hold_reason") in WATCHDOG:
                         tally.watchdog += 1
-                        if recorder is not None:
-                            pass  # watchdog HOLDs carry the daemon's wall-driven clock: not recorded in lockstep
+                        # On the system clock its stamp is the daemon's wall time: counted, not executed.
+                        if sim_clock and s_ns in clock_sent:
+                            state = world.command(ep, state, time_of(s_ns) + latency(clock_sent[s_ns], r), (0.0, 0.0))
+                            watchdog_executed += 1
+                            if recorder is not None:
+                                recorder.add("command", s_ns, r.payload)
                     else:
                         tally.late += 1
                 elif r.kind == "feedback" and s_ns == stamp:
@@ -307,7 +336,9 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
                       and t - last_track[0] <= cfg.robot.coast_on_perception_gap_s + 1e-9):
                     v = last_track[1]
                     coasted += 1
-                state = world.command(ep, state, t + cfg.perception.latency_s, v)
+                lat = latency(image_sent, cmd)
+                latencies.append(lat)
+                state = world.command(ep, state, t + lat, v)
                 if restarts and cmd.msg["mode"] == "TRACK":
                     track_after_restart += 1
                 if recorder is not None:
@@ -329,7 +360,10 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
         if on_frame is not None:
             on_frame(k, tr, state, cmd.msg if cmd else None)
     state = world.advance(ep, state, max(state.t, ep.duration))
-    extra = {"rate_hz": rate, "coasted_holds": coasted}
+    extra = {"rate_hz": rate, "coasted_holds": coasted, "clock": cfg.daemon.clock if perception != "open-loop" else None,
+             "watchdog_holds_executed": watchdog_executed,
+             "latency_median_s": float(np.median(latencies)) if latencies else None,
+             "latency_p90_s": float(np.quantile(latencies, 0.9)) if latencies else None}
     if events.kill_daemon_at_s is not None:
         extra["restart"] = {"restarts": restarts, "missed_while_down": hold_while_down, "track_after_restart": track_after_restart}
     if events.pose_gap_at_s is not None:

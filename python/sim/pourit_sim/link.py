@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from .messages import SCHEMA, decode_command, decode_feedback
+from .messages import SCHEMA, clock, decode_command, decode_feedback
 
 INPUT_KEYS = {"image": "camera/image", "mask": "camera/mask", "calibration": "camera/calibration",
               "tf": "tf/base_from_camera", "source": "pose/source", "target": "pose/target"}
@@ -51,6 +51,7 @@ class ZenohLink:
         self._cv = threading.Condition()
         self._inbox: list[Received] = []
         self._enc = {k: zenoh.Encoding(f"application/protobuf;{s}") for k, s in INPUT_SCHEMA.items()}
+        self._clock_enc = zenoh.Encoding("application/protobuf;google.protobuf.Timestamp")
         self._subs = [self.session.declare_subscriber(f"{self.base}/command", self._on_command),
                       self.session.declare_subscriber(f"{self.base}/feedback", self._on_feedback)]
 
@@ -91,6 +92,11 @@ class ZenohLink:
     # -- outbound
     def put(self, kind: str, payload: bytes):
         self.session.put(f"{self.base}/{INPUT_KEYS[kind]}", payload, encoding=self._enc[kind],
+                         congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+
+    def put_clock(self, stamp_ns: int):
+        """The simulated time on ``clock`` (a daemon started with ``--clock sim`` follows it)."""
+        self.session.put(f"{self.base}/clock", clock(stamp_ns), encoding=self._clock_enc,
                          congestion_control=zenoh.CongestionControl.BLOCK, express=True)
 
     def daemon_alive(self, timeout_s: float = 1.0) -> bool:

@@ -114,6 +114,13 @@ def compressed_image(data: bytes, fmt: str, stamp_ns: int, frame_id: str = "came
     return m.SerializeToString()
 
 
+def clock(stamp_ns: int) -> bytes:
+    """The simulated time as ``google.protobuf.Timestamp`` (the daemon's ``clock`` key, ``--clock sim``)."""
+    from google.protobuf.timestamp_pb2 import Timestamp
+
+    return Timestamp(seconds=stamp_ns // 1_000_000_000, nanos=stamp_ns % 1_000_000_000).SerializeToString()
+
+
 def camera_calibration(K: np.ndarray, width: int, height: int, stamp_ns: int) -> bytes:
     m = CameraCalibration(frame_id="camera", width=int(width), height=int(height), distortion_model="plumb_bob")
     m.timestamp.FromNanoseconds(int(stamp_ns))

@@ -44,7 +44,8 @@ class Rig:
         try:
             if perception != "open-loop":
                 daemon = DaemonProcess(toml_path, self.endpoint, self.robot_id, perception == "oracle", cfg.daemon.threads,
-                                       self.workdir / f"{name}.daemon.log", record=daemon_record)
+                                       self.workdir / f"{name}.daemon.log", record=daemon_record,
+                                       clock_sim=mode == "lockstep" and cfg.daemon.clock == "sim")
                 t0 = time.monotonic()
                 daemon.start()
                 if not self.link.wait_alive(cfg.link.startup_timeout_s, daemon.proc):

@@ -20,8 +20,9 @@ SHORT = {"approach_s": 0.2, "aim_s": 0.1, "ramp_s": 0.3, "hold_s": 0.5, "return_
 
 
 def cfg_short(**sections):
-    return SimConfig().replace(pour=SHORT, camera={"oracle_picture": "mask"}, link={"command_wait_s": 0.2, "feedback_wait_s": 0.0},
-                               **sections)
+    # 10 Hz and a fixed latency: the expected values below are analytic for them
+    return SimConfig().replace(pour=SHORT, camera={"oracle_picture": "mask", "rate_hz": 10.0}, perception={"latency": "fixed"},
+                               link={"command_wait_s": 0.2, "feedback_wait_s": 0.0}, **sections)
 
 
 class ScriptedLink:
@@ -31,6 +32,10 @@ class ScriptedLink:
         self.answer = answer
         self.inbox = []
         self.put_log = []
+
+    def put_clock(self, stamp_ns):
+        self.put_log.append("clock")
+        self.clock_ns = stamp_ns
 
     def put(self, kind, payload):
         self.put_log.append(kind)
@@ -100,7 +105,7 @@ def test_inputs_go_out_poses_first_and_the_oracle_mask_before_the_image():
     link = ScriptedLink(lambda s: None)
     run_lockstep(ep, cfg, "oracle", link=link)
     log = link.put_log
-    assert log[:4] == ["target", "source", "mask", "image"]
+    assert log[:5] == ["clock", "target", "source", "mask", "image"]
     assert "calibration" not in log and "tf" not in log  # the daemon's robot.toml has them
     assert log.count("image") == n_frames(ep, cfg.camera.rate_hz)
 
@@ -180,3 +185,33 @@ def test_recorded_session_is_format_v1(tmp_path):
 def test_stamps_are_capture_times():
     assert stamp_of(0.0) == 1_000_000_000 and stamp_of(0.1) == 1_100_000_000
     assert np.diff([stamp_of(k / 10) for k in range(100)]).min() == 100_000_000
+
+
+def test_watchdog_holds_act_on_simulated_time_and_only_count_on_the_system_clock():
+    """With --clock sim the simulator publishes its time before each frame; a watchdog HOLD the
+    daemon stamps with that time stops the arm. On the system clock such HOLDs are only counted."""
+
+    class WatchdogLink(ScriptedLink):
+        def put_clock(self, stamp_ns):
+            super().put_clock(stamp_ns)
+            if stamp_ns >= stamp_of(0.5):  # the daemon's watchdog: nothing valid for too long
+                b = command(stamp_ns, mode="HOLD", reason=1)
+                self.inbox.append(Received("command", time.monotonic(), b, M.decode_command(b)))
+
+    def answer(s):  # TRACK until 0.4 s, then silence
+        return command(s, v=(0.02, 0.0)) if s < stamp_of(0.45) else None
+
+    sim = cfg_short()
+    ep = world.make_episode(1, "static", 0, sim)
+    frames_after = sum(1 for k in range(n_frames(ep, 10.0)) if k / 10.0 >= 0.5 - 1e-9)
+    r_sim = run_lockstep(ep, sim, "oracle", link=WatchdogLink(answer))
+    system = cfg_short(daemon={"clock": "system"})
+    r_sys = run_lockstep(ep, system, "oracle", link=WatchdogLink(answer))
+    assert r_sim["watchdog_holds_executed"] == frames_after and r_sim["watchdog_holds"] == frames_after
+    assert r_sys["watchdog_holds_executed"] == 0 and r_sys["watchdog_holds"] == 0  # no clock, no watchdog HOLDs here
+    # TRACKs act from 0 + L (L = perception 0.03 + arm 0.05 s), the HOLD of 0.5 s at 0.5 + L: the arm
+    # ramps up and down at the same acceleration, so it covers v (0.5 - 0) exactly; on the system
+    # clock it runs on until its own command timeout after the last TRACK (0.4 s) and goes farther
+    v = 0.02
+    assert r_sim["arm_final_m"][0] == pytest.approx(v * 0.5, abs=1e-12)
+    assert r_sys["arm_final_m"][0] > r_sim["arm_final_m"][0] + 0.002

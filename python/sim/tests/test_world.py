@@ -97,7 +97,11 @@ def test_robot_toml_holds_the_simulated_cell():
     assert t["source"]["neck_point_m"] == pytest.approx(list(ep.lip_obj), abs=0)
     assert t["target"]["mouth_center_m"] == [0.0, 0.0, ep.base.target.height / 2]
     assert t["target"]["mouth_radius_m"] == ep.mouth_radius
-    assert t["control"]["kp"] == cfg.control.kp and t["control"]["max_speed_m_s"] == cfg.control.max_speed_m_s
+    # by default the daemon's own [control] gains: nothing overridden
+    assert t["control"] == {}
+    tuned = cfg.replace(control={"kp": 3, "max_speed_m_s": 0.1, "feedback_timeout_ms": 150})
+    c = tomllib.loads(episode_robot_toml(ep, tuned))["control"]
+    assert c == {"kp": 3.0, "max_speed_m_s": 0.1, "feedback_timeout_ms": 150} and isinstance(c["kp"], float)
     scale = cfg.daemon.pose_health_reference_hz / cfg.camera.rate_hz
     assert t["pose_health"]["max_mean_translation_m"] == pytest.approx(0.01 * scale)
     # the daemon's mouth (target pose x mouth_center_m) is the simulated mouth
