@@ -57,20 +57,32 @@ def test_unknown_scenario_is_named():
         world.make_episode(1, "circle", 0, SimConfig())
 
 
-def test_fast_renderer_is_the_renderer_byte_for_byte():
+@pytest.mark.parametrize("scenario,seed", [("linear", 1), ("random", 2), ("static", 3)])
+def test_fast_renderer_is_the_renderer_byte_for_byte(scenario, seed):
+    """Several frames of an episode (the target moving in linear/random), before and while
+    pouring, with and without the camera effects: FrameRenderer's bytes are render_frame's."""
     cfg = SimConfig()
-    ep = world.make_episode(1, "linear", 1, cfg)
+    ep = world.make_episode(seed, scenario, 1, cfg)
     fr = FrameRenderer(ep.base, ep.style)
     s = world.initial_state(ep)
-    for t in (0.2, 3.0):
+    pouring = []
+    for i, t in enumerate((0.2, 0.9, 1.6, 2.4, 3.5, 5.0)):
         s = world.advance(ep, s, t)
-        tr = world.observe(ep, s)
-        p = world.scene_params(ep, tr)
-        ref = render_frame(p, ep.style, np.random.default_rng(11))
-        fast = fr.render(p, np.random.default_rng(11))
-        assert np.array_equal(ref[0], fast[0]) and np.array_equal(ref[1], fast[1])
+        p = world.scene_params(ep, world.observe(ep, s))
+        effects = i % 3 != 2
+        ref = render_frame(p, ep.style, np.random.default_rng(11 + i), effects)
+        rng = np.random.default_rng(11 + i)
+        fast = fr.render(p, rng, effects)
+        assert np.array_equal(ref[0], fast[0]) and np.array_equal(ref[1], fast[1]), (scenario, t, effects)
         assert np.array_equal(render_mask(p)[0], ref[1])
-        assert p.pouring == (t > 1.0)
+        # the effects generator is left where render_frame leaves it
+        ref_rng = np.random.default_rng(11 + i)
+        render_frame(p, ep.style, ref_rng, effects)
+        assert rng.bit_generator.state == ref_rng.bit_generator.state
+        pouring.append(p.pouring)
+    assert pouring[0] is False and any(pouring)
+    if scenario != "static":
+        assert not np.array_equal(world.observe(ep, s).target_xy, ep.target_xy0)
 
 
 def test_fast_renderer_refuses_another_camera():

@@ -1,0 +1,96 @@
+"""The renderer's liquid compositing and camera effects (``pourit_train.liquid.composite_liquid``,
+``pourit_train.camera_effects.camera_effects``) for a picture that is uint8 everywhere except at
+the stream's pixels, which is what ``draw_objects`` gives (its float image is ``u8 / 255``):
+
+- ``liquid_pixels`` computes the composited stream only at its pixels (reading the picture
+  behind it as ``u8 / 255``, as the float image holds it), in the same operations and with the
+  same draws from the effects generator;
+- ``camera_effects_u8`` applies the colour gain to the uint8 pixels by a 256-entry table per
+  channel (``clip(k / 255 * gain) * 255 + 0.5`` for each k, the same numbers as the float
+  image's) and to the stream's pixels directly, then the blur, the sensor noise (drawn as
+  ``standard_normal * sigma``, which is what ``normal(0, sigma)`` computes, element by element,
+  from the same stream of the generator) and the JPEG round trip as the renderer does.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image, ImageFilter
+
+from pourit_train.liquid import LIQUIDS
+
+
+def _float_at(u8: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The float image ``u8 / 255`` at the pixels (y, x)."""
+    return u8[y, x] / 255.0
+
+
+def _sample_bilinear(u8: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``liquid._sample_bilinear`` of the float image ``u8 / 255``."""
+    H, W = u8.shape[:2]
+    x = np.clip(x, 0, W - 1.001)
+    y = np.clip(y, 0, H - 1.001)
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    return (_float_at(u8, y0, x0) * (1 - fx) * (1 - fy) + _float_at(u8, y0, x0 + 1) * fx * (1 - fy)
+            + _float_at(u8, y0 + 1, x0) * (1 - fx) * fy + _float_at(u8, y0 + 1, x0 + 1) * fx * fy)
+
+
+def liquid_pixels(u8: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndarray, liquid: str, rng, light2d):
+    """``composite_liquid(u8 / 255, cov, off, rpx, liquid, rng, light2d)`` at the stream's pixels
+    only: (ys, xs, rgb float (n,3)), or None when the stream covers no pixel."""
+    kind, rgb, alpha = LIQUIDS[liquid]
+    ys, xs = np.nonzero(cov > 0)
+    if len(ys) == 0:
+        return None
+    c = cov[ys, xs][:, None]
+    o = off[ys, xs]
+    q = np.clip(np.linalg.norm(o, axis=1), 0, 1)[:, None]
+    hl_pos = rng.uniform(0.3, 0.6)
+    hl = np.exp(-((o @ light2d - hl_pos) / 0.17) ** 2)[:, None]
+    bg = _float_at(u8, ys, xs)
+    if kind == "clear":
+        k = rng.uniform(0.8, 1.8)
+        rr = float(np.median(rpx)) if len(rpx) else 1.0
+        src = _sample_bilinear(u8, xs - k * rr * o[:, 0], ys - k * rr * o[:, 1])
+        tint = np.asarray(rgb)[None]
+        col = src * tint * (1 - 0.45 * q**3) + rng.uniform(0.25, 0.6) * hl + 0.04
+        if liquid == "sparkling":
+            col = col + 0.25 * (rng.random(len(ys)) < 0.03)[:, None]
+        a = c * alpha
+    else:
+        shade = 0.72 + 0.38 * np.sqrt(np.clip(1 - q**2, 0, 1))
+        col = np.asarray(rgb)[None] * shade + rng.uniform(0.15, 0.4) * hl
+        a = c * alpha * (0.85 + 0.15 * np.sqrt(np.clip(1 - q**2, 0, 1)))
+    return ys, xs, np.clip(bg * (1 - a) + col * a, 0, 1)
+
+
+def camera_effects_u8(u8: np.ndarray, liquid, fx_rng: np.random.Generator) -> np.ndarray:
+    """``camera_effects(base, fx_rng)`` of the float picture ``base`` that is ``u8 / 255`` except at
+    the pixels of ``liquid`` ((ys, xs, rgb) from ``liquid_pixels``, or None)."""
+    gain = fx_rng.uniform(0.8, 1.15) * np.array([fx_rng.uniform(0.92, 1.08), 1.0, fx_rng.uniform(0.92, 1.08)])
+    levels = np.arange(256, dtype=np.float64)[:, None] / 255.0
+    lut = (np.clip(levels * gain[None], 0, 1) * 255 + 0.5).astype(np.uint8)  # (256,3)
+    im = Image.fromarray(u8).point(lut.T.ravel().tolist())  # per band: band c's level k -> lut[k, c]
+    if liquid is not None:
+        ys, xs, rgb = liquid
+        out = np.array(im)
+        out[ys, xs] = (np.clip(rgb * gain[None], 0, 1) * 255 + 0.5).astype(np.uint8)
+        im = Image.fromarray(out)
+    br = fx_rng.uniform(0.0, 1.1)
+    if br > 0.25:
+        im = im.filter(ImageFilter.GaussianBlur(br))
+    arr = np.asarray(im, dtype=np.float64)
+    sigma = fx_rng.uniform(1.0, 5.0)
+    noisy = fx_rng.standard_normal(arr.shape)
+    noisy *= sigma
+    noisy += arr
+    noisy += 0.5
+    np.clip(noisy, 0, 255, out=noisy)
+    im = Image.fromarray(noisy.astype(np.uint8))
+    buf = io.BytesIO()
+    im.save(buf, format="JPEG", quality=int(fx_rng.integers(55, 96)))
+    buf.seek(0)
+    return np.asarray(Image.open(buf).convert("RGB"))
