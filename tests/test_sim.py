@@ -67,6 +67,10 @@ def test_oracle_bench_succeeds_and_its_sessions_replay(env, tmp_path):
     bad = [(x["key"], x["spill_fraction"]) for x in results if not x["success"]]
     assert bad == []
     assert all(x["missed_commands"] == 0 and x["time_to_first_valid_command_s"] <= 0.2 for x in results)
+    # --clock sim: every watchdog HOLD (before the pour: no feedback yet) is stamped with a time
+    # the simulator published on the clock key, so the simulator could execute each one
+    assert all(x["clock"] == "sim" and x["watchdog_holds"] > 0 and x["watchdog_holds_executed"] == x["watchdog_holds"]
+               for x in results), [(x["watchdog_holds"], x["watchdog_holds_executed"]) for x in results]
     summary = json.loads((out / "bench.json").read_text())
     assert {sc: summary["bench"][sc]["oracle"]["success_pct"] for sc in ("static", "linear", "random")} == \
         {"static": 100.0, "linear": 100.0, "random": 100.0}

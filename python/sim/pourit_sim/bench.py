@@ -71,6 +71,17 @@ def config_hash(cfg: SimConfig) -> str:
     return hashlib.sha256(json.dumps(cfg.as_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
 
+#: Perception modes of the bench beyond the episode's own (model, oracle, open-loop): the same
+#: perception with a daemon setting changed, so that a run compares both on the same seeds.
+VARIANTS = {"model-untracked": ("model", {"daemon": {"tracking": False}}),
+            "oracle-untracked": ("oracle", {"daemon": {"tracking": False}})}
+
+
+def perception_of(name: str) -> tuple[str, dict]:
+    """(the episode's perception mode, config sections to replace) of a bench perception name."""
+    return VARIANTS.get(name, (name, {}))
+
+
 @dataclass(frozen=True)
 class Task:
     kind: str  # "bench" | "sweep"
@@ -89,7 +100,7 @@ class Task:
     @property
     def cost(self) -> float:
         """Relative wall time (for ordering: expensive first)."""
-        return {"model": 10.0, "oracle": 2.0, "open-loop": 0.3}[self.perception] * (3.0 if self.mode == "realtime" else 1.0)
+        return {"model": 10.0, "oracle": 2.0, "open-loop": 0.3}[perception_of(self.perception)[0]] * (3.0 if self.mode == "realtime" else 1.0)
 
 
 # -- worker side
@@ -113,13 +124,16 @@ def _run_task(args) -> dict:
     if task.noise is not None:
         cfg = cfg.replace(noise={"rotation_deg": task.noise.rotation_deg, "translation_m": task.noise.translation_m,
                                  "dropout": task.noise.dropout})
+    perception, changes = perception_of(task.perception)
+    if changes:
+        cfg = cfg.replace(**changes)
     t0 = time.monotonic()
     try:
         ep = world.make_episode(task.seed, task.scenario, task.index, cfg)
         rec = None
         if record_dir:
             rec = Path(record_dir) / f"{task.scenario}-{task.perception}-{task.mode}-{task.index:03d}.mcap"
-        res = rig.run(ep, task.perception, mode=task.mode, record=rec, cfg=cfg)
+        res = rig.run(ep, perception, mode=task.mode, record=rec, cfg=cfg)
     except Exception as e:  # one broken episode is reported, not fatal
         res = {"error": f"{type(e).__name__}: {e}", "success": False}
     res["key"] = task.key

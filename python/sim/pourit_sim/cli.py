@@ -69,8 +69,10 @@ def cmd_episode(a) -> int:
 
 def cmd_bench(a) -> int:
     from . import world
-    from .bench import DEFAULT_LEVELS, Task, parse_levels, plot_sweep, run_tasks, tables
+    from .bench import DEFAULT_LEVELS, VARIANTS, Task, parse_levels, plot_sweep, run_tasks, tables
     from .episode import PERCEPTIONS
+
+    PERCEPTIONS = tuple(PERCEPTIONS) + tuple(VARIANTS)
 
     cfg = load_config(a.config)
     scen = _list(a.scenarios, world.SCENARIOS, "scenarios")
@@ -82,7 +84,15 @@ def cmd_bench(a) -> int:
     levels = parse_levels(a.noise_levels) if a.noise_episodes > 0 else []
     if a.bench_oracle_picture:
         cfg = cfg.replace(camera={"oracle_picture": a.bench_oracle_picture})
-    tasks = [Task("bench", sc, p, i, a.seed) for sc in scen for p in perc for i in range(a.episodes)]
+    counts = {}
+    for item in (a.episodes_of or "").split(","):
+        if not item.strip():
+            continue
+        name, _, n = item.partition("=")
+        if name.strip() not in perc or not n.strip().isdigit():
+            raise ConfigError(f"--episodes-of: {item!r} must be PERCEPTION=N with a perception of --perception {perc}")
+        counts[name.strip()] = int(n)
+    tasks = [Task("bench", sc, p, i, a.seed) for sc in scen for p in perc for i in range(counts.get(p, a.episodes))]
     if a.realtime_episodes > 0:
         rp = _list(a.realtime_perception, PERCEPTIONS, "realtime-perception")
         tasks += [Task("bench", sc, p, i, a.seed, mode="realtime") for sc in scen for p in rp for i in range(a.realtime_episodes)]
@@ -201,7 +211,10 @@ def main(argv=None) -> int:
     common(b)
     b.add_argument("--episodes", type=int, default=30, help="episodes per scenario and perception mode")
     b.add_argument("--scenarios", default="static,linear,random")
-    b.add_argument("--perception", default="model,oracle,open-loop")
+    b.add_argument("--perception", default="model,oracle,open-loop",
+                   help="perception modes: model, oracle, open-loop, and the variants model-untracked, oracle-untracked "
+                        "(the same with the daemon's [tracking] off, on the same seeds)")
+    b.add_argument("--episodes-of", help="PERCEPTION=N,...: another episode count per scenario for these perceptions")
     b.add_argument("--workers", type=int, default=2, help="parallel rigs (one simulator + daemon each)")
     b.add_argument("--out", default=str(REPO / "out/sim-bench"), help="results folder (resumable)")
     b.add_argument("--noise-levels", default=DEFAULT_LEVELS_TEXT, help="rot_deg:trans_m:dropout,... for the sweep")

@@ -4,7 +4,7 @@
    simulated time later: while it is gone no command comes, the arm's own command timeout
    brakes it to rest (silence is HOLD); after the restart the daemon tracks again;
 2. the pose stream stops for 300 ms during the full-flow hold: the daemon answers those frames
-   with HOLD (stale / missing pose), the arm comes to rest, and tracking resumes after the gap.
+   with HOLD (stale / missing pose) once the last pose is older than the pairing skew, the arm comes to rest, and tracking resumes after the gap.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from .episode import Events
 from .runner import Rig
 
 SPEED_AT_REST_M_S = 1e-3  # "at rest": below 1 mm/s
+POSE_SKEW_S = 0.05  # the daemon's [sync] max_pose_skew_ms default (config/robot.toml)
 
 
 def run_robustness(cfg: SimConfig, out: Path, seed: int = 1, scenario: str = "linear", perception: str = "oracle",
@@ -44,6 +45,9 @@ def run_robustness(cfg: SimConfig, out: Path, seed: int = 1, scenario: str = "li
     checks["pour_recovers_after_restart"] = bool(r_kill["final_landing_error_m"] is not None and r_kill["final_landing_error_m"] < ep.mouth_radius)
     g = r_gap["pose_gap"]
     during, after = g["during"], g["after"]
+    # a frame within the daemon's pose-pairing skew of the last pose before the gap still pairs
+    # with it (at 30 Hz the gap's first frame is 33 ms after it): every later frame must HOLD
+    during = [c for c in during if c["t_s"] >= gap_at + POSE_SKEW_S - 1e-9]
     checks["hold_during_pose_gap"] = bool(during) and all(c["mode"] == "HOLD" for c in during)
     checks["hold_reason_is_the_pose"] = bool(during) and all(c["invalid_feedback_reason"] in ("STALE_POSE", "NO_SOURCE_POSE", "NO_TARGET_POSE", "UNHEALTHY_POSE") or c["hold_reason"] in ("STALE_FEEDBACK",) for c in during)
     checks["arm_at_rest_in_gap"] = bool(during) and during[-1]["arm_speed_m_s"] < SPEED_AT_REST_M_S

@@ -147,3 +147,16 @@ def test_tables_and_plot(tmp_path):
 def test_summary_skips_failed_episodes():
     s = summarize([_fake("static", "model", True), {"error": "boom", "success": False}])
     assert s["episodes"] == 1 and s["errors"] == 1 and s["success_pct"] == 100.0
+
+
+def test_untracked_variants_run_the_same_perception_with_tracking_off():
+    from pourit_sim.bench import Task, perception_of
+    from pourit_sim.config import SimConfig
+
+    assert perception_of("model") == ("model", {})
+    mode, changes = perception_of("model-untracked")
+    assert mode == "model" and SimConfig().replace(**changes).daemon.tracking is False
+    assert perception_of("oracle-untracked")[0] == "oracle"
+    # same seeds and indices, distinct keys (both are kept in one results file)
+    a, b = Task("bench", "static", "model", 3, 1), Task("bench", "static", "model-untracked", 3, 1)
+    assert a.key != b.key and a.cost == b.cost
