@@ -15,6 +15,7 @@ use pourit_core::nalgebra::{Isometry3, Point3 as NPoint3};
 use pourit_core::overlay::jet;
 use pourit_core::pipeline::FrameOutput;
 use pourit_core::sync::Pairing;
+use pourit_core::track::{TrackEstimate, TrackState};
 
 use crate::proto;
 use crate::topics::{self, Topic, CAMERA_FRAME};
@@ -157,6 +158,32 @@ fn sphere(p: [f64; 3], d: f64, c: Option<Color>) -> SpherePrimitive {
     }
 }
 
+/// The tracker's landing point and state, when it has one.
+fn tracked_landing(fb: &pourit_core::feedback::Feedback) -> Option<([f64; 3], TrackState)> {
+    let t = fb.track.as_ref()?;
+    Some((t.landing_base?, t.state))
+}
+
+/// White while observed, magenta while predicted.
+fn track_colour(state: TrackState) -> Option<Color> {
+    match state {
+        TrackState::Observed => colour(1.0, 1.0, 1.0, 0.7),
+        TrackState::Predicted { .. } => colour(1.0, 0.0, 1.0, 0.7),
+        TrackState::Lost => None,
+    }
+}
+
+/// "track observed", "track predicted 67 ms", "track predicted (gated)".
+fn track_label(t: &TrackEstimate) -> String {
+    match t.state {
+        TrackState::Observed => "track observed".into(),
+        TrackState::Predicted { since_observation_ns } => {
+            format!("track predicted {} ms{}", since_observation_ns / 1_000_000, if t.gated { " (gated)" } else { "" })
+        }
+        TrackState::Lost => "track lost".into(),
+    }
+}
+
 /// A horizontal circle (in its frame's xy plane) of `radius` around `centre`: a mouth rim.
 fn rim(centre: [f64; 3], radius: f64) -> LinePrimitive {
     LinePrimitive {
@@ -235,6 +262,12 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
             marks.push(px(uv));
             cols.push(Color { r: 0.2, g: 0.4, b: 1.0, a: 1.0 });
         }
+        if let Some((p, state)) = tracked_landing(fb) {
+            if let Some(uv) = project(p) {
+                marks.push(px(uv));
+                cols.push(track_colour(state).unwrap_or_default());
+            }
+        }
         if !marks.is_empty() {
             let mut a = points(t, points_annotation::Type::Points, marks, None, 8.0);
             a.outline_colors = cols;
@@ -264,6 +297,15 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
         if let Some(p) = fb.lowest_point_base {
             entity.spheres.push(sphere(p, 0.008, colour(1.0, 0.5, 0.0, 1.0)));
         }
+        // The stream tracker's landing point: an ellipsoid of two standard deviations per axis
+        // (at least 6 mm), coloured by its state, labelled with the state and the prediction's age.
+        if let (Some((p, state)), Some(track)) = (tracked_landing(fb), fb.track.as_ref()) {
+            let sd = track.landing_variance_m2.map_or([0.0; 3], |v| v.map(|x| x.max(0.0).sqrt()));
+            let mut s = sphere(p, 0.0, track_colour(state));
+            s.size = Some(Vector3 { x: (4.0 * sd[0]).max(0.006), y: (4.0 * sd[1]).max(0.006), z: (4.0 * sd[2]).max(0.006) });
+            entity.spheres.push(s);
+            entity.texts.push(label(p, &track_label(track)));
+        }
         // The lifted mask (evenly thinned to at most SCENE_MASK_POINTS) and the mouth rim as the
         // feedback tests it: a horizontal circle at the mouth centre.
         let mask = &out.mask_points.points;
@@ -292,4 +334,27 @@ pub fn frame_messages(out: &FrameOutput, pairing: &Pairing, calibration: &Calibr
 /// A command message (also the watchdog's HOLD).
 pub fn command_message(c: &pourit_core::control::Command) -> OutMessage {
     OutMessage { topic: Topic::Command, log_time: c.stamp_ns, data: prost::Message::encode_to_vec(&proto::Command::from_core(c)) }
+}
+
+#[cfg(test)]
+mod track_marks {
+    use super::*;
+    use pourit_core::feedback::{Feedback, InvalidReason};
+
+    fn estimate(state: TrackState, gated: bool) -> TrackEstimate {
+        TrackEstimate { state, landing_base: Some([0.1, 0.2, 0.3]), lowest_base: None, landing_velocity_base: None, landing_variance_m2: Some([1e-6, 4e-6, 0.0]), gated }
+    }
+
+    #[test]
+    fn the_track_is_labelled_and_coloured_by_its_state() {
+        assert_eq!(track_label(&estimate(TrackState::Observed, false)), "track observed");
+        assert_eq!(track_label(&estimate(TrackState::Predicted { since_observation_ns: 66_700_000 }, false)), "track predicted 66 ms");
+        assert_eq!(track_label(&estimate(TrackState::Predicted { since_observation_ns: 33_300_000 }, true)), "track predicted 33 ms (gated)");
+        assert_eq!(track_colour(TrackState::Predicted { since_observation_ns: 1 }), colour(1.0, 0.0, 1.0, 0.7));
+        assert_eq!(track_colour(TrackState::Lost), None);
+        let mut fb = Feedback::invalid(7, InvalidReason::NoStream, 0.9, 10);
+        assert_eq!(tracked_landing(&fb), None);
+        fb.track = Some(estimate(TrackState::Observed, false));
+        assert_eq!(tracked_landing(&fb), Some(([0.1, 0.2, 0.3], TrackState::Observed)));
+    }
 }
