@@ -182,6 +182,7 @@ impl StageParams {
             return Err(bad("mask.min_component_area_px", "must be >= 1"));
         }
         positive("mask.neck_max_distance_px", self.mask.neck_max_distance_px)?;
+        positive("mask.track_max_distance_px", self.mask.track_max_distance_px)?;
         non_negative("stream.rdp_epsilon_px", self.stream.rdp_epsilon_px)?;
         if self.stream.min_path_pixels < 2 {
             return Err(bad("stream.min_path_pixels", format!("must be >= 2, got {}", self.stream.min_path_pixels)));
@@ -353,6 +354,8 @@ base_from_camera = [
             ("[mask]\nmin_probability = -0.1", "mask.min_probability"),
             ("[mask]\nmin_component_area_px = 0", "mask.min_component_area_px"),
             ("[mask]\nneck_max_distance_px = -1.0", "mask.neck_max_distance_px"),
+            ("[mask]\ntrack_max_distance_px = 0.0", "mask.track_max_distance_px"),
+            ("[mask]\ntrack_max_distance_px = nan", "mask.track_max_distance_px"),
             ("[stream]\nrdp_epsilon_px = -1.0", "stream.rdp_epsilon_px"),
             ("[stream]\nmin_path_pixels = 1", "stream.min_path_pixels"),
             ("[lift]\nmin_axis_gravity_sine = 1.0", "lift.min_axis_gravity_sine"),

@@ -16,8 +16,11 @@
 //!   velocity `v_t` (estimated from successive feedback, first-order low-pass with time constant
 //!   `target_velocity_tau_s`), `u += target_feedforward v_t`; and prediction over the loop's
 //!   latency `L` (`latency_compensation_s`: camera, perception and the robot's own delay): the
-//!   error acted on is `e + (v_t - u_prev) L`, where the landing point will be relative to the
-//!   mouth when the command takes effect.
+//!   error acted on is `e + (v_t - v_l) L`, where the landing point will be relative to the
+//!   mouth when the command takes effect if both keep their velocities. `v_l` is the landing
+//!   point's velocity: the stream tracker's estimate (`feedback.track.landing_velocity_base`,
+//!   base x/y) when the feedback carries a track, else the previous command `u_prev` (the landing
+//!   point moves with the source container).
 //!
 //! Time is an input: every call passes `now_ns`.
 
@@ -30,17 +33,22 @@ use crate::feedback::{Feedback, InvalidReason};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControlParams {
-    /// Proportional gain (1/s): 1.0 closes a 5 cm error at 5 cm/s before limits.
+    /// Proportional gain (1/s): 1.0 closes a 5 cm error at 5 cm/s before limits. Default 2.5.
+    ///
+    /// The defaults of `kp`, `ki`, `max_speed_m_s`, `max_accel_m_s2` and `integral_limit_m_s`
+    /// are the gains the closed-loop simulator measured to work (docs/sim.md: with oracle masks
+    /// 100/100/100 % success over its three scenarios, where the earlier 1.5, 0.3, 0.05, 0.25
+    /// and 0.02 gave 100/90/96.7 %).
     pub kp: f64,
-    /// Integral gain (1/s^2), removes steady offsets such as a drifting target.
+    /// Integral gain (1/s^2), removes steady offsets such as a drifting target. Default 0.8.
     pub ki: f64,
-    /// Errors smaller than this are treated as zero (metres).
+    /// Errors smaller than this are treated as zero (metres). Default 0.003.
     pub deadband_m: f64,
-    /// Speed limit of the correction (m/s).
+    /// Speed limit of the correction (m/s). Default 0.12.
     pub max_speed_m_s: f64,
-    /// Acceleration limit of the correction (m/s^2).
+    /// Acceleration limit of the correction (m/s^2). Default 0.8.
     pub max_accel_m_s2: f64,
-    /// Clamp of the integral term's velocity contribution (m/s).
+    /// Clamp of the integral term's velocity contribution (m/s). Default 0.04.
     pub integral_limit_m_s: f64,
     /// Feedback older than this (capture time vs now) gives HOLD (ms); also the age at which the
     /// frame loop's watchdog holds.
@@ -50,19 +58,27 @@ pub struct ControlParams {
     pub target_feedforward: f64,
     /// Time constant of the target-velocity low-pass (s).
     pub target_velocity_tau_s: f64,
-    /// Latency the error is predicted over (s, 0 = off): camera, perception, robot.
+    /// Latency the error is predicted over (s, 0 = off): camera, perception, robot. The error
+    /// acted on is `e + (v_mouth - v_landing) L`, with the tracker's landing velocity when the
+    /// feedback has a track (module docs). Default 0: the right value is the loop's own latency,
+    /// which depends on the camera, the machine and the robot and is not known here; the
+    /// analytic test shows that the prediction is exact for constant velocities with the true
+    /// latency, not that any particular value is better; and a wrong value only adds the
+    /// velocity estimate's noise times `L` to the error (with the tracker's defaults a velocity
+    /// standard deviation of centimetres per second, millimetres at 0.1 s, the size of the
+    /// deadband).
     pub latency_compensation_s: f64,
 }
 
 impl Default for ControlParams {
     fn default() -> Self {
         Self {
-            kp: 1.5,
-            ki: 0.3,
+            kp: 2.5,
+            ki: 0.8,
             deadband_m: 0.003,
-            max_speed_m_s: 0.05,
-            max_accel_m_s2: 0.25,
-            integral_limit_m_s: 0.02,
+            max_speed_m_s: 0.12,
+            max_accel_m_s2: 0.8,
+            integral_limit_m_s: 0.04,
             feedback_timeout_ms: 200,
             target_feedforward: 0.0,
             target_velocity_tau_s: 0.15,
@@ -204,7 +220,9 @@ impl Controller {
         let v_target = self.update_mouth_velocity(fb);
         let p = &self.params;
         let feedforward = v_target * p.target_feedforward;
-        let predicted = error + (v_target - self.last_output) * p.latency_compensation_s;
+        // The landing point's velocity: the tracker's estimate, else the previous command.
+        let v_landing = fb.track.and_then(|t| t.landing_velocity_base).map_or(self.last_output, |v| Vector2::new(v[0], v[1]));
+        let predicted = error + (v_target - v_landing) * p.latency_compensation_s;
         let e = if predicted.norm() <= p.deadband_m { Vector2::zeros() } else { predicted };
         // Unsaturated PI output with the candidate integral.
         let candidate = self.integral + e * (p.ki * dt);
@@ -358,8 +376,11 @@ mod tests {
         assert!(errors[settled..].iter().all(|&e| e < p.deadband_m + 0.002), "left the band");
         let final_err = errors[errors.len() - 1];
         assert!(final_err < p.deadband_m + 0.002);
-        // It really moved: 10 cm at <= 5 cm/s takes at least 2 s.
-        assert!(settled >= 60, "settled impossibly fast at frame {settled}");
+        // It really moved: closing 10 cm to within the band (at least 9.5 cm) at <= max_speed_m_s
+        // takes at least 0.095 / 0.12 = 0.79 s, 24 frames at 30 Hz.
+        let min_frames = ((0.10 - (p.deadband_m + 0.002)) / p.max_speed_m_s * 30.0).floor() as usize;
+        assert_eq!(min_frames, 23, "the bound assumes the default limits");
+        assert!(settled > min_frames, "settled impossibly fast at frame {settled}");
     }
 
     #[test]
@@ -442,6 +463,90 @@ mod tests {
             landing += Vector2::from(cmd.velocity_base_xy) * dt;
             last_err = off.norm();
         }
-        assert!(last_err < p.deadband_m + 0.002, "lag {last_err} (P-only would lag 6.7 mm)");
+        assert!(last_err < p.deadband_m + 0.002, "lag {last_err} (P-only would lag v / kp = 4 mm)");
+    }
+
+    /// Feedback at `t_s` with the mouth and the landing point on constant-velocity paths, and, if
+    /// `track`, the tracker's estimate carrying the landing point's velocity.
+    fn moving_feedback(t_s: f64, track: bool) -> Feedback {
+        let (m, l) = (MOUTH0 + V_MOUTH * t_s, LANDING0 + V_LANDING * t_s);
+        let now = (t_s * 1e9).round() as u64;
+        let off = m - l;
+        let mut f = fb(now, [off.x, off.y]);
+        f.mouth_center_base = Some([m.x, m.y, 0.8]);
+        if track {
+            f.track = Some(crate::track::TrackEstimate {
+                state: crate::track::TrackState::Observed,
+                landing_base: Some([l.x, l.y, 0.1]),
+                lowest_base: Some([l.x, l.y, 0.15]),
+                landing_velocity_base: Some([V_LANDING.x, V_LANDING.y, -0.02]),
+                landing_variance_m2: Some([1e-5; 3]),
+                gated: false,
+            });
+        }
+        f
+    }
+    const MOUTH0: Vector2<f64> = Vector2::new(0.60, 0.10);
+    const LANDING0: Vector2<f64> = Vector2::new(0.55, 0.12);
+    const V_MOUTH: Vector2<f64> = Vector2::new(0.03, -0.01);
+    const V_LANDING: Vector2<f64> = Vector2::new(0.01, 0.02);
+
+    /// A P-only controller without limits (`u = e_acted`), so the command reads back the error
+    /// acted on.
+    fn transparent(latency_s: f64) -> ControlParams {
+        ControlParams { kp: 1.0, ki: 0.0, deadband_m: 0.0, max_speed_m_s: 1e3, max_accel_m_s2: 1e6, latency_compensation_s: latency_s, ..ControlParams::default() }
+    }
+
+    /// Latency compensation with a track: the mouth and the landing point move at constant
+    /// (different) velocities; with the true latency L the error acted on is the true error at
+    /// t + L, `(m0 + v_m (t + L)) - (l0 + v_l (t + L))`, once the low-passed mouth velocity has
+    /// converged (after 3 s its residual is `|v_m| (1 - dt / (tau + dt))^89`, about 5e-10 m/s,
+    /// times L).
+    #[test]
+    fn latency_compensation_with_a_track_acts_on_the_future_error() {
+        let latency = 0.1;
+        let mut c = Controller::new(transparent(latency));
+        let mut last = None;
+        for k in 0..=90u64 {
+            let t = k as f64 / 30.0;
+            let cmd = c.update((t * 1e9).round() as u64, Some(&moving_feedback(t, true)));
+            last = Some((t, cmd));
+        }
+        let (t, cmd) = last.unwrap();
+        let future = (MOUTH0 + V_MOUTH * (t + latency)) - (LANDING0 + V_LANDING * (t + latency));
+        let acted = Vector2::from(cmd.velocity_base_xy);
+        assert!((acted - future).norm() < 1e-9, "acted on {acted:?}, the error at t + L is {future:?}");
+        // The command still reports the measured error.
+        let now = (MOUTH0 + V_MOUTH * t) - (LANDING0 + V_LANDING * t);
+        assert!((Vector2::from(cmd.error_base_xy.unwrap()) - now).norm() < 1e-12);
+        // Off (L = 0): the measured error itself (on the second step: the first has dt = 0, and
+        // the acceleration limit allows no change from rest).
+        let mut c = Controller::new(transparent(0.0));
+        c.update(0, Some(&moving_feedback(0.0, true)));
+        let f = moving_feedback(1.0 / 30.0, true);
+        assert_eq!(c.update(f.stamp_ns, Some(&f)).velocity_base_xy, f.offset_base_xy.unwrap());
+    }
+
+    /// Without a track the landing velocity is taken as the previous command (the landing point
+    /// moves with the source container): the error acted on is `e + (v_m - u_prev) L`.
+    #[test]
+    fn latency_compensation_without_a_track_uses_the_previous_command() {
+        let latency = 0.1;
+        let mut c = Controller::new(transparent(latency));
+        let mut u_prev = Vector2::zeros();
+        for k in 0..=90u64 {
+            let t = k as f64 / 30.0;
+            let f = moving_feedback(t, false);
+            let u = Vector2::from(c.update((t * 1e9).round() as u64, Some(&f)).velocity_base_xy);
+            if k == 90 {
+                let e = Vector2::from(f.offset_base_xy.unwrap());
+                let expected = e + (V_MOUTH - u_prev) * latency;
+                assert!((u - expected).norm() < 1e-9, "acted on {u:?}, expected {expected:?}");
+                // u_prev is not the landing velocity here, so this is not the future error.
+                let future = (MOUTH0 + V_MOUTH * (t + latency)) - (LANDING0 + V_LANDING * (t + latency));
+                assert!((u - future).norm() > 1e-3);
+            }
+            u_prev = u;
+        }
     }
 }

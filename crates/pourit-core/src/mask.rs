@@ -1,5 +1,26 @@
 //! CAM -> binary liquid mask: threshold sigma, classifier gating, connected components with a
 //! minimum area, and the rule that keeps the component(s) starting at the source container's neck.
+//!
+//! **Guided by the track** (`near_neck` only, when the pipeline's stream tracker has a track):
+//! the tracker's landing and lowest points, predicted for this frame's stamp and projected into
+//! the image, make a [`PredictedStream`], the polyline neck -> lowest point -> landing point in
+//! pixels. A component above the minimum area is *consistent with the predicted stream* when the
+//! median distance of its pixels to that polyline is at most `track_max_distance_px`. Then:
+//!
+//! * the near-neck components that are consistent are kept; a near-neck component that is not
+//!   (a distractor beside the neck: a hand, a reflection on the container) is dropped and counted
+//!   in [`MaskResult::components_rejected_by_track`];
+//! * if no near-neck component is consistent but consistent components exist (the model missed
+//!   the stream's upper part, so the stream does not start at the neck), every consistent
+//!   component is kept: each lies along the predicted stream, and the stream's lower fragments
+//!   are what the lowest and landing points are measured on;
+//! * if no component is consistent, the mask is empty
+//!   ([`EmptyReason::NoComponentNearTrack`]): a perception gap, which the tracker coasts through
+//!   for at most `tracking.max_coast_ms` and then drops, after which the plain near-neck rule
+//!   applies again (so a stream that really moved is re-acquired).
+//!
+//! Without a prediction (no track, tracking off, no projected neck, or the `largest` and `all`
+//! rules) the component choice is exactly the plain rule.
 
 use image::{GrayImage, Luma};
 use imageproc::region_labelling::{connected_components, Connectivity};
@@ -112,6 +133,14 @@ pub struct MaskParams {
     pub component_rule: ComponentRule,
     /// For `near_neck`: largest distance (px) from the projected neck to a component's nearest pixel.
     pub neck_max_distance_px: f64,
+    /// For `near_neck` with a track: largest median distance (px) of a component's pixels to the
+    /// predicted stream (neck -> predicted lowest point -> predicted landing point) for the
+    /// component to count as the stream (module docs). 25: a stream is a few pixels wide, the
+    /// straight chord from the neck to the lowest point departs from the falling parabola by at
+    /// most a quarter of the stream's height times its width over its length (11 px for a stream
+    /// 100 px tall and 50 px wide, the median less), and a prediction a frame old is within
+    /// millimetres, a few pixels at the sample's 0.7 m; a blob beside the neck lies farther.
+    pub track_max_distance_px: f64,
 }
 
 impl Default for MaskParams {
@@ -122,6 +151,7 @@ impl Default for MaskParams {
             min_component_area_px: 20,
             component_rule: ComponentRule::NearNeck,
             neck_max_distance_px: 60.0,
+            track_max_distance_px: 25.0,
         }
     }
 }
@@ -136,6 +166,8 @@ pub enum EmptyReason {
     BelowThreshold,
     /// Components exist but none starts near the source container's neck.
     NoComponentNearNeck,
+    /// Components exist but none lies along the stream the tracker predicts.
+    NoComponentNearTrack,
 }
 
 /// Result of the mask stage.
@@ -147,7 +179,42 @@ pub struct MaskResult {
     /// Number of components above the minimum area, and how many were kept.
     pub components_found: usize,
     pub components_kept: usize,
+    /// Near-neck components dropped because they are far from the predicted stream (0 without a
+    /// prediction).
+    pub components_rejected_by_track: usize,
     pub empty_reason: Option<EmptyReason>,
+}
+
+/// The stream the tracker predicts for this frame, in image pixels: the projected neck, then the
+/// projected predicted lowest and landing points (module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictedStream {
+    vertices_px: Vec<Point2<f64>>,
+}
+
+impl PredictedStream {
+    /// A polyline through `vertices_px`; `None` unless at least two vertices are given and every
+    /// coordinate is finite.
+    pub fn new(vertices_px: Vec<Point2<f64>>) -> Option<Self> {
+        (vertices_px.len() >= 2 && vertices_px.iter().all(|p| p.x.is_finite() && p.y.is_finite())).then_some(Self { vertices_px })
+    }
+
+    pub fn vertices_px(&self) -> &[Point2<f64>] {
+        &self.vertices_px
+    }
+
+    /// Distance (px) from image point (u, v) to the nearest point of the polyline.
+    pub fn distance_px(&self, u: f64, v: f64) -> f64 {
+        self.vertices_px.windows(2).map(|s| segment_distance(u, v, &s[0], &s[1])).fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Distance from (u, v) to the segment a-b (to a itself when a == b).
+fn segment_distance(u: f64, v: f64, a: &Point2<f64>, b: &Point2<f64>) -> f64 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 { (((u - a.x) * dx + (v - a.y) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    ((u - a.x - t * dx).powi(2) + (v - a.y - t * dy).powi(2)).sqrt()
 }
 
 /// Thresholds a normalised image CAM: `cam >= sigma`.
@@ -176,27 +243,42 @@ pub fn passes_gate(logit: f32, p: &MaskParams) -> bool {
 impl MaskResult {
     /// The empty result of a frame the classifier calls liquid-free.
     pub fn classifier_negative(width: u32, height: u32) -> Self {
-        MaskResult { mask: Mask::empty(width, height), raw_pixels: 0, components_found: 0, components_kept: 0, empty_reason: Some(EmptyReason::ClassifierNegative) }
+        MaskResult {
+            mask: Mask::empty(width, height),
+            raw_pixels: 0,
+            components_found: 0,
+            components_kept: 0,
+            components_rejected_by_track: 0,
+            empty_reason: Some(EmptyReason::ClassifierNegative),
+        }
     }
 }
 
-/// Connected components (8-connectivity) of a binary mask, the minimum area, and the component rule.
+/// Connected components (8-connectivity) of a binary mask, the minimum area, and the component
+/// rule, without a track: [`filter_components_guided`] with no prediction.
 pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParams) -> MaskResult {
+    filter_components_guided(raw, neck_uv, None, p)
+}
+
+/// The component stage with the stream the tracker predicts for this frame, when there is one
+/// (the rule is in the module docs; `None` is exactly [`filter_components`]).
+pub fn filter_components_guided(raw: &Mask, neck_uv: Option<Point2<f64>>, predicted: Option<&PredictedStream>, p: &MaskParams) -> MaskResult {
     let raw_pixels = raw.count();
     let (w, h) = (raw.width, raw.height);
-    let empty = |reason, found| MaskResult {
+    let empty = |reason, found, rejected| MaskResult {
         mask: Mask::empty(w, h),
         raw_pixels,
         components_found: found,
         components_kept: 0,
+        components_rejected_by_track: rejected,
         empty_reason: Some(reason),
     };
     if raw_pixels == 0 {
-        return empty(EmptyReason::BelowThreshold, 0);
+        return empty(EmptyReason::BelowThreshold, 0, 0);
     }
     // Label only the bounding box of the set pixels: the stream covers a small part of the frame.
     let Some((u_lo, v_lo, u_hi, v_hi)) = raw.bounding_box() else {
-        return empty(EmptyReason::BelowThreshold, 0);
+        return empty(EmptyReason::BelowThreshold, 0, 0);
     };
     // A one-pixel background border around the box: imageproc's labelling asserts on images of
     // a single pixel or a single row/column of set pixels (a one-pixel mask took the pipeline
@@ -207,40 +289,59 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
         Luma([if inside && raw.get(u_lo + x - 1, v_lo + y - 1) { 255 } else { 0 }])
     });
     let labels = connected_components(&img, Connectivity::Eight, Luma([0u8]));
-    // Per-label area and nearest distance to the neck.
+    // The prediction only guides the near-neck rule, and needs the projected neck.
+    let predicted = match (p.component_rule, neck_uv) {
+        (ComponentRule::NearNeck, Some(_)) => predicted,
+        _ => None,
+    };
+    // Per-label area, nearest distance to the neck and (with a prediction) every pixel's
+    // distance to the predicted stream.
     let n_labels = labels.pixels().map(|l| l.0[0]).max().unwrap_or(0) as usize;
     let mut area = vec![0u32; n_labels + 1];
     let mut nearest = vec![f64::INFINITY; n_labels + 1];
+    let mut to_track: Vec<Vec<f64>> = if predicted.is_some() { vec![Vec::new(); n_labels + 1] } else { Vec::new() };
     for (x, y, l) in labels.enumerate_pixels() {
         let l = l.0[0] as usize;
         if l == 0 {
             continue;
         }
         area[l] += 1;
+        let (u, v) = ((u_lo + x) as f64 - 1.0, (v_lo + y) as f64 - 1.0);
         if let Some(neck) = neck_uv {
-            let (u, v) = ((u_lo + x) as f64 - 1.0, (v_lo + y) as f64 - 1.0);
             let d = ((u - neck.x).powi(2) + (v - neck.y).powi(2)).sqrt();
             if d < nearest[l] {
                 nearest[l] = d;
             }
         }
+        if let Some(stream) = predicted {
+            to_track[l].push(stream.distance_px(u, v));
+        }
     }
     let big: Vec<usize> = (1..=n_labels).filter(|&l| area[l] >= p.min_component_area_px).collect();
     if big.is_empty() {
-        return empty(EmptyReason::BelowThreshold, 0);
+        return empty(EmptyReason::BelowThreshold, 0, 0);
     }
-    let keep: Vec<usize> = match (p.component_rule, neck_uv) {
-        (ComponentRule::All, _) => big.clone(),
+    let near_neck = |l: &usize| nearest[*l] <= p.neck_max_distance_px;
+    let mut rejected_by_track = 0;
+    let keep: Vec<usize> = match (p.component_rule, neck_uv, predicted) {
+        (ComponentRule::All, _, _) => big.clone(),
         // Without a projected neck the near-neck rule cannot apply: fall back to the largest.
-        (ComponentRule::Largest, _) | (ComponentRule::NearNeck, None) => {
+        (ComponentRule::Largest, _, _) | (ComponentRule::NearNeck, None, _) => {
             // Largest area; ties go to the lower label (first in raster order) for determinism.
             let best = big.iter().copied().max_by(|&a, &b| area[a].cmp(&area[b]).then(b.cmp(&a)));
             best.into_iter().collect()
         }
-        (ComponentRule::NearNeck, Some(_)) => big.iter().copied().filter(|&l| nearest[l] <= p.neck_max_distance_px).collect(),
+        (ComponentRule::NearNeck, Some(_), None) => big.iter().copied().filter(near_neck).collect(),
+        (ComponentRule::NearNeck, Some(_), Some(_)) => {
+            let consistent: Vec<usize> = big.iter().copied().filter(|&l| median(&mut to_track[l]) <= p.track_max_distance_px).collect();
+            let near: Vec<usize> = consistent.iter().copied().filter(near_neck).collect();
+            rejected_by_track = big.iter().filter(|l| near_neck(l) && !consistent.contains(l)).count();
+            if near.is_empty() { consistent } else { near }
+        }
     };
     if keep.is_empty() {
-        return empty(EmptyReason::NoComponentNearNeck, big.len());
+        let reason = if predicted.is_some() { EmptyReason::NoComponentNearTrack } else { EmptyReason::NoComponentNearNeck };
+        return empty(reason, big.len(), rejected_by_track);
     }
     let mut keep_label = vec![false; n_labels + 1];
     for &l in &keep {
@@ -258,8 +359,24 @@ pub fn filter_components(raw: &Mask, neck_uv: Option<Point2<f64>>, p: &MaskParam
         raw_pixels,
         components_found: big.len(),
         components_kept: keep.len(),
+        components_rejected_by_track: rejected_by_track,
         empty_reason: None,
     }
+}
+
+/// The median of a non-empty list (the mean of the middle two for an even length); infinity
+/// for an empty one. Reorders the list.
+fn median(values: &mut [f64]) -> f64 {
+    let n = values.len();
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    let (_, &mut hi, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        return hi;
+    }
+    let lo = values[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    0.5 * (lo + hi)
 }
 
 #[cfg(test)]
@@ -367,6 +484,125 @@ mod tests {
         assert_eq!(r.mask.count(), 400);
         let p = MaskParams { component_rule: ComponentRule::Largest, ..p };
         assert_eq!(filter_components(&m, Some(Point2::new(0.0, 0.0)), &p).mask.count(), 400);
+    }
+
+    /// The scene of the track-guided tests, 120 x 130 px: the neck at (50, 10); the stream a
+    /// vertical band 4 px wide (u 48..=51) from `v_top` down to v = 109; a
+    /// distractor blob at u 80..=94, v 5..=19, whose nearest pixel (80, 10) is 30 px from the
+    /// neck (inside the 60 px near-neck radius) and whose pixels lie 30..44 px from the line
+    /// u = 50 (median 37 px, beyond the 25 px default).
+    const NECK: (f64, f64) = (50.0, 10.0);
+    fn stream_scene(v_top: u32, distractor: bool) -> Mask {
+        let mut rects = vec![(48, v_top, 52, 110)];
+        if distractor {
+            rects.push((80, 5, 95, 20));
+        }
+        mask_from_rects(120, 130, &rects)
+    }
+
+    /// The prediction along the stream: neck -> lowest point (50, 100) -> landing (50, 125).
+    fn along_the_stream() -> PredictedStream {
+        PredictedStream::new(vec![Point2::new(NECK.0, NECK.1), Point2::new(50.0, 100.0), Point2::new(50.0, 125.0)]).unwrap()
+    }
+
+    fn stream_pixels(v_top: u32) -> usize {
+        4 * (110 - v_top as usize)
+    }
+
+    #[test]
+    fn predicted_stream_distance_is_the_distance_to_the_polyline() {
+        let s = along_the_stream();
+        // Beside the first segment, beyond the last vertex, before the first, on a vertex.
+        assert_eq!(s.distance_px(53.0, 40.0), 3.0);
+        assert_eq!(s.distance_px(50.0, 129.0), 4.0);
+        assert_eq!(s.distance_px(53.0, 6.0), 5.0);
+        assert_eq!(s.distance_px(50.0, 100.0), 0.0);
+        // A bent polyline: the nearer segment counts.
+        let bent = PredictedStream::new(vec![Point2::new(0.0, 0.0), Point2::new(10.0, 0.0), Point2::new(10.0, 10.0)]).unwrap();
+        assert_eq!(bent.distance_px(7.0, 2.0), 2.0);
+        assert_eq!(bent.distance_px(13.0, 5.0), 3.0);
+        // Fewer than two vertices, or non-finite ones, are no polyline.
+        assert!(PredictedStream::new(vec![Point2::new(0.0, 0.0)]).is_none());
+        assert!(PredictedStream::new(vec![Point2::new(0.0, 0.0), Point2::new(f64::NAN, 1.0)]).is_none());
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&mut []), f64::INFINITY);
+    }
+
+    /// A distractor beside the neck is kept by the plain near-neck rule and dropped when the
+    /// prediction points along the stream.
+    #[test]
+    fn track_drops_a_distractor_beside_the_neck() {
+        let m = stream_scene(12, true);
+        let p = MaskParams::default();
+        let neck = Some(Point2::new(NECK.0, NECK.1));
+        let plain = filter_components(&m, neck, &p);
+        assert_eq!((plain.components_found, plain.components_kept, plain.components_rejected_by_track), (2, 2, 0));
+        assert_eq!(plain.mask.count(), stream_pixels(12) + 15 * 15);
+        let guided = filter_components_guided(&m, neck, Some(&along_the_stream()), &p);
+        assert_eq!((guided.components_found, guided.components_kept, guided.components_rejected_by_track), (2, 1, 1));
+        assert_eq!(guided.mask, stream_scene(12, false), "exactly the stream is kept");
+        assert_eq!(guided.empty_reason, None);
+    }
+
+    /// A stream whose upper part the model missed (it starts 80 px below the neck, beyond the
+    /// 60 px radius): the plain rule drops it, the guided rule keeps it, and a distractor beside
+    /// the neck does not take its place.
+    #[test]
+    fn track_keeps_a_stream_whose_top_is_missing() {
+        let p = MaskParams::default();
+        let neck = Some(Point2::new(NECK.0, NECK.1));
+        let m = stream_scene(90, false);
+        assert_eq!(filter_components(&m, neck, &p).empty_reason, Some(EmptyReason::NoComponentNearNeck));
+        let guided = filter_components_guided(&m, neck, Some(&along_the_stream()), &p);
+        assert_eq!(guided.mask, m);
+        assert_eq!((guided.components_kept, guided.components_rejected_by_track), (1, 0));
+        // With the distractor: the plain rule keeps the distractor only; the guided rule the stream.
+        let m = stream_scene(90, true);
+        let plain = filter_components(&m, neck, &p);
+        assert_eq!(plain.mask, mask_from_rects(120, 130, &[(80, 5, 95, 20)]));
+        let guided = filter_components_guided(&m, neck, Some(&along_the_stream()), &p);
+        assert_eq!(guided.mask, stream_scene(90, false));
+        assert_eq!((guided.components_kept, guided.components_rejected_by_track), (1, 1));
+    }
+
+    /// Nothing along the prediction: empty, with its own reason; a tighter threshold than the
+    /// stream's own spread drops the stream too (in every row its pixels are 2, 1, 0 and 1 px
+    /// from the predicted line u = 50: median 1.0 px).
+    #[test]
+    fn track_with_nothing_along_it_empties_the_mask() {
+        let neck = Some(Point2::new(NECK.0, NECK.1));
+        let m = stream_scene(12, true);
+        // A prediction from the neck to the lower left, away from both: the stream's pixels lie
+        // 0.91 (v - 10) px from it (median about 45 px), the distractor's 30..46 px from the neck.
+        let elsewhere = PredictedStream::new(vec![Point2::new(NECK.0, NECK.1), Point2::new(-60.0, 60.0)]).unwrap();
+        let r = filter_components_guided(&m, neck, Some(&elsewhere), &MaskParams::default());
+        assert_eq!(r.empty_reason, Some(EmptyReason::NoComponentNearTrack));
+        assert_eq!((r.components_found, r.components_kept, r.components_rejected_by_track, r.mask.count()), (2, 0, 2, 0));
+        let p = MaskParams { track_max_distance_px: 0.9, ..MaskParams::default() };
+        assert_eq!(filter_components_guided(&m, neck, Some(&along_the_stream()), &p).empty_reason, Some(EmptyReason::NoComponentNearTrack));
+        let p = MaskParams { track_max_distance_px: 1.0, ..MaskParams::default() };
+        assert_eq!(filter_components_guided(&m, neck, Some(&along_the_stream()), &p).mask, stream_scene(12, false));
+    }
+
+    /// Without a prediction, and for the rules the prediction does not guide, the result is the
+    /// plain rule's: the expected masks are written out from the scene, not from the old code.
+    #[test]
+    fn without_a_prediction_the_rule_is_unchanged() {
+        let m = stream_scene(12, true);
+        let neck = Some(Point2::new(NECK.0, NECK.1));
+        let both = m.clone();
+        let p = MaskParams::default();
+        assert_eq!(filter_components_guided(&m, neck, None, &p).mask, both);
+        assert_eq!(filter_components_guided(&m, neck, None, &p), filter_components(&m, neck, &p));
+        // Largest: the stream (392 px) beats the distractor (225 px), prediction or not.
+        let largest = MaskParams { component_rule: ComponentRule::Largest, ..p };
+        let elsewhere = PredictedStream::new(vec![Point2::new(NECK.0, NECK.1), Point2::new(87.0, 12.0)]).unwrap();
+        assert_eq!(filter_components_guided(&m, neck, Some(&elsewhere), &largest).mask, stream_scene(12, false));
+        let all = MaskParams { component_rule: ComponentRule::All, ..p };
+        assert_eq!(filter_components_guided(&m, neck, Some(&along_the_stream()), &all).mask, both);
+        // No projected neck: the near-neck rule falls back to the largest, prediction or not.
+        assert_eq!(filter_components_guided(&m, None, Some(&elsewhere), &p).mask, stream_scene(12, false));
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::error::Result;
 use crate::feedback::{self, Feedback, InvalidReason, LandingModel};
 use crate::frames::{Calibration, ContainerPoses};
 use crate::lift::{lift_all, LiftedSet, StreamPlane};
-use crate::mask::{filter_components, passes_gate, EmptyReason, Mask, MaskResult};
+use crate::mask::{filter_components_guided, passes_gate, EmptyReason, Mask, MaskResult, PredictedStream};
 use crate::skeleton::Thinner;
 use crate::stream::{polyline, Polyline2};
 use crate::track::{Measurement, StreamTracker, TrackEstimate, TrackState};
@@ -38,7 +38,8 @@ pub enum Perception {
     /// The model's CAM and logit.
     Cam(CamOutput),
     /// A ready binary mask (for example the reference model's); `filter` applies the component
-    /// stage (minimum area, neck rule) to it, otherwise every set pixel counts.
+    /// stage (minimum area, neck rule, guided by the track when there is one) to it, otherwise
+    /// every set pixel counts.
     Mask { mask: Mask, filter: bool },
 }
 
@@ -151,6 +152,24 @@ impl Pipeline {
         self.calibration.intrinsics.project(&neck_cam)
     }
 
+    /// The stream the tracker predicts for `stamp_ns`, in image pixels: the projected neck, then
+    /// the track's landing and lowest points predicted to the stamp (lowest first: the stream
+    /// runs neck -> lowest visible point -> landing point) and projected with the calibration.
+    /// `None` without a track (or tracking off), without a projected neck, or when neither point
+    /// projects (behind the camera).
+    fn predicted_stream(&self, stamp_ns: u64, neck: Option<Point2<f64>>) -> Option<PredictedStream> {
+        let neck = neck?;
+        let estimate = self.tracker.as_ref()?.predict(stamp_ns)?;
+        let camera_from_base = self.calibration.base_from_camera.inverse();
+        let mut vertices = vec![neck];
+        for p_base in [estimate.lowest_base, estimate.landing_base].into_iter().flatten() {
+            if let Some(uv) = self.calibration.intrinsics.project(&(camera_from_base * Point3::from(p_base))) {
+                vertices.push(uv);
+            }
+        }
+        PredictedStream::new(vertices)
+    }
+
     /// Processes one frame.
     pub fn process(&mut self, input: FrameInput, clock: &dyn Stopwatch) -> Result<FrameOutput> {
         let k = self.calibration.intrinsics;
@@ -163,6 +182,9 @@ impl Pipeline {
             t = now;
         };
         let neck = self.neck_uv(input.poses.as_ref());
+        // The track's prediction for this frame, before the tracker sees the frame: it guides the
+        // component choice (mask.rs).
+        let predicted = self.predicted_stream(input.stamp_ns, neck);
 
         // CAM -> mask.
         let (probability, image_cam, mask) = match input.perception {
@@ -173,7 +195,7 @@ impl Pipeline {
                 let raw = if passes_gate(out.logit, &self.params.mask) { Some(mask_at_least(&out, w, h, self.params.mask.sigma as f32)?) } else { None };
                 lap(&mut timings.cam_ns);
                 let m = match raw {
-                    Some(raw) => filter_components(&raw, neck, &self.params.mask),
+                    Some(raw) => filter_components_guided(&raw, neck, predicted.as_ref(), &self.params.mask),
                     None => MaskResult::classifier_negative(w, h),
                 };
                 (prob, Some(out), m)
@@ -186,13 +208,14 @@ impl Pipeline {
                     });
                 }
                 let m = if filter {
-                    filter_components(&mask, neck, &self.params.mask)
+                    filter_components_guided(&mask, neck, predicted.as_ref(), &self.params.mask)
                 } else {
                     let n = mask.count();
                     MaskResult {
                         raw_pixels: n,
                         components_found: usize::from(n > 0),
                         components_kept: usize::from(n > 0),
+                        components_rejected_by_track: 0,
                         empty_reason: (n == 0).then_some(EmptyReason::BelowThreshold),
                         mask,
                     }

@@ -49,8 +49,8 @@ pub struct TrackingParams {
     /// Standard deviation of a measured landing or lowest point, per base axis (m).
     pub measurement_sigma_m: f64,
     /// Standard deviation of the white acceleration of the constant-velocity model (m/s^2). 0.25:
-    /// the controller's own acceleration limit (`control.max_accel_m_s2`), which is how fast the
-    /// arm makes the landing point change; 1.0 let the velocity estimate follow the noise (a
+    /// the controller's acceleration limit when it was chosen (`control.max_accel_m_s2`, since
+    /// raised to 0.8; not re-measured), which is how fast the arm makes the landing point change; 1.0 let the velocity estimate follow the noise (a
     /// 41 mm drift over 233 ms of prediction on the sample), 0.1 gated true observations.
     pub accel_sigma_m_s2: f64,
     /// Standard deviation of the velocity of a newly started track, whose velocity is 0 (m/s).
@@ -245,6 +245,22 @@ impl StreamTracker {
     /// Drops the track.
     pub fn reset(&mut self) {
         self.track = None;
+    }
+
+    /// The track predicted to `stamp_ns` without changing the tracker: what a perception gap at
+    /// that stamp would report (state `Predicted`, positions and variances advanced by the
+    /// constant-velocity model; a stamp not later than the track's own time predicts nothing).
+    /// `None` without a track, and when more than `max_coast_ms` have passed since the last
+    /// accepted observation (a gap at that stamp would drop the track). The pipeline calls it
+    /// before the mask stage, so that the component choice can follow the track.
+    pub fn predict(&self, stamp_ns: u64) -> Option<TrackEstimate> {
+        let mut t = self.track?;
+        let since = stamp_ns.saturating_sub(t.observed_ns);
+        if since > self.params.max_coast_ms.saturating_mul(1_000_000) {
+            return None;
+        }
+        predict_to(&mut t, stamp_ns, &self.params);
+        Some(estimate(&t, TrackState::Predicted { since_observation_ns: since }, false))
     }
 
     /// One frame at capture time `stamp_ns` (see the module docs for the rules).
@@ -607,6 +623,34 @@ mod tests {
         let e = tr.update(last + 5 * PERIOD_NS, &observed([f64::NAN, 0.0, 0.0], far));
         assert_eq!(e.state, TrackState::Lost);
         assert!(!tr.has_track());
+    }
+
+    /// `predict` is the constant-velocity extrapolation, equals what a gap frame reports, and
+    /// changes nothing: after it, the tracker's updates are those of a tracker never asked.
+    #[test]
+    fn predict_extrapolates_without_changing_the_track() {
+        let mut tr = StreamTracker::new(TrackingParams::default()).unwrap();
+        assert_eq!(tr.predict(0), None, "no track");
+        let last = run_observed(&mut tr, 31);
+        let untouched = tr.clone();
+        for j in 1..=4u64 {
+            let stamp = last + j * PERIOD_NS;
+            let e = tr.predict(stamp).unwrap();
+            assert_eq!(e.state, TrackState::Predicted { since_observation_ns: j * PERIOD_NS });
+            // Noise-free constant-velocity truth: the extrapolation stays on the true trajectory
+            // (the bound of (b)).
+            let (l, w) = truth(P0, V, secs(stamp));
+            assert!(dist(e.landing_base.unwrap(), l) < 0.005, "{j}: {:?} vs {l:?}", e.landing_base);
+            assert!(dist(e.lowest_base.unwrap(), w) < 0.005, "{j}: {:?} vs {w:?}", e.lowest_base);
+            assert_eq!(tr, untouched, "predict changed the tracker");
+        }
+        // The same numbers a perception gap at that stamp reports.
+        let stamp = last + 2 * PERIOD_NS;
+        let p = tr.predict(stamp).unwrap();
+        assert_eq!(tr.clone().update(stamp, &Measurement::PerceptionGap), p);
+        // Past the coast limit there is nothing to predict (a gap would drop the track).
+        assert!(tr.predict(last + 150_000_000).is_some());
+        assert_eq!(tr.predict(last + 150_000_001), None);
     }
 
     #[test]

@@ -181,8 +181,15 @@ fn frame(stamp_ns: u64, mask: Mask, pose: Isometry3<f64>, target: Option<Isometr
 }
 
 fn tracked_pipeline(cal: Calibration, enabled: bool) -> Pipeline {
+    tracked_pipeline_guided(cal, enabled, StageParams::default().mask.track_max_distance_px)
+}
+
+/// `tracked_pipeline` with the mask stage's track distance; a huge one makes every component
+/// consistent with the track, so the component choice is the plain near-neck rule.
+fn tracked_pipeline_guided(cal: Calibration, enabled: bool, track_max_distance_px: f64) -> Pipeline {
     let mut params = StageParams::default();
     params.mask.neck_max_distance_px = 200.0;
+    params.mask.track_max_distance_px = track_max_distance_px;
     params.tracking.enabled = enabled;
     Pipeline::new(cal, params).unwrap()
 }
@@ -255,7 +262,9 @@ fn perception_gap_is_predicted_and_observed_frames_are_unchanged() {
 /// A distractor (the same stream 40 px to the side: a landing point centimetres away) after ten
 /// steady observations is refused by the tracker's gate: the frame's feedback is the prediction,
 /// which for a track at rest is exactly the observed landing point, and the controller keeps
-/// tracking on it instead of jumping.
+/// tracking on it instead of jumping. (The mask stage's track guidance is turned off here, so
+/// that the distractor reaches the tracker: with it, a stream 40 px off the predicted one is
+/// dropped already in the mask, a perception gap.)
 #[test]
 fn an_outlier_observation_is_gated_and_the_command_follows_the_prediction() {
     use pourit_core::control::CommandMode;
@@ -282,7 +291,7 @@ fn an_outlier_observation_is_gated_and_the_command_follows_the_prediction() {
     let alone = tracked_pipeline(cal, true).process(frame(t0, distractor.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
     assert!(alone.valid && alone.landing_model != Some(LandingModel::Predicted));
 
-    let mut on = tracked_pipeline(cal, true);
+    let mut on = tracked_pipeline_guided(cal, true, 1e9);
     let mut observed = None;
     for k in 0..10 {
         let fb = on.process(frame(t0 + k * period, seen.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap().feedback;
@@ -303,4 +312,64 @@ fn an_outlier_observation_is_gated_and_the_command_follows_the_prediction() {
     let landing = Vector3::from(fb.landing_point_base.unwrap());
     assert!((landing - observed).norm() < 1e-9, "predicted {landing:?} vs observed {observed:?}");
     assert_eq!(out.command.mode, CommandMode::Track);
+}
+
+/// The mask stage follows the track: after ten observations of the stream, a frame with the
+/// stream and a blob beside the neck (inside the near-neck radius, at least 40 px from every
+/// stream pixel) keeps exactly the stream, so the feedback is the stream's; without a track the
+/// same frame keeps both components.
+#[test]
+fn a_distractor_beside_the_neck_is_dropped_with_a_track() {
+    use pourit_core::track::TrackState;
+    let (cal, pose, stream) = scene();
+    let z_rim = stream.start.z - 0.08;
+    let mouth = stream.at(stream.s_at_height(z_rim)) + Vector3::new(0.02, 0.0, 0.0);
+    let seen = rasterise(&cal, &stream, stream.s_at_height(z_rim) * 1.25, 2.5);
+    let target = Some(target_pose(&cal, mouth));
+    let (t0, period) = (5_000_000_000u64, 33_333_333u64);
+    let mut on = tracked_pipeline(cal, true);
+    let mut last = None;
+    for k in 0..10 {
+        let out = on.process(frame(t0 + k * period, seen.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap();
+        assert_eq!((out.mask.components_kept, out.mask.components_rejected_by_track), (1, 0), "frame {k}: the stream is consistent with its own track");
+        assert_eq!(out.feedback.track.unwrap().state, TrackState::Observed);
+        last = Some(out);
+    }
+    let last = last.unwrap();
+    let neck = last.neck_uv.map(|[u, v]| nalgebra::Point2::new(u, v)).unwrap();
+    // A 12 x 12 px blob, the first of these placements around the neck that is at least 40 px
+    // from every stream pixel and inside the image.
+    let (w, h) = (cal.intrinsics.width as i64, cal.intrinsics.height as i64);
+    let stream_px = seen.pixels();
+    // Distance from a pixel to the box [u0, u0 + 11] x [v0, v0 + 11], per axis.
+    let far_from_stream = |u0: i64, v0: i64| {
+        stream_px.iter().all(|&[u, v]| {
+            let (u, v) = (u as i64, v as i64);
+            let du = (u0 - u).max(u - (u0 + 11)).max(0);
+            let dv = (v0 - v).max(v - (v0 + 11)).max(0);
+            du * du + dv * dv >= 40 * 40
+        })
+    };
+    let (u0, v0) = [(-80, -6), (60, -6), (-6, -80), (-6, 60), (-70, -70), (60, -70), (-70, 60), (60, 60)]
+        .iter()
+        .map(|&(du, dv)| (neck.x.round() as i64 + du, neck.y.round() as i64 + dv))
+        .find(|&(u0, v0)| u0 >= 0 && v0 >= 0 && u0 + 12 <= w && v0 + 12 <= h && far_from_stream(u0, v0))
+        .expect("a placement beside the neck away from the stream");
+    let mut with_blob = seen.clone();
+    for v in v0..v0 + 12 {
+        for u in u0..u0 + 12 {
+            with_blob.data[(v * w + u) as usize] = true;
+        }
+    }
+    // Inside the near-neck radius (200 px here): even the blob's farthest corner is.
+    assert!((((u0 - neck.x.round() as i64).abs() + 12).pow(2) + ((v0 - neck.y.round() as i64).abs() + 12).pow(2)) as f64 <= 200.0f64.powi(2));
+
+    let out = on.process(frame(t0 + 10 * period, with_blob.clone(), pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((out.mask.components_found, out.mask.components_kept, out.mask.components_rejected_by_track), (2, 1, 1));
+    assert_eq!(out.mask.mask, seen, "exactly the stream is kept");
+    assert_eq!(out.feedback.track.unwrap().state, TrackState::Observed);
+    assert_eq!(out.feedback.landing_point_base, last.feedback.landing_point_base);
+    // Without a track the plain near-neck rule keeps the blob too.
+    let plain = tracked_pipeline(cal, true).process(frame(t0, with_blob, pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap();
+    assert_eq!((plain.mask.components_kept, plain.mask.components_rejected_by_track), (2, 0));
 }
