@@ -4,7 +4,8 @@ loopback:
 1. a short oracle bench (2 episodes per scenario, both workers): every pour succeeds; every
    recorded session passes `pourit-cli info` and replays with --oracle-mask to the very feedback
    the live daemon published (the same frame processor);
-2. one episode with the shipped model: it tracks, and its session replays to the same feedback;
+2. the bench at n = 5 with the shipped int8 model and the daemon's defaults (30 Hz, simulated
+   time); one episode with the test model: it tracks, and its session replays to the same feedback;
 3. robustness: the daemon SIGKILLed mid-pour and restarted (no command while it is gone, the arm
    at rest, tracking after), and a 300 ms pose gap (HOLD, at rest, tracking resumes).
 
@@ -83,6 +84,28 @@ def test_oracle_bench_succeeds_and_its_sessions_replay(env, tmp_path):
         assert "/ground_truth" in info.stdout and "session format 1" in info.stdout
         replay_matches(env, s, tmp_path, "--oracle-mask")
     print(f"\noracle bench: {len(results)} episodes, spill max {max(x['spill_fraction'] for x in results) * 100:.3f} %")
+
+
+def test_bench_at_n5_with_the_shipped_model_and_defaults(env, tmp_path):
+    """The headline bench, small: the shipped (int8) model, the daemon's defaults (tracking on, its
+    own [control]), 30 Hz on simulated time, 5 episodes per scenario. docs/sim.md's n = 30 run
+    gave 29/30 static (the one failure, index 0, is an onset the model does not see for 1.27 s)
+    and this size of run 14/15; the bounds leave room for one more failure on another CPU."""
+    from pourit_sim.daemon import DEFAULT_MODEL
+
+    out = tmp_path / "bench5"
+    r = sim(dict(env, POURIT_MODEL=str(DEFAULT_MODEL)), "bench", "--episodes", 5, "--scenarios", "static,linear,random",
+            "--perception", "model", "--workers", 2, "--out", out, "--no-progress", timeout=1200)
+    assert r.returncode == 0, r.stderr
+    results = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(results) == 15 and all("error" not in x for x in results), [x.get("error") for x in results]
+    assert all(x["rate_hz"] == 30.0 and x["clock"] == "sim" and x["missed_commands"] == 0 for x in results)
+    wins = {sc: sum(x["success"] for x in results if x["task"]["scenario"] == sc) for sc in ("static", "linear", "random")}
+    assert sum(wins.values()) >= 13 and min(wins.values()) >= 4, wins
+    # the tracker predicted through perception gaps while pouring, and most pouring frames are valid
+    assert sum(x["predicted_feedback_pouring"] for x in results) > 0
+    assert sum(x["valid_feedback_pouring"] for x in results) >= 0.9 * sum(x["pouring_frames"] for x in results)
+    print(f"\nmodel bench n=5: {wins}")
 
 
 def test_model_episode_tracks_and_replays(env, tmp_path):

@@ -5,6 +5,13 @@
 //! pose is stale and the controller holds. The health gate is DeepIM's loss-of-track rule
 //! (docs/method.md section 4): over the last `window_frames` poses, a mean per-frame motion above
 //! `max_mean_rotation_deg` or `max_mean_translation_m` means the tracker lost the container.
+//!
+//! The translation limit is 2 cm, not DeepIM's 1 cm: a pose estimator's own noise adds to every
+//! step whatever the frame rate (white noise of std `s` per axis gives a mean step of
+//! `4 s / sqrt(pi)` = 2.26 s: 9 mm for the 4 mm of a typical 6-DoF estimator, at 30 Hz as at 5 Hz),
+//! while a container moved by a pouring arm travels a few mm per frame. 1 cm left a 4 mm-noise
+//! estimator unhealthy in about a third of its frames at 30 Hz (docs/sim.md); 2 cm keeps it
+//! healthy and still flags a lost track (a 25 cm jump alone lifts a 10-frame mean by 2.5 cm).
 
 use std::collections::VecDeque;
 
@@ -93,13 +100,14 @@ pub struct PoseHealthParams {
     pub window_frames: usize,
     /// Mean rotation between consecutive poses above this is a lost track (degrees; DeepIM: 10).
     pub max_mean_rotation_deg: f64,
-    /// Mean translation between consecutive poses above this is a lost track (metres; DeepIM: 0.01).
+    /// Mean translation between consecutive poses above this is a lost track (metres; DeepIM's
+    /// 0.01 doubled for estimator noise, see the module docs).
     pub max_mean_translation_m: f64,
 }
 
 impl Default for PoseHealthParams {
     fn default() -> Self {
-        Self { enabled: true, window_frames: 10, max_mean_rotation_deg: 10.0, max_mean_translation_m: 0.01 }
+        Self { enabled: true, window_frames: 10, max_mean_rotation_deg: 10.0, max_mean_translation_m: 0.02 }
     }
 }
 
@@ -215,6 +223,41 @@ mod tests {
         assert_eq!(s.newest_stamp(), Some(299));
     }
 
+    /// A still container seen by an estimator with 4 mm of white noise per axis: the mean step is
+    /// 4 s / sqrt(pi) = 9.03 mm (the mean of a chi(3) variable times sqrt(2) s), under the 2 cm
+    /// limit in every window; the 1 cm of DeepIM would flag many windows.
+    #[test]
+    fn a_noisy_estimator_of_a_still_container_stays_healthy() {
+        // xorshift64* and Box-Muller: reproducible Gaussian noise without a dependency.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut uniform = || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            ((state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let mut gauss = || (-2.0 * uniform().ln()).sqrt() * (2.0 * std::f64::consts::PI * uniform()).cos();
+        let s = 0.004;
+        let mut h = PoseHealth::new(PoseHealthParams::default());
+        let mut strict = PoseHealth::new(PoseHealthParams { max_mean_translation_m: 0.01, ..Default::default() });
+        let (mut sum, mut n, mut strict_unhealthy) = (0.0, 0usize, 0usize);
+        let mut prev: Option<Vector3<f64>> = None;
+        for _ in 0..3000 {
+            let t = Vector3::new(s * gauss(), s * gauss(), 0.5 + s * gauss());
+            if let Some(p) = prev {
+                sum += (t - p).norm();
+                n += 1;
+            }
+            prev = Some(t);
+            let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::identity());
+            assert!(h.update(&pose));
+            strict_unhealthy += usize::from(!strict.update(&pose));
+        }
+        let expected = 4.0 * s / std::f64::consts::PI.sqrt();
+        assert!((sum / n as f64 - expected).abs() < 0.03 * expected, "mean step {} vs {expected}", sum / n as f64);
+        assert!(strict_unhealthy > 100, "{strict_unhealthy} of 3000 windows over 1 cm");
+    }
+
     #[test]
     fn health_gate_follows_deepim_rule() {
         let mut h = PoseHealth::new(PoseHealthParams::default());
@@ -223,8 +266,8 @@ mod tests {
             let p = Isometry3::from_parts(Translation3::new(0.005 * k as f64, 0.0, 0.5), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), (2.0 * k as f64).to_radians()));
             assert!(h.update(&p), "frame {k}");
         }
-        // A jump of 15 cm: the mean over 10 frames becomes (9*5 mm + 150 mm)/10 > 1 cm -> lost.
-        let jump = Isometry3::from_parts(Translation3::new(0.095 + 0.15, 0.0, 0.5), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians()));
+        // A jump of 25 cm: the mean over 10 frames becomes (9*5 mm + 250 mm)/10 > 2 cm -> lost.
+        let jump = Isometry3::from_parts(Translation3::new(0.095 + 0.25, 0.0, 0.5), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians()));
         assert!(!h.update(&jump));
         // Staying still for a window recovers.
         for _ in 0..10 {

@@ -183,10 +183,11 @@ class ControlConfig:
 @dataclass(frozen=True)
 class DaemonConfig:
     threads: int = _f(1, "the daemon's inference threads (count)", "int>0")
-    pose_health_reference_hz: float = _f(20.0, "the pose rate the daemon's per-frame [pose_health] limits "
-                                         "(10 deg, 1 cm per frame) are meant for (the paper's 20 Hz): the "
-                                         "simulator's robot.toml scales them by this / camera rate, keeping "
-                                         "the same limits per second (Hz)", ">0")
+    pose_health_reference_hz: float = _f(0.0, "0: the daemon's own [pose_health] limits (10 deg, 2 cm per frame). "
+                                         "> 0: the rate those per-frame limits are meant for; the robot.toml scales them by "
+                                         "this / camera rate, the same limits per second (the 10 Hz bench's 20: 2 cm per "
+                                         "frame at 10 Hz; at 30 Hz it would be 6.7 mm, below the frame-to-frame jitter of a "
+                                         "4 mm-noise pose, docs/sim.md) (Hz)", ">=0")
     clock: str = _f("sim", "lockstep: the daemon's loop clock: 'sim' (pourit-daemon --clock sim follows the time the "
                     "simulator publishes on the clock key before each frame, so its watchdog, staleness and "
                     "controller run on simulated time and its watchdog HOLDs act on the arm) or 'system' (its own "

@@ -68,12 +68,15 @@ def robot_toml(K: np.ndarray, width: int, height: int, base_from_camera: np.ndar
     hand-eye, the source's neck point = the rim point the stream leaves from (renderer source
     frame: origin at the centre, +y = neck axis; robot.toml: "where the stream leaves the
     container"), the target's mouth centre [0, 0, h/2] and radius (target frame: origin at the
-    centre, z up), the sim config's [control] overrides (none by default: the daemon's gains), and the [pose_health] limits per frame scaled to
-    the camera rate, and [tracking] enabled (`daemon.tracking`). Every other key keeps its default
+    centre, z up), the sim config's [control] overrides (none by default: the daemon's gains), the [pose_health]
+    limits scaled to the camera rate when `daemon.pose_health_reference_hz` > 0 (default 0: the
+    daemon's), and [tracking] enabled (`daemon.tracking`). Every other key keeps its default
     (config/robot.toml)."""
     control = "\n".join(f"{k} = {v!r}" for k, v in cfg.control.overrides().items())
-    # the DeepIM rule's defaults are per frame at 20 Hz; the same limits per second at this rate
-    scale = cfg.daemon.pose_health_reference_hz / cfg.camera.rate_hz
+    ref = cfg.daemon.pose_health_reference_hz
+    pose_health = "" if ref == 0 else (
+        f"[pose_health]\n# DeepIM's limits (10 deg, 0.01 m per frame at {ref:g} Hz) at {cfg.camera.rate_hz:g} Hz\n"
+        f"max_mean_rotation_deg = {10.0 * ref / cfg.camera.rate_hz!r}\nmax_mean_translation_m = {0.01 * ref / cfg.camera.rate_hz!r}\n")
     rows = ",\n".join("  " + _row(r) for r in base_from_camera)
     return f"""# Written by pourit-sim for one simulated episode (docs/sim.md); every other key has its
 # default (config/robot.toml).
@@ -106,11 +109,7 @@ mouth_radius_m = {float(target_mouth_radius)!r}
 [tracking]
 enabled = {"true" if cfg.daemon.tracking else "false"}
 
-[pose_health]
-# the default limits (10 deg, 0.01 m per frame at {cfg.daemon.pose_health_reference_hz:g} Hz) at {cfg.camera.rate_hz:g} Hz
-max_mean_rotation_deg = {10.0 * scale!r}
-max_mean_translation_m = {0.01 * scale!r}
-
+{pose_health}
 [zenoh]
 mode = "peer"
 multicast_scouting = false

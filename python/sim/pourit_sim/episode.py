@@ -110,6 +110,7 @@ class Tally:
         self.final_error = None
         self.landing_est_err = []
         self.valid_pouring = 0
+        self.predicted_pouring = 0
         self.pouring_frames = 0
 
     def command(self, msg: dict, t: float):
@@ -139,6 +140,7 @@ class Tally:
         self.pouring_frames += 1
         if fb and fb.get("valid") and fb.get("landing_point") and tr.landing.point is not None:
             self.valid_pouring += 1
+            self.predicted_pouring += fb.get("landing_model") == "PREDICTED"
             est = np.array(fb["landing_point"][:2])
             self.landing_est_err.append(float(np.linalg.norm(est - tr.landing.point[:2])))
 
@@ -159,7 +161,7 @@ class Tally:
             "time_to_first_valid_command_s": ttfc,
             "frames": len(self.frames), "commands": dict(self.commands), "hold_reasons": dict(self.hold_reasons),
             "missed_commands": self.missed, "watchdog_holds": self.watchdog, "late_commands": self.late,
-            "pouring_frames": self.pouring_frames, "valid_feedback_pouring": self.valid_pouring,
+            "pouring_frames": self.pouring_frames, "valid_feedback_pouring": self.valid_pouring, "predicted_feedback_pouring": self.predicted_pouring,
             "perceived_landing_error_m": None if est is None else {"median": float(np.median(est)), "p90": float(np.quantile(est, 0.9)), "n": int(len(est))},
             "add_source_m": float(np.mean(self.add["source"])) if self.add["source"] else None,
             "add_target_m": float(np.mean(self.add["target"])) if self.add["target"] else None,

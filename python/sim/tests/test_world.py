@@ -114,8 +114,10 @@ def test_robot_toml_holds_the_simulated_cell():
     tuned = cfg.replace(control={"kp": 3, "max_speed_m_s": 0.1, "feedback_timeout_ms": 150})
     c = tomllib.loads(episode_robot_toml(ep, tuned))["control"]
     assert c == {"kp": 3.0, "max_speed_m_s": 0.1, "feedback_timeout_ms": 150} and isinstance(c["kp"], float)
-    scale = cfg.daemon.pose_health_reference_hz / cfg.camera.rate_hz
-    assert t["pose_health"]["max_mean_translation_m"] == pytest.approx(0.01 * scale)
+    assert "pose_health" not in t  # the daemon's own limits
+    scaled = tomllib.loads(episode_robot_toml(ep, cfg.replace(daemon={"pose_health_reference_hz": 20.0}, camera={"rate_hz": 10.0})))
+    assert scaled["pose_health"]["max_mean_translation_m"] == pytest.approx(0.02)
+    assert scaled["pose_health"]["max_mean_rotation_deg"] == pytest.approx(20.0)
     # the daemon's mouth (target pose x mouth_center_m) is the simulated mouth
     tr = world.observe(ep, world.initial_state(ep))
     mouth = tr.base_from_target[:3, :3] @ np.array(t["target"]["mouth_center_m"]) + tr.base_from_target[:3, 3]
