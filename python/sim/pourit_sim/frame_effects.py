@@ -19,7 +19,7 @@ import io
 import numpy as np
 from PIL import Image, ImageFilter
 
-from pourit_train.liquid import LIQUIDS
+from pourit_train.liquid import liquid_at_pixels
 
 
 def _float_at(u8: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -41,30 +41,11 @@ def _sample_bilinear(u8: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray
 def liquid_pixels(u8: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndarray, liquid: str, rng, light2d):
     """``composite_liquid(u8 / 255, cov, off, rpx, liquid, rng, light2d)`` at the stream's pixels
     only: (ys, xs, rgb float (n,3)), or None when the stream covers no pixel."""
-    kind, rgb, alpha = LIQUIDS[liquid]
     ys, xs = np.nonzero(cov > 0)
     if len(ys) == 0:
         return None
-    c = cov[ys, xs][:, None]
-    o = off[ys, xs]
-    q = np.clip(np.linalg.norm(o, axis=1), 0, 1)[:, None]
-    hl_pos = rng.uniform(0.3, 0.6)
-    hl = np.exp(-((o @ light2d - hl_pos) / 0.17) ** 2)[:, None]
-    bg = _float_at(u8, ys, xs)
-    if kind == "clear":
-        k = rng.uniform(0.8, 1.8)
-        rr = float(np.median(rpx)) if len(rpx) else 1.0
-        src = _sample_bilinear(u8, xs - k * rr * o[:, 0], ys - k * rr * o[:, 1])
-        tint = np.asarray(rgb)[None]
-        col = src * tint * (1 - 0.45 * q**3) + rng.uniform(0.25, 0.6) * hl + 0.04
-        if liquid == "sparkling":
-            col = col + 0.25 * (rng.random(len(ys)) < 0.03)[:, None]
-        a = c * alpha
-    else:
-        shade = 0.72 + 0.38 * np.sqrt(np.clip(1 - q**2, 0, 1))
-        col = np.asarray(rgb)[None] * shade + rng.uniform(0.15, 0.4) * hl
-        a = c * alpha * (0.85 + 0.15 * np.sqrt(np.clip(1 - q**2, 0, 1)))
-    return ys, xs, np.clip(bg * (1 - a) + col * a, 0, 1)
+    return ys, xs, liquid_at_pixels(_float_at(u8, ys, xs), ys, xs, cov, off, rpx, liquid, rng, light2d,
+                                    lambda x, y: _sample_bilinear(u8, x, y))
 
 
 def camera_effects_u8(u8: np.ndarray, liquid, fx_rng: np.random.Generator) -> np.ndarray:

@@ -7,24 +7,18 @@ arithmetic is the loop's, so coverage, offsets and mask are the same numbers.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from pourit_train.geometry import project
+from pourit_train.raster import resample_discs
 
 
 def rasterize_stream(uv: np.ndarray, rpx: np.ndarray, H: int, W: int):
     """``raster.rasterize_stream(uv, rpx, H, W)``: coverage (H,W) and offsets (H,W,2)."""
     cov = np.zeros((H, W))
     off = np.zeros((H, W, 2))
-    seg = np.linalg.norm(np.diff(uv, axis=0), axis=1)
-    s = np.concatenate([[0], np.cumsum(seg)])
-    if s[-1] > 0:
-        m = max(2, int(math.ceil(s[-1] / 0.35)) + 1)
-        ss = np.linspace(0, s[-1], m)
-        uv = np.stack([np.interp(ss, s, uv[:, 0]), np.interp(ss, s, uv[:, 1])], 1)
-        rpx = np.interp(ss, s, rpx)
+    uv, rpx = resample_discs(uv, rpx)
     u, v, r = uv[:, 0], uv[:, 1], np.asarray(rpx, dtype=np.float64)
     x0, x1 = np.floor(u - r - 1).astype(np.int64), np.ceil(u + r + 1).astype(np.int64)
     y0, y1 = np.floor(v - r - 1).astype(np.int64), np.ceil(v + r + 1).astype(np.int64)

@@ -35,20 +35,30 @@ def composite_liquid(img: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.
     ``raster.rasterize_stream``) drawn in ``liquid``; ``rpx`` are the stream's disc radii (px: clear
     liquids refract by their median), ``light2d`` the light's image-plane direction (unit) and
     ``rng`` draws the highlight, refraction and bubbles."""
-    kind, rgb, alpha = LIQUIDS[liquid]
     ys, xs = np.nonzero(cov > 0)
     if len(ys) == 0:
         return img
+    out = img.copy()
+    out[ys, xs] = liquid_at_pixels(img[ys, xs], ys, xs, cov, off, rpx, liquid, rng, light2d,
+                                   lambda x, y: _sample_bilinear(img, x, y))
+    return out
+
+
+def liquid_at_pixels(bg: np.ndarray, ys: np.ndarray, xs: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndarray,
+                     liquid: str, rng, light2d, sample) -> np.ndarray:
+    """The composited colour (n,3) at the stream's pixels (ys, xs) over the picture's colours
+    ``bg`` there; ``sample(x, y)`` reads the picture behind the stream (bilinear) for the
+    refraction of clear liquids. ``composite_liquid`` is this at every covered pixel."""
+    kind, rgb, alpha = LIQUIDS[liquid]
     c = cov[ys, xs][:, None]
     o = off[ys, xs]
     q = np.clip(np.linalg.norm(o, axis=1), 0, 1)[:, None]
     hl_pos = rng.uniform(0.3, 0.6)
     hl = np.exp(-((o @ light2d - hl_pos) / 0.17) ** 2)[:, None]
-    bg = img[ys, xs]
     if kind == "clear":
         k = rng.uniform(0.8, 1.8)
         rr = float(np.median(rpx)) if len(rpx) else 1.0
-        src = _sample_bilinear(img, xs - k * rr * o[:, 0], ys - k * rr * o[:, 1])
+        src = sample(xs - k * rr * o[:, 0], ys - k * rr * o[:, 1])
         tint = np.asarray(rgb)[None]
         col = src * tint * (1 - 0.45 * q**3) + rng.uniform(0.25, 0.6) * hl + 0.04
         if liquid == "sparkling":
@@ -58,6 +68,4 @@ def composite_liquid(img: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.
         shade = 0.72 + 0.38 * np.sqrt(np.clip(1 - q**2, 0, 1))
         col = np.asarray(rgb)[None] * shade + rng.uniform(0.15, 0.4) * hl
         a = c * alpha * (0.85 + 0.15 * np.sqrt(np.clip(1 - q**2, 0, 1)))
-    out = img.copy()
-    out[ys, xs] = np.clip(bg * (1 - a) + col * a, 0, 1)
-    return out
+    return np.clip(bg * (1 - a) + col * a, 0, 1)

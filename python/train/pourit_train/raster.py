@@ -11,6 +11,19 @@ import numpy as np
 from .geometry import project
 
 
+def resample_discs(uv: np.ndarray, rpx: np.ndarray, step_px: float = 0.35) -> tuple:
+    """The polyline ``uv`` (N,2) and its radii resampled by arc length so that consecutive discs
+    are at most ``step_px`` apart (unchanged when the polyline has no length)."""
+    seg = np.linalg.norm(np.diff(uv, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    if s[-1] > 0:
+        m = max(2, int(math.ceil(s[-1] / step_px)) + 1)
+        ss = np.linspace(0, s[-1], m)
+        uv = np.stack([np.interp(ss, s, uv[:, 0]), np.interp(ss, s, uv[:, 1])], 1)
+        rpx = np.interp(ss, s, rpx)
+    return uv, rpx
+
+
 def rasterize_stream(uv: np.ndarray, rpx: np.ndarray, H: int, W: int):
     """Union of antialiased discs of radii ``rpx`` (px) along the polyline ``uv`` (N,2). Returns
     coverage (H,W) and, per pixel, the offset from the nearest disc centre normalised by its
@@ -18,14 +31,7 @@ def rasterize_stream(uv: np.ndarray, rpx: np.ndarray, H: int, W: int):
     cov = np.zeros((H, W))
     best = np.full((H, W), np.inf)
     off = np.zeros((H, W, 2))
-    # resample so consecutive discs are <= 0.35 px apart
-    seg = np.linalg.norm(np.diff(uv, axis=0), axis=1)
-    s = np.concatenate([[0], np.cumsum(seg)])
-    if s[-1] > 0:
-        m = max(2, int(math.ceil(s[-1] / 0.35)) + 1)
-        ss = np.linspace(0, s[-1], m)
-        uv = np.stack([np.interp(ss, s, uv[:, 0]), np.interp(ss, s, uv[:, 1])], 1)
-        rpx = np.interp(ss, s, rpx)
+    uv, rpx = resample_discs(uv, rpx)
     for (u, v), r in zip(uv, rpx):
         x0, x1 = int(math.floor(u - r - 1)), int(math.ceil(u + r + 1))
         y0, y1 = int(math.floor(v - r - 1)), int(math.ceil(v + r + 1))
