@@ -682,6 +682,9 @@ class Ros2Peer:
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps(mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+        # Zenoh's AdvancedPublisher (TRANSIENT_LOCAL publishers, as rmw_zenoh declares them) needs
+        # timestamped samples: without this its declaration fails.
+        conf.insert_json5("timestamping/enabled", "true")
         if connect is not None:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         if listen is not None:
