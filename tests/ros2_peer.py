@@ -68,7 +68,8 @@ QOS_COMPONENT_DELIMITER = ","
 GID_SIZE = 16
 ATTACHMENT_SIZE = 8 + 8 + 1 + GID_SIZE
 #: The XCDR1 encapsulation header of little-endian plain CDR (CDR_LE), which rmw_zenoh's
-#: fastcdr serialiser writes first (cdr.cpp: eprosima::fastcdr::Cdr with DDS_CDR) and rosbags too.
+#: fastcdr serialiser writes first (cdr.cpp: eprosima::fastcdr::Cdr(DEFAULT_ENDIAN, DDS_CDR), i.e.
+#: little endian on the usual hosts) and rosbags' serialize_cdr too.
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
 
 
@@ -166,7 +167,7 @@ class QoS:
 RMW_ZENOH_DEFAULT_QOS = QoS()
 #: rclcpp's default for publishers/subscriptions created with depth 10 (``rclcpp::QoS(10)``).
 QOS_DEFAULT = QoS.make(depth=10)
-#: /tf_static's profile (tf2_ros StaticTransformBroadcaster: transient local, keep last 1... 100).
+#: /tf_static's profile (tf2_ros' StaticBroadcasterQoS: reliable, transient local, keep last 1).
 QOS_TF_STATIC = QoS.make(durability="transient_local", depth=1)
 
 
@@ -694,7 +695,8 @@ class Ros2Peer:
         self.session = zenoh.open(conf)
         # liveliness_utils.cpp: the token's <zid> is zenoh::Id::to_string() (lower-case hex).
         self.zid = str(self.session.zid())
-        # rmw_context_impl_s.cpp hands out node and entity ids from one per-context counter.
+        # rmw_context_impl_s.cpp get_next_entity_id(): node and entity ids from one per-context
+        # counter starting at 0.
         self._ids = itertools.count(0)
         self.node_id = next(self._ids)
         self.liveliness_keyexpr = node_liveliness_keyexpr(self.domain_id, self.zid, self.node_id, namespace, node_name, enclave)

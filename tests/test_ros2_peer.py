@@ -322,9 +322,11 @@ def test_other_domain_is_invisible():
         pub = b.publisher("/chatter", "std_msgs/msg/String")
         assert pub.keyexpr.startswith("7/chatter/")
         sub = a.subscribe("/chatter", "std_msgs/msg/String")
-        g = b.wait_for_graph(lambda g: True, timeout=1)
-        assert g.node_names() == ["/d7"]
-        a.wait_for_graph(lambda g: any(e.domain_id == 7 for e in Ros2Peer.graph(a, all_domains=True).publishers), timeout=10)
+        deadline = time.monotonic() + 10
+        while not any(e.domain_id == 7 for e in a.graph(0.5, all_domains=True).publishers):  # connected
+            assert time.monotonic() < deadline, "peer d7 never appeared under @ros2_lv/**"
+        assert b.graph().node_names() == ["/d7"] and a.graph().node_names() == ["/d0"]
+        assert not a.graph().publishers_of("/chatter")
         pub.publish({"data": "x"})
         time.sleep(0.3)
         assert sub.received == 0 and sub.dropped == 0
@@ -402,3 +404,15 @@ def test_publish_session_over_the_peer(peers):
         assert all(r.msg.__msgtype__ == dict(ros2_bag.DEFAULT_TOPICS.values())[topic] for r in got)
     img = subs["/camera/image_raw"]
     assert img.dropped == 0 and img.received == expected["/camera/image_raw"]
+
+
+def test_client_mode_through_a_listening_peer():
+    port = free_port()
+    with Ros2Peer(node_name="host", listen=[f"tcp/127.0.0.1:{port}"], connect=[]) as host, \
+            Ros2Peer(node_name="client", mode="client", connect=[f"tcp/127.0.0.1:{port}"]) as client:
+        sub = host.subscribe("/chatter", "std_msgs/msg/String")
+        pub = client.publisher("/chatter", "std_msgs/msg/String")
+        client.wait_for_subscribers(pub, timeout=10)
+        assert host.wait_for_graph(lambda g: "/client" in g.node_names(), timeout=10).publishers_of("/chatter")[0].zid == client.zid
+        pub.publish({"data": "from a client"})
+        assert sub.get(timeout=10).msg.data == "from a client"
