@@ -30,6 +30,8 @@ export POURIT_CLI_RELEASE="$PWD/target/release/pourit-cli" POURIT_DAEMON_RELEASE
 ORT_DYLIB_PATH="$(ls "$PWD"/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* | head -n 1)"
 export ORT_DYLIB_PATH
 export POURIT_CLI="$PWD/target/debug/pourit-cli" POURIT_REQUIRE_RUST=1
+# The ROS 2 CDR encoder read back by rosbags (tests/test_ros2_cdr.py); `cargo test` built it.
+export POURIT_ROS2_ENCODE="$PWD/target/debug/examples/ros2_encode"
 
 echo "== pytest python/train/tests (unit tests of the Python package)"
 "$VPY" -m pytest python/train/tests -q
