@@ -81,8 +81,8 @@ fn lying_lengths_are_rejected_before_allocating() {
     // CameraInfo.d (f64 elements: 8 bytes each count against the remaining bytes).
     let info = sm::CameraInfo { d: vec![0.0; 3], ..Default::default() };
     let mut b = encode(&info).unwrap();
-    let at = 4 + 8 + 4 + 1 + 3 + 4 + 4 + 4 + 1; // stamp, "" frame_id (+pad), height, width, "" model (len 1)
-    let at = (at + 3) / 4 * 4;
+    let at: usize = 4 + 8 + 4 + 1 + 3 + 4 + 4 + 4 + 1; // stamp, "" frame_id (+pad), height, width, "" model (len 1)
+    let at = at.div_ceil(4) * 4;
     assert_eq!(&b[at..at + 4], &3u32.to_le_bytes());
     b[at..at + 4].copy_from_slice(&1_000_000u32.to_le_bytes());
     assert!(matches!(decode::<sm::CameraInfo>(&b), Err(CdrError::LengthTooLarge { field: "d", len: 1_000_000, .. })));
