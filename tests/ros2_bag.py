@@ -27,7 +27,7 @@ import numpy as np
 from ros2_peer import QOS_DEFAULT, QOS_TF_STATIC, QoS, new_typestore, to_msg
 
 CAMERA_FRAME = "camera_optical_frame"
-BASE_FRAME = "base"
+BASE_FRAME = "base_link"
 
 #: session topic -> (ROS topic, ROS type): the ROS names pourit uses by default.
 DEFAULT_TOPICS: dict[str, tuple[str, str]] = {
@@ -37,6 +37,9 @@ DEFAULT_TOPICS: dict[str, tuple[str, str]] = {
     "/pose/camera_from_target": ("/pourit/target_pose", "geometry_msgs/msg/PoseStamped"),
     "/tf/base_from_camera": ("/tf_static", "tf2_msgs/msg/TFMessage"),
 }
+
+#: DEFAULT_TOPICS with the images as they come compressed (the session's own JPEG bytes).
+COMPRESSED_TOPICS: dict[str, tuple[str, str]] = {**DEFAULT_TOPICS, "/camera/image": ("/camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage")}
 
 #: The QoS each ROS topic is offered with (rosbag2 metadata, and the live publishers): /tf_static
 #: is transient local (tf2_ros' static broadcaster), the rest rclcpp's default QoS(10).
@@ -87,8 +90,12 @@ def decode_image_rgb(img) -> np.ndarray:
         return np.asarray(im.convert("RGB"), dtype=np.uint8)
 
 
-def image_msg(schema: str, img) -> dict:
+def image_msg(schema: str, img, ros_type: str = "sensor_msgs/msg/Image") -> dict:
     header = {"stamp": stamp(img.timestamp), "frame_id": CAMERA_FRAME}
+    if ros_type == "sensor_msgs/msg/CompressedImage":
+        if schema != "foxglove.CompressedImage":
+            raise ValueError(f"/camera/image with schema {schema} as CompressedImage")
+        return {"header": header, "format": img.format, "data": np.frombuffer(bytes(img.data), dtype=np.uint8)}
     if schema == "foxglove.CompressedImage":
         rgb = decode_image_rgb(img)
         h, w, _ = rgb.shape
@@ -133,9 +140,9 @@ def tf_static_msg(tf) -> dict:
                             "transform": {"translation": _vec(tf.translation), "rotation": _quat(tf.rotation)}}]}
 
 
-def _convert(topic: str, schema: str, proto) -> dict:
+def _convert(topic: str, schema: str, proto, ros_type: str) -> dict:
     if topic == "/camera/image":
-        return image_msg(schema, proto)
+        return image_msg(schema, proto, ros_type)
     if topic == "/camera/calibration":
         return camera_info_msg(proto)
     if topic in ("/pose/camera_from_source", "/pose/camera_from_target"):
@@ -167,7 +174,7 @@ def session_messages(session_mcap: Path, topics=DEFAULT_TOPICS, typestore=None) 
         if m.topic not in tmap:
             continue
         ros_topic, ros_type = tmap[m.topic]
-        yield m.log_time, ros_topic, ros_type, to_msg(typestore, ros_type, _convert(m.topic, m.schema, m.proto))
+        yield m.log_time, ros_topic, ros_type, to_msg(typestore, ros_type, _convert(m.topic, m.schema, m.proto, ros_type))
 
 
 def _rosbags_qos(q: QoS):

@@ -50,7 +50,7 @@ fn write_sequence(dir: &Path, stamps: &[f64]) {
 fn inputs(path: &Path) -> Vec<Input> {
     let s = read_session(&std::fs::read(path).unwrap());
     assert!(s.read_error.is_none(), "{:?}", s.read_error);
-    s.messages.iter().filter_map(|m| decode_record(m).unwrap()).collect()
+    s.messages.iter().flat_map(|m| decode_record(m, &Default::default()).unwrap()).collect()
 }
 
 #[test]

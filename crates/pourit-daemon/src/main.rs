@@ -10,6 +10,7 @@
 //! SIGINT/SIGTERM stop it cleanly (the `--record` session is finished) with exit code 0.
 
 mod recorder;
+mod ros2_node;
 mod sim_clock;
 mod sink;
 mod status;
@@ -30,6 +31,7 @@ use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::loop_metadata;
 use pourit_session::inputs::{decode, InputIssue};
 use pourit_session::outputs::OutputOptions;
+use pourit_session::ros2::inputs::{own_message_from_input, Ros2Inputs, RosInput};
 use pourit_session::writer::OutMessage;
 use pourit_shell::channels::Channel;
 use pourit_shell::config::{RobotToml, ZenohOverrides};
@@ -40,6 +42,7 @@ use serde_json::json;
 use tokio::sync::watch;
 
 use crate::recorder::Recorder;
+use crate::ros2_node::Ros2Node;
 use crate::sink::{LiveSink, Outputs};
 use crate::status::{IssueLog, Status};
 use crate::tap::Tap;
@@ -196,6 +199,8 @@ struct ZenohIntake {
     /// `--clock sim`: the simulated clock the `clock` key sets.
     sim_clock: Option<SimClock>,
     clock_key: String,
+    /// `[ros2]`'s input topics (their samples come through [`ZenohIntake::on_ros2_sample`]).
+    ros2: Ros2Inputs,
 }
 
 impl ZenohIntake {
@@ -244,8 +249,47 @@ impl ZenohIntake {
         let log_time = stamp.unwrap_or(*last_stamp);
         drop(last_stamp);
         let copy = self.copy_inputs.then(|| InputCopy { schema: topic.other_schema(&r.schema), message: OutMessage { topic, log_time, data: r.payload } });
-        if !self.intake.send(Arrival { input, copy }) {
+        self.arrive(Arrival { input, copy });
+    }
+
+    fn arrive(&self, a: Arrival) {
+        if !self.intake.send(a) {
             self.log.log("input_queue_full", &"the frame loop's intake is full: input dropped");
+        }
+    }
+
+    /// A sample of a `[ros2]` input topic: checked (attachment, type, hash), decoded by the same
+    /// decoder as rosbag2 replay, and kept in the own format for the recorder and the viewer.
+    fn on_ros2_sample(&self, role: RosInput, r: pourit_transport::Received) {
+        let topic = self.ros2.topic(role).to_string();
+        if let Err(problem) = ros2_node::check_sample(role, &r) {
+            self.bad(problem.kind(), &InputIssue::Ros2 { topic, problem });
+            return;
+        }
+        let mut last_stamp = match self.last_stamp.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        let inputs = match self.ros2.decode(role, role.type_name(), &r.payload, *last_stamp) {
+            Ok(i) => i,
+            Err(issue) => {
+                drop(last_stamp);
+                self.bad(issue.kind(), &issue);
+                return;
+            }
+        };
+        let mut arrivals = Vec::with_capacity(inputs.len());
+        for input in inputs {
+            if let Some(s) = input.stamp_ns() {
+                *last_stamp = (*last_stamp).max(s);
+            }
+            let log_time = input.stamp_ns().unwrap_or(*last_stamp);
+            let copy = if self.copy_inputs { own_message_from_input(&input, log_time).map(|(message, schema)| InputCopy { message, schema }) } else { None };
+            arrivals.push(Arrival { input, copy });
+        }
+        drop(last_stamp);
+        for a in arrivals {
+            self.arrive(a);
         }
     }
 }
@@ -337,18 +381,12 @@ async fn serve(
         let transport = &transport;
         async move { transport.publisher(&key, payload, traffic).await }
     };
-    let outputs = Arc::new(Outputs {
-        feedback: publisher(keys::FEEDBACK, Traffic::Control).await?,
-        feedback_json: if cfg.topics.json_mirror { Some(publisher(keys::FEEDBACK_JSON, Traffic::Control).await?) } else { None },
-        command: publisher(keys::COMMAND, Traffic::Control).await?,
-        overlay: publisher(keys::OVERLAY, Traffic::Bulk).await?,
-    });
     // Inputs are decoded on Zenoh's receiving thread (cheap: pictures are decompressed by the
     // workers) and handed to the loop's intake, which never blocks.
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sim_clock = (args.clock == ClockSource::Sim).then(SimClock::new);
-    let sub = {
-        let intake = ZenohIntake {
+    let intake = {
+        Arc::new(ZenohIntake {
             keys: keys.clone(),
             intake: frame_loop.intake(),
             log: log.clone(),
@@ -356,7 +394,32 @@ async fn serve(
             copy_inputs: tap.record.is_some() || tap.viewer.is_some(),
             sim_clock: sim_clock.clone(),
             clock_key: keys.clock(),
-        };
+            ros2: Ros2Inputs::new(&cfg.ros2),
+        })
+    };
+    let ros2_node = if cfg.ros2.enabled {
+        let intake = intake.clone();
+        let stop = stop.clone();
+        let on_sample = Arc::new(move |role, r| {
+            if !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                intake.on_ros2_sample(role, r);
+            }
+        });
+        let node = Ros2Node::start(&transport, &cfg.ros2, on_sample).await.context("declaring the ROS 2 node ([ros2])")?;
+        tracing::info!(node = %node.tokens[0], entities = node.tokens.len() - 1, "ROS 2 node declared (rmw_zenoh)");
+        Some(node)
+    } else {
+        None
+    };
+    let outputs = Arc::new(Outputs {
+        feedback: publisher(keys::FEEDBACK, Traffic::Control).await?,
+        feedback_json: if cfg.topics.json_mirror { Some(publisher(keys::FEEDBACK_JSON, Traffic::Control).await?) } else { None },
+        command: publisher(keys::COMMAND, Traffic::Control).await?,
+        overlay: publisher(keys::OVERLAY, Traffic::Bulk).await?,
+        ros2: ros2_node,
+    });
+    let sub = {
+        let intake = intake.clone();
         let stop = stop.clone();
         transport
             .subscriber_callback(&keys.all(), move |r| {

@@ -1,5 +1,5 @@
 //! Where the daemon's frame loop puts its outputs: the Zenoh publishers (feedback, its JSON
-//! mirror, command, overlay), and through the [`Tap`] the recorder and the live view. Inputs
+//! mirror, command, overlay; with `[ros2]` also their ROS 2 topics), and through the [`Tap`] the recorder and the live view. Inputs
 //! and loop events go to the tap only; a publish error is counted, never fatal.
 
 use std::sync::Arc;
@@ -22,6 +22,8 @@ pub struct Outputs {
     pub feedback_json: Option<Publisher>,
     pub command: Publisher,
     pub overlay: Publisher,
+    /// The ROS 2 node (`[ros2] enabled`): the same outputs as ROS 2 topics.
+    pub ros2: Option<crate::ros2_node::Ros2Node>,
 }
 
 impl Outputs {
@@ -62,6 +64,12 @@ impl LiveSink {
     fn route(&self, m: &OutMessage) {
         if let Some(p) = self.outputs.publisher(m.topic) {
             self.put(p, m.data.clone());
+        }
+        if let Some(node) = &self.outputs.ros2 {
+            for e in node.publish(m) {
+                lock(&self.stats).issue("ros2_publish_error");
+                self.log.log("ros2_publish_error", &e);
+            }
         }
     }
 }

@@ -12,6 +12,7 @@
 use pourit_session::inputs::Input;
 use pourit_session::proto::{LoopEvent, LoopEventKind};
 use pourit_session::reader::{decode_record, RawMessage};
+use pourit_session::ros2::inputs::{own_message_from_input, Ros2Inputs};
 use pourit_session::topics;
 use pourit_session::writer::OutMessage;
 
@@ -92,15 +93,17 @@ struct Announced {
 #[derive(Debug)]
 pub struct SessionFeed {
     schedule: Schedule,
+    ros2: Ros2Inputs,
     announced: Option<Announced>,
     next_index: Option<u64>,
 }
 
 impl SessionFeed {
     /// `schedule`: [`Schedule::Recorded`] for a recording with loop events (read in file order),
-    /// else [`Schedule::EveryFrame`] (messages in log-time order).
-    pub fn new(schedule: Schedule) -> Self {
-        Self { schedule, announced: None, next_index: None }
+    /// else [`Schedule::EveryFrame`] (messages in log-time order). `ros2`: the topic mapping of a
+    /// rosbag2 recording's messages (`[ros2]`).
+    pub fn new(schedule: Schedule, ros2: Ros2Inputs) -> Self {
+        Self { schedule, ros2, announced: None, next_index: None }
     }
 
     /// Feeds one message.
@@ -111,30 +114,38 @@ impl SessionFeed {
                 _ => Ok(()),
             };
         }
-        let input = match decode_record(msg) {
-            Ok(Some(i)) => i,
-            Ok(None) => return Ok(()),
+        let decoded = match decode_record(msg, &self.ros2) {
+            Ok(i) => i,
             Err(issue) => {
                 frame_loop.bad_input(&issue, sink);
                 return Ok(());
             }
         };
-        let copy = msg.channel.schema.clone().map(|schema| InputCopy { message: OutMessage { topic: input.topic(), log_time: msg.log_time, data: msg.data.clone() }, schema: Some(schema) });
-        let at_ns = match self.schedule {
-            Schedule::Recorded => match self.announced.take() {
-                Some(a) if a.topic == msg.channel.topic && Some(a.stamp_ns) == announced_stamp(&input) => a.clock_ns,
-                other => {
-                    let what = match other {
-                        Some(a) => format!("{} at {} ns follows the ARRIVAL of {} at {} ns", msg.channel.topic, input.stamp_ns().unwrap_or(0), a.topic, a.stamp_ns),
-                        None => format!("{} at {} ns has no ARRIVAL event before it (the recorder lost it)", msg.channel.topic, input.stamp_ns().unwrap_or(0)),
-                    };
-                    frame_loop.divergence(&what, sink);
-                    return Ok(());
-                }
-            },
-            _ => msg.log_time,
-        };
-        frame_loop.arrive(at_ns, Arrival { input, copy }, sink)
+        let ros = msg.channel.message_encoding == pourit_session::ros2::CDR_ENCODING;
+        for input in decoded {
+            // ROS 2 inputs are kept in the own format (the output is a pourit session).
+            let copy = if ros {
+                own_message_from_input(&input, msg.log_time).map(|(message, schema)| InputCopy { message, schema })
+            } else {
+                msg.channel.schema.clone().map(|schema| InputCopy { message: OutMessage { topic: input.topic(), log_time: msg.log_time, data: msg.data.clone() }, schema: Some(schema) })
+            };
+            let at_ns = match self.schedule {
+                Schedule::Recorded => match self.announced.take() {
+                    Some(a) if a.topic == msg.channel.topic && Some(a.stamp_ns) == announced_stamp(&input) => a.clock_ns,
+                    other => {
+                        let what = match other {
+                            Some(a) => format!("{} at {} ns follows the ARRIVAL of {} at {} ns", msg.channel.topic, input.stamp_ns().unwrap_or(0), a.topic, a.stamp_ns),
+                            None => format!("{} at {} ns has no ARRIVAL event before it (the recorder lost it)", msg.channel.topic, input.stamp_ns().unwrap_or(0)),
+                        };
+                        frame_loop.divergence(&what, sink);
+                        continue;
+                    }
+                },
+                _ => msg.log_time,
+            };
+            frame_loop.arrive(at_ns, Arrival { input, copy }, sink)?;
+        }
+        Ok(())
     }
 
     fn loop_event(&mut self, msg: &RawMessage, frame_loop: &mut FrameLoop, sink: &mut dyn Sink) -> Result<(), LoopError> {

@@ -261,7 +261,7 @@ fn a_live_run_replays_from_its_events_to_the_same_commands() {
     let bytes = as_recording(&captured.records);
     let mut replay = start(Schedule::Recorded, 2, Duration::ZERO, Monotonic::start());
     let mut out = TestSink::default();
-    let mut feed = SessionFeed::new(Schedule::Recorded);
+    let mut feed = SessionFeed::new(Schedule::Recorded, Default::default());
     for msg in SessionReader::new(bytes.as_slice()).in_file_order() {
         feed.message(&msg, &mut replay, &mut out).unwrap();
     }
@@ -276,7 +276,7 @@ fn a_live_run_replays_from_its_events_to_the_same_commands() {
 
     // Every frame instead: nothing dropped, more frames, other commands.
     let mut every = start(Schedule::EveryFrame, 2, Duration::ZERO, Monotonic::start());
-    let mut feed = SessionFeed::new(Schedule::EveryFrame);
+    let mut feed = SessionFeed::new(Schedule::EveryFrame, Default::default());
     let mut out = TestSink::default();
     for msg in SessionReader::new(bytes.as_slice()) {
         feed.message(&msg, &mut every, &mut out).unwrap();

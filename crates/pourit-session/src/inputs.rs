@@ -65,6 +65,9 @@ pub enum InputIssue {
     CalibrationTooLarge { width: u32, height: u32, max_pixels: u64 },
     #[error("{topic}: calibration from the network is not used (zenoh.accept_network_calibration = false); robot.toml's is")]
     NetworkCalibrationIgnored { topic: Topic },
+    /// A ROS 2 message (rosbag2 record or rmw_zenoh sample) on its ROS topic.
+    #[error("{topic}: {problem}")]
+    Ros2 { topic: String, problem: crate::ros2::inputs::Ros2Problem },
 }
 
 impl InputIssue {
@@ -79,6 +82,7 @@ impl InputIssue {
             InputIssue::PoseRejected { reason, .. } => reason.kind(),
             InputIssue::CalibrationTooLarge { .. } => "calibration_too_large",
             InputIssue::NetworkCalibrationIgnored { .. } => "network_calibration_ignored",
+            InputIssue::Ros2 { problem, .. } => problem.kind(),
         }
     }
 }

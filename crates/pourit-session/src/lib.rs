@@ -11,12 +11,14 @@
 //!   the `pourit` metadata records.
 //! * [`folder`]: frame folders (the renderer's sequences, the example frames) for `make-session`.
 //! * [`proto`]: pourit's own `pourit.v1` messages.
+//! * [`ros2`]: `[ros2]`, ROS 2 inputs and outputs (CDR), rosbag2 MCAP recordings.
 
 pub mod folder;
 pub mod inputs;
 pub mod outputs;
 pub mod proto;
 pub mod reader;
+pub mod ros2;
 pub mod topics;
 pub mod writer;
 

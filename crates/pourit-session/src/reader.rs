@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::inputs::{self, Input, InputIssue};
+use crate::ros2::inputs::{Ros2Inputs, Ros2Problem};
 use crate::topics::{SchemaDef, Topic};
 
 /// A channel as read from the file.
@@ -23,15 +24,22 @@ pub struct RawMessage {
     pub data: Vec<u8>,
 }
 
-/// Decodes a session record that is an input of the format (`Ok(None)`: another topic, such as
-/// the outputs of an earlier replay).
-pub fn decode_record(msg: &RawMessage) -> Result<Option<Input>, InputIssue> {
-    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Ok(None) };
+/// Decodes a session record that is an input: of the own format (protobuf on a format topic), or
+/// of a rosbag2 recording (CDR on a topic `[ros2]` maps, [`Ros2Inputs`]). Empty: another topic,
+/// such as the outputs of an earlier replay, or a TF message without pourit's frames.
+pub fn decode_record(msg: &RawMessage, ros2: &Ros2Inputs) -> Result<Vec<Input>, InputIssue> {
     let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or_default();
+    if let Some(role) = ros2.role(&msg.channel.topic) {
+        if msg.channel.message_encoding != crate::ros2::CDR_ENCODING {
+            return Err(InputIssue::Ros2 { topic: msg.channel.topic.clone(), problem: Ros2Problem::WrongEncoding { got: msg.channel.message_encoding.clone() } });
+        }
+        return ros2.decode(role, schema, &msg.data, msg.log_time);
+    }
+    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Ok(Vec::new()) };
     if msg.channel.message_encoding != "protobuf" {
         return Err(InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) });
     }
-    inputs::decode(topic, schema, &msg.data, msg.log_time)
+    Ok(inputs::decode(topic, schema, &msg.data, msg.log_time)?.into_iter().collect())
 }
 
 /// What a session file held.
@@ -163,6 +171,11 @@ impl<R: std::io::Read> SessionReader<R> {
     /// The `pourit` metadata's `session_format`, if seen.
     pub fn session_format(&self) -> Option<&str> {
         self.metadata.get("pourit").and_then(|m| m.get("session_format")).map(String::as_str)
+    }
+
+    /// Whether a channel seen so far carries ROS 2 CDR messages (a rosbag2 recording).
+    pub fn has_cdr_channel(&self) -> bool {
+        self.channels.values().any(|c| c.message_encoding == crate::ros2::CDR_ENCODING)
     }
 
     /// Reads records until one message is added to the window or the file ends.

@@ -99,7 +99,7 @@ fn mutated_sessions_never_panic() {
         let bytes = mutate(&mut rng, original);
         let result = std::panic::catch_unwind(|| {
             let s = read_session(&bytes);
-            let ok = s.messages.iter().filter(|m| decode_record(m).is_ok()).count();
+            let ok = s.messages.iter().filter(|m| decode_record(m, &Default::default()).is_ok()).count();
             (s.read_error.is_some(), ok)
         });
         match result {

@@ -1,6 +1,7 @@
 //! The whole robot.toml: core's sections (calibration and the pipeline's parameters) plus each
 //! other owner's: `[model]` (pourit-model), `[zenoh]` and `[topics]` (pourit-transport),
-//! `[viewer]` (pourit-viewer), `[frame_loop]` and `[watchdog]` (pourit-runtime). Every shell
+//! `[viewer]` (pourit-viewer), `[frame_loop]` and `[watchdog]` (pourit-runtime), `[ros2]`
+//! (pourit-session). Every shell
 //! loads its configuration through here, so a file is valid for all or for none: each section
 //! is typed and checked by its owner at load, and unknown sections or keys are errors naming
 //! the key.
@@ -10,13 +11,14 @@ use std::path::{Path, PathBuf};
 use pourit_core::config::RobotConfig;
 use pourit_model::ModelSection;
 use pourit_runtime::config::{FrameLoopSection, WatchdogSection};
+use pourit_session::ros2::section::Ros2Section;
 use pourit_transport::section::{TopicsSection, ZenohSection};
 use pourit_transport::SessionOptions;
 use pourit_viewer::ViewerSection;
 use serde::{Deserialize, Serialize};
 
 /// The top-level sections robot.toml has beside core's ([`RobotConfig::SECTIONS`]).
-pub const SHELL_SECTIONS: [&str; 6] = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog"];
+pub const SHELL_SECTIONS: [&str; 7] = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog", "ros2"];
 
 /// Why a configuration is unusable; the message names the file or the key.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +40,8 @@ pub enum ConfigError {
     Viewer(#[from] pourit_viewer::SectionError),
     #[error(transparent)]
     Runtime(#[from] pourit_runtime::config::SectionError),
+    #[error(transparent)]
+    Ros2(#[from] pourit_session::ros2::section::Ros2SectionError),
 }
 
 /// The whole robot.toml, every section typed and validated.
@@ -52,6 +56,8 @@ pub struct RobotToml {
     pub viewer: ViewerSection,
     pub frame_loop: FrameLoopSection,
     pub watchdog: WatchdogSection,
+    /// `[ros2]` (pourit-session): ROS 2 topic and frame names, rmw_zenoh node identity and QoS.
+    pub ros2: Ros2Section,
 }
 
 /// The sections beside core's, as read (core's are skipped here and read by core).
@@ -64,16 +70,18 @@ struct ShellSections {
     viewer: ViewerSection,
     frame_loop: FrameLoopSection,
     watchdog: WatchdogSection,
+    ros2: Ros2Section,
 }
 
 /// Parses and validates robot.toml text: core's sections, then every other owner's.
 pub fn parse(text: &str) -> Result<RobotToml, ConfigError> {
     let core = RobotConfig::from_toml_str_beside(text, &SHELL_SECTIONS)?;
-    let ShellSections { model, zenoh, topics, viewer, frame_loop, watchdog } = toml::from_str(text)?;
+    let ShellSections { model, zenoh, topics, viewer, frame_loop, watchdog, ros2 } = toml::from_str(text)?;
     viewer.validate()?;
     frame_loop.validate()?;
     watchdog.validate(core.control.feedback_timeout_ms)?;
-    Ok(RobotToml { core, model, zenoh, topics, viewer, frame_loop, watchdog })
+    ros2.validate()?;
+    Ok(RobotToml { core, model, zenoh, topics, viewer, frame_loop, watchdog, ros2 })
 }
 
 /// Reads and validates `path`; returns the configuration and its text (recorded in sessions).

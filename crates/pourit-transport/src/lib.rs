@@ -139,6 +139,8 @@ pub enum Traffic {
 pub enum Payload {
     Protobuf(&'static str),
     Json,
+    /// ROS 2 CDR as rmw_zenoh sends it: Zenoh's default encoding (the type is in the key).
+    Cdr,
 }
 
 impl Payload {
@@ -146,6 +148,7 @@ impl Payload {
         match self {
             Payload::Protobuf(schema) => Encoding::APPLICATION_PROTOBUF.with_schema(*schema),
             Payload::Json => Encoding::APPLICATION_JSON,
+            Payload::Cdr => Encoding::default(),
         }
     }
 }
@@ -159,6 +162,16 @@ pub struct Received {
     pub encoding: String,
     /// The encoding's schema, e.g. `foxglove.CompressedImage` (empty if none).
     pub schema: String,
+    /// The sample's attachment (rmw_zenoh puts its sequence number, source time and publisher
+    /// gid there), if it has one.
+    pub attachment: Option<Vec<u8>>,
+}
+
+impl Received {
+    fn of(s: &zenoh::sample::Sample) -> Self {
+        let (encoding, schema) = split_encoding(s.encoding());
+        Received { key: s.key_expr().as_str().to_string(), payload: s.payload().to_bytes().into_owned(), encoding, schema, attachment: s.attachment().map(|a| a.to_bytes().into_owned()) }
+    }
 }
 
 fn split_encoding(e: &Encoding) -> (String, String) {
@@ -190,6 +203,11 @@ impl Publisher {
         self.inner.put(payload).wait().map_err(zerr(format!("put on {}", self.inner.key_expr())))
     }
 
+    /// Blocking put with an attachment (rmw_zenoh's per-sample metadata).
+    pub fn put_with_attachment_blocking(&self, payload: Vec<u8>, attachment: Vec<u8>) -> Result<(), TransportError> {
+        self.inner.put(payload).attachment(attachment).wait().map_err(zerr(format!("put on {}", self.inner.key_expr())))
+    }
+
     pub fn key(&self) -> &str {
         self.inner.key_expr().as_str()
     }
@@ -204,8 +222,7 @@ impl Subscriber {
     /// The next sample; `None` when the session closed.
     pub async fn recv(&self) -> Option<Received> {
         let s = self.inner.recv_async().await.ok()?;
-        let (encoding, schema) = split_encoding(s.encoding());
-        Some(Received { key: s.key_expr().as_str().to_string(), payload: s.payload().to_bytes().into_owned(), encoding, schema })
+        Some(Received::of(&s))
     }
 }
 
@@ -267,10 +284,7 @@ impl Transport {
         let inner = self
             .session
             .declare_subscriber(key_expr.to_string())
-            .callback(move |s| {
-                let (encoding, schema) = split_encoding(s.encoding());
-                on_sample(Received { key: s.key_expr().as_str().to_string(), payload: s.payload().to_bytes().into_owned(), encoding, schema });
-            })
+            .callback(move |s| on_sample(Received::of(&s)))
             .await
             .map_err(zerr(format!("declaring subscriber {key_expr}")))?;
         Ok(CallbackSubscriber { _inner: inner })
@@ -378,7 +392,7 @@ mod tests {
             }
         }
         let r = got.expect("no sample within 100 tries");
-        assert_eq!(r, Received { key: "test/x".into(), payload: vec![1, 2, 3], encoding: "application/protobuf".into(), schema: "pourit.v1.Command".into() });
+        assert_eq!(r, Received { key: "test/x".into(), payload: vec![1, 2, 3], encoding: "application/protobuf".into(), schema: "pourit.v1.Command".into(), attachment: None });
         let replies = b.query("test/status", Duration::from_secs(2)).await.unwrap();
         assert_eq!(replies, vec![("test/status".to_string(), "{\"state\":\"ok\"}".to_string())]);
         assert_eq!(b.alive("test/*", Duration::from_secs(2)).await.unwrap(), vec!["test/alive".to_string()]);

@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use pourit_session::inputs::Input;
 use pourit_session::reader::{decode_record, SessionReader};
+use pourit_session::ros2::inputs::Ros2Inputs;
 use pourit_session::topics;
 use serde_json::json;
 
@@ -20,10 +21,19 @@ pub struct InfoArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// robot.toml whose `[ros2]` maps a rosbag2 recording's topics (default: the built-in
+    /// `[ros2]` topic names).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 pub fn run(args: &InfoArgs) -> Result<()> {
     // Streamed: memory does not grow with the file's length.
+    let ros2_section = match &args.config {
+        Some(p) => crate::files::read_config(p)?.ros2,
+        None => Default::default(),
+    };
+    let ros2 = Ros2Inputs::new(&ros2_section);
     let mut s = SessionReader::open(&args.session).map_err(InputError::from)?;
     s.peek_start();
     if !s.has_pending() && s.read_error.is_some() {
@@ -35,6 +45,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let mut issues: BTreeMap<String, usize> = BTreeMap::new();
     let mut first_issue: BTreeMap<String, String> = BTreeMap::new();
     let mut good: BTreeMap<&'static str, usize> = BTreeMap::new();
+    let mut rosbag = false;
     for m in s.by_ref() {
         count += 1;
         t0 = t0.min(m.log_time);
@@ -45,9 +56,13 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         e.1 += 1;
         e.2 = e.2.min(m.log_time);
         e.3 = e.3.max(m.log_time);
-        match decode_record(m) {
-            Ok(Some(input)) => {
-                let k = match input {
+        if m.channel.message_encoding == pourit_session::ros2::CDR_ENCODING {
+            rosbag = true;
+        }
+        match decode_record(m, &ros2) {
+            Ok(inputs) => {
+                for input in inputs {
+                    let k = match input {
                     Input::Image(_) => "images",
                     Input::Calibration(_) => "calibration",
                     Input::HandEye { .. } => "hand_eye",
@@ -55,10 +70,10 @@ pub fn run(args: &InfoArgs) -> Result<()> {
                     Input::TargetPose { .. } => "target_poses",
                     Input::GroundTruth(_) => "ground_truth",
                     Input::OracleMask(_) => "oracle_masks",
-                };
-                *good.entry(k).or_default() += 1;
+                    };
+                    *good.entry(k).or_default() += 1;
+                }
             }
-            Ok(None) => {}
             Err(e) => {
                 *issues.entry(e.kind().into()).or_default() += 1;
                 first_issue.entry(e.kind().into()).or_insert_with(|| e.to_string());
@@ -68,12 +83,32 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let t0 = t0.min(t1);
     let has_config = s.metadata.contains_key("pourit.config");
     let mut missing = Vec::new();
+    let r = &ros2_section;
+    let either = |a: &str, b: &str| if b.is_empty() { a.to_string() } else if a.is_empty() { b.to_string() } else { format!("{a} or {b}") };
+    let names: [(&str, String); 5] = if rosbag {
+        [
+            ("images", either(&r.image_topic, &r.compressed_image_topic)),
+            ("calibration", r.camera_info_topic.clone()),
+            ("hand_eye", format!("{} {} -> {}", either(&r.tf_static_topic, &r.tf_topic), r.base_frame, r.camera_frame)),
+            ("source_poses", either(&r.source_pose_topic, &r.tf_topic)),
+            ("target_poses", either(&r.target_pose_topic, &r.tf_topic)),
+        ]
+    } else {
+        [
+            ("images", topics::IMAGE.into()),
+            ("calibration", topics::CALIBRATION.into()),
+            ("hand_eye", topics::HAND_EYE.into()),
+            ("source_poses", topics::SOURCE_POSE.into()),
+            ("target_poses", topics::TARGET_POSE.into()),
+        ]
+    };
+    let name = |k: &str| names.iter().find(|(n, _)| *n == k).map(|(_, t)| t.clone()).unwrap_or_default();
     for (k, what) in [
-        ("images", format!("{} (camera images)", topics::IMAGE)),
-        ("calibration", format!("{} (intrinsics{})", topics::CALIBRATION, if has_config { "; the recorded config has them" } else { "" })),
-        ("hand_eye", format!("{} (hand-eye base_from_camera{})", topics::HAND_EYE, if has_config { "; the recorded config has it" } else { "" })),
-        ("source_poses", format!("{} (source container poses: feedback would be invalid)", topics::SOURCE_POSE)),
-        ("target_poses", format!("{} (target poses: no landing distance)", topics::TARGET_POSE)),
+        ("images", format!("{} (camera images)", name("images"))),
+        ("calibration", format!("{} (intrinsics{})", name("calibration"), if has_config { "; the recorded config has them" } else { "" })),
+        ("hand_eye", format!("{} (hand-eye base_from_camera{})", name("hand_eye"), if has_config { "; the recorded config has it" } else { "" })),
+        ("source_poses", format!("{} (source container poses: feedback would be invalid)", name("source_poses"))),
+        ("target_poses", format!("{} (target poses: no landing distance)", name("target_poses"))),
     ] {
         if !good.contains_key(k) {
             missing.push(what);
@@ -82,6 +117,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let report = json!({
         "file": args.session.display().to_string(),
         "session_format": s.session_format(),
+        "rosbag2": rosbag,
         "messages": count,
         "start_ns": t0, "end_ns": t1, "duration_s": (t1 - t0) as f64 / 1e9,
         "channels": channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
@@ -98,7 +134,8 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("{}: session format {}, {} messages over {:.3} s", args.session.display(), s.session_format().unwrap_or("(unknown)"), count, (t1 - t0) as f64 / 1e9);
+    let format = if rosbag { "rosbag2 (ROS 2 CDR)".to_string() } else { format!("session format {}", s.session_format().unwrap_or("(unknown)")) };
+    println!("{}: {format}, {} messages over {:.3} s", args.session.display(), count, (t1 - t0) as f64 / 1e9);
     if let Some(e) = &s.read_error {
         println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
     } else if !s.finished {

@@ -24,6 +24,9 @@ use pourit_session::outputs::OutputOptions;
 use pourit_session::proto::LoopEvent;
 use pourit_session::reader::SessionReader;
 use pourit_session::topics::{SchemaDef, Topic};
+use pourit_session::ros2::bag::Rosbag2Writer;
+use pourit_session::ros2::inputs::Ros2Inputs;
+use pourit_session::ros2::outputs::Ros2Outputs;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
@@ -42,9 +45,16 @@ pub struct ReplayArgs {
     pub config: Option<PathBuf>,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Output session: the inputs plus mask, CAM, overlay, scene, feedback and command.
+    /// Output session: the inputs plus mask, CAM, overlay, scene, feedback and command. With
+    /// `--out-format ros2`, a new rosbag2 bag folder instead.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// `pourit` (default): --out is a pourit session (MCAP, protobuf). `ros2`: --out is a rosbag2
+    /// bag folder (metadata.yaml + MCAP, CDR) that `ros2 bag play` takes, with the inputs and
+    /// the outputs on their `[ros2]` topics (cmd_vel, landing and lowest points, markers,
+    /// feedback).
+    #[arg(long, value_enum, default_value_t = OutFormat::Pourit)]
+    pub out_format: OutFormat,
     /// JSON lines: one {stamp_ns, feedback, command, pairing} per processed frame.
     #[arg(long)]
     pub jsonl: Option<PathBuf>,
@@ -88,6 +98,13 @@ pub struct ReplayArgs {
     /// (0 = start at once).
     #[arg(long, default_value_t = 300.0, requires = "viewer")]
     pub viewer_wait_s: f64,
+}
+
+/// What `--out` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutFormat {
+    Pourit,
+    Ros2,
 }
 
 /// Warnings per kind printed before going quiet (all are counted in the summary).
@@ -135,6 +152,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     let session = head;
     match session.session_format() {
+        _ if session.has_cdr_channel() => {}
         Some(v) if v == pourit_session::SESSION_FORMAT.to_string() => {}
         Some(v) => eprintln!("warning: {}: session format {v}, this pourit reads format {}", args.session.display(), pourit_session::SESSION_FORMAT),
         None => eprintln!("warning: {}: no pourit session_format metadata; reading it as format {}", args.session.display(), pourit_session::SESSION_FORMAT),
@@ -197,8 +215,18 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     };
     let mut frame_loop = FrameLoop::start(loop_cfg, processor, perceivers, Arc::new(clock)).context("starting the frame loop")?;
 
-    let writer = match &args.out {
-        Some(p) => {
+    let ros2_section = config.as_ref().map(|c| c.ros2.clone()).unwrap_or_default();
+    let bag = match (&args.out, args.out_format) {
+        (Some(p), OutFormat::Ros2) => Some(RosBagOut {
+            writer: Rosbag2Writer::create(p).with_context(|| format!("{}: cannot create the rosbag2 output", p.display()))?,
+            inputs: Ros2Inputs::new(&ros2_section),
+            outputs: Ros2Outputs::new(&ros2_section),
+        }),
+        _ => None,
+    };
+    let writer = match (&args.out, args.out_format) {
+        (_, OutFormat::Ros2) | (None, _) => None,
+        (Some(p), OutFormat::Pourit) => {
             let mut w = SessionWriter::create_session(p, "pourit-cli replay", &[("config_from", config_from.to_string())]).with_context(|| format!("{}: cannot create the output session", p.display()))?;
             if let Some(text) = &config_text {
                 w.config_text(text)?;
@@ -213,7 +241,6 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             }
             Some(w)
         }
-        None => None,
     };
     let jsonl = match &args.jsonl {
         Some(p) => {
@@ -239,7 +266,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         None => None,
     };
     let request = PictureRequest { pictures: !args.no_images && (writer.is_some() || view.is_some()), overlay: args.overlays.is_some() };
-    let mut files = Files { writer, jsonl, overlays: args.overlays.clone(), frames: 0, view };
+    let mut files = Files { writer, bag, jsonl, overlays: args.overlays.clone(), frames: 0, view };
 
     let file = std::fs::File::open(&args.session).map_err(|source| InputError::Read { path: args.session.clone(), source })?;
     let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -264,7 +291,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         })
         .context("starting the output thread")?;
     let mut sink = ReplaySink { tx, request, warned: BTreeMap::new(), bar: bar.as_ref(), last_stamp: 0, copy_events: recorded_loop };
-    let mut feed = SessionFeed::new(loop_cfg.schedule);
+    let mut feed = SessionFeed::new(loop_cfg.schedule, Ros2Inputs::new(&ros2_section));
     let mut messages = 0usize;
     let mut fed = Ok(());
     for msg in session.by_ref() {
@@ -437,6 +464,7 @@ impl Sink for ReplaySink<'_> {
 /// Where replay output goes (owned by the output thread).
 struct Files {
     writer: Option<SessionWriter<std::io::BufWriter<std::fs::File>>>,
+    bag: Option<RosBagOut>,
     jsonl: Option<std::io::BufWriter<std::fs::File>>,
     overlays: Option<PathBuf>,
     frames: usize,
@@ -454,6 +482,9 @@ impl Files {
                 if let Some(w) = self.writer.as_mut() {
                     w.write_raw(topic, &schema, log_time, &data)?;
                 }
+                if let Some(b) = self.bag.as_mut() {
+                    b.input(topic, &schema, log_time, &data)?;
+                }
             }
             Job::Message(m) => {
                 if let Some(v) = self.view.as_mut() {
@@ -462,6 +493,9 @@ impl Files {
                 }
                 if let Some(w) = self.writer.as_mut() {
                     w.write(&m)?;
+                }
+                if let Some(b) = self.bag.as_mut() {
+                    b.output(&m)?;
                 }
             }
             Job::Frame { messages, json, overlay_png } => {
@@ -477,6 +511,11 @@ impl Files {
                 if let Some(w) = self.writer.as_mut() {
                     for m in &messages {
                         w.write(m)?;
+                    }
+                }
+                if let Some(b) = self.bag.as_mut() {
+                    for m in &messages {
+                        b.output(m)?;
                     }
                 }
                 if let Some(j) = self.jsonl.as_mut() {
@@ -499,8 +538,38 @@ impl Files {
         if let Some(w) = self.writer {
             w.finish().context("finishing the output session")?;
         }
+        if let Some(b) = self.bag {
+            b.writer.finish().context("finishing the rosbag2 output")?;
+        }
         if let Some(mut j) = self.jsonl {
             j.flush().context("writing the JSON lines")?;
+        }
+        Ok(())
+    }
+}
+
+/// A rosbag2 output: inputs and outputs translated to their `[ros2]` topics.
+struct RosBagOut {
+    writer: Rosbag2Writer,
+    inputs: Ros2Inputs,
+    outputs: Ros2Outputs,
+}
+
+impl RosBagOut {
+    /// An input copy (own format) as the ROS message of its `[ros2]` topic.
+    fn input(&mut self, topic: &str, schema: &SchemaDef, log_time: u64, data: &[u8]) -> Result<()> {
+        let Some(t) = Topic::from_name(topic) else { return Ok(()) };
+        let Ok(Some(input)) = pourit_session::inputs::decode(t, &schema.name, data, log_time) else { return Ok(()) };
+        if let Some((role, cdr)) = self.inputs.message_from_input(&input) {
+            self.writer.write(self.inputs.topic(role), role.type_name(), role.type_hash(), &role.definition(), role.transient_local(), log_time, &cdr)?;
+        }
+        Ok(())
+    }
+
+    /// An output message as its ROS messages.
+    fn output(&mut self, m: &OutMessage) -> Result<()> {
+        for r in self.outputs.translate(m)? {
+            self.writer.write(self.outputs.topic(r.kind), r.kind.type_name(), r.kind.type_hash(), &r.kind.definition(), false, r.log_time, &r.data)?;
         }
         Ok(())
     }

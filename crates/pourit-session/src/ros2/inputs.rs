@@ -1,0 +1,359 @@
+//! ROS 2 messages (CDR) into pourit's inputs, and pourit's inputs back into ROS 2 messages. The
+//! one decoder for rosbag2 recordings (replay, info) and for rmw_zenoh samples (the daemon): the
+//! topic names and frame names come from `[ros2]` ([`Ros2Section`]), the header stamps are the
+//! capture stamps, exactly like the own format's. Every problem is an
+//! [`InputIssue::Ros2`] naming the ROS topic and what is wrong.
+
+use pourit_core::camera::Intrinsics;
+use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
+use pourit_ros2::msg::builtin_interfaces::Time;
+use pourit_ros2::msg::geometry_msgs::{Point, Pose, PoseStamped, Quaternion as RosQuaternion, Transform, TransformStamped, Vector3};
+use pourit_ros2::msg::sensor_msgs::{CameraInfo, CompressedImage, Image, RegionOfInterest};
+use pourit_ros2::msg::std_msgs::Header;
+use pourit_ros2::msg::tf2_msgs::TFMessage;
+use pourit_ros2::RosMessage;
+
+use super::section::Ros2Section;
+use crate::inputs::{ImageMsg, Input, InputIssue, RawLayout};
+
+/// What is wrong with a ROS 2 input message (inside [`InputIssue::Ros2`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Ros2Problem {
+    #[error("type {got:?}, expected {expected}")]
+    WrongType { expected: &'static str, got: String },
+    #[error("type hash {got:?}, expected {expected}")]
+    WrongTypeHash { expected: String, got: String },
+    #[error("message encoding {got:?}, expected cdr")]
+    WrongEncoding { got: String },
+    #[error("sample without the rmw_zenoh attachment (sequence number, source time, publisher gid)")]
+    NoAttachment,
+    #[error("attachment: {0}")]
+    BadAttachment(String),
+    #[error("message at log time {log_time} ns does not decode: {reason}")]
+    Undecodable { log_time: u64, reason: String },
+    #[error("{what} {got:?} is not supported ({supported})")]
+    UnsupportedEncoding { what: &'static str, got: String, supported: &'static str },
+    #[error("frame {got:?}, expected {want:?}")]
+    WrongFrame { got: String, want: String },
+    #[error("camera info: {0}")]
+    BadCameraInfo(String),
+    #[error("non-finite or degenerate pose at {stamp_ns} ns")]
+    BadTransform { stamp_ns: u64 },
+    #[error("header stamp {sec} s {nanosec} ns is not a time after 1970")]
+    BadStamp { sec: i32, nanosec: u32 },
+}
+
+impl Ros2Problem {
+    /// A short kind name for counting (prefixed `ros2_` by [`InputIssue::kind`]).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Ros2Problem::WrongType { .. } => "ros2_wrong_type",
+            Ros2Problem::WrongTypeHash { .. } => "ros2_wrong_type_hash",
+            Ros2Problem::WrongEncoding { .. } => "ros2_wrong_encoding",
+            Ros2Problem::NoAttachment => "ros2_no_attachment",
+            Ros2Problem::BadAttachment(_) => "ros2_bad_attachment",
+            Ros2Problem::Undecodable { .. } => "ros2_undecodable",
+            Ros2Problem::UnsupportedEncoding { .. } => "ros2_unsupported_encoding",
+            Ros2Problem::WrongFrame { .. } => "ros2_wrong_frame",
+            Ros2Problem::BadCameraInfo(_) => "ros2_bad_camera_info",
+            Ros2Problem::BadTransform { .. } => "ros2_bad_transform",
+            Ros2Problem::BadStamp { .. } => "ros2_bad_stamp",
+        }
+    }
+}
+
+/// The ROS 2 inputs pourit reads, each on its `[ros2]` topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum RosInput {
+    Image,
+    CompressedImage,
+    CameraInfo,
+    SourcePose,
+    TargetPose,
+    Tf,
+    TfStatic,
+}
+
+impl RosInput {
+    pub const ALL: [RosInput; 7] = [RosInput::Image, RosInput::CompressedImage, RosInput::CameraInfo, RosInput::SourcePose, RosInput::TargetPose, RosInput::Tf, RosInput::TfStatic];
+
+    /// The ROS 2 type (`pkg/msg/Type`) the topic carries.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            RosInput::Image => Image::TYPE_NAME,
+            RosInput::CompressedImage => CompressedImage::TYPE_NAME,
+            RosInput::CameraInfo => CameraInfo::TYPE_NAME,
+            RosInput::SourcePose | RosInput::TargetPose => PoseStamped::TYPE_NAME,
+            RosInput::Tf | RosInput::TfStatic => TFMessage::TYPE_NAME,
+        }
+    }
+
+    /// The RIHS01 hash of [`RosInput::type_name`].
+    pub fn type_hash(self) -> &'static str {
+        match self {
+            RosInput::Image => Image::type_hash(),
+            RosInput::CompressedImage => CompressedImage::type_hash(),
+            RosInput::CameraInfo => CameraInfo::type_hash(),
+            RosInput::SourcePose | RosInput::TargetPose => PoseStamped::type_hash(),
+            RosInput::Tf | RosInput::TfStatic => TFMessage::type_hash(),
+        }
+    }
+
+    /// The ros2msg schema text (the type and its dependencies) of a rosbag2 channel.
+    pub fn definition(self) -> String {
+        match self {
+            RosInput::Image => Image::ros2msg_schema(),
+            RosInput::CompressedImage => CompressedImage::ros2msg_schema(),
+            RosInput::CameraInfo => CameraInfo::ros2msg_schema(),
+            RosInput::SourcePose | RosInput::TargetPose => PoseStamped::ros2msg_schema(),
+            RosInput::Tf | RosInput::TfStatic => TFMessage::ros2msg_schema(),
+        }
+    }
+
+    /// Whether its QoS is transient-local (`/tf_static`: late joiners get the latched transforms).
+    pub fn transient_local(self) -> bool {
+        self == RosInput::TfStatic
+    }
+}
+
+/// Raw image encodings the frame path takes (sensor_msgs/Image `encoding`).
+pub const IMAGE_ENCODINGS: [&str; 6] = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1"];
+
+/// `[ros2]`'s inputs: which topic is which input, and the frames they must be in (the default:
+/// `[ros2]`'s defaults).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Ros2Inputs {
+    section: Ros2Section,
+}
+
+/// A frame id without a leading '/' (tf2 strips it too).
+fn frame(id: &str) -> &str {
+    id.strip_prefix('/').unwrap_or(id)
+}
+
+/// A header stamp in ns since 1970 (`None`: before 1970 or not normalised).
+pub fn nanos_from_time(t: &Time) -> Option<u64> {
+    if t.sec < 0 || t.nanosec >= 1_000_000_000 {
+        return None;
+    }
+    Some(t.sec as u64 * 1_000_000_000 + u64::from(t.nanosec))
+}
+
+/// ns since 1970 as a header stamp (saturating at the year 2038's i32 seconds).
+pub fn time_from_nanos(ns: u64) -> Time {
+    let sec = (ns / 1_000_000_000).min(i32::MAX as u64) as i32;
+    Time { sec, nanosec: (ns % 1_000_000_000) as u32 }
+}
+
+/// A ROS pose as an isometry (`None`: non-finite, or a quaternion 1e-3 off unit norm).
+pub fn isometry_from_pose(p: &Point, q: &RosQuaternion) -> Option<Isometry3<f64>> {
+    if ![p.x, p.y, p.z, q.x, q.y, q.z, q.w].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let quat = Quaternion::new(q.w, q.x, q.y, q.z);
+    if (quat.norm() - 1.0).abs() > 1e-3 {
+        return None;
+    }
+    Some(Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), UnitQuaternion::from_quaternion(quat)))
+}
+
+impl Ros2Inputs {
+    pub fn new(section: &Ros2Section) -> Self {
+        Self { section: section.clone() }
+    }
+
+    pub fn section(&self) -> &Ros2Section {
+        &self.section
+    }
+
+    /// The configured topic of each input (inputs with an empty topic are off).
+    pub fn subscriptions(&self) -> Vec<(&str, RosInput)> {
+        RosInput::ALL.into_iter().map(|r| (self.topic(r), r)).filter(|(t, _)| !t.is_empty()).collect()
+    }
+
+    /// The `[ros2]` topic of an input.
+    pub fn topic(&self, role: RosInput) -> &str {
+        let s = &self.section;
+        match role {
+            RosInput::Image => &s.image_topic,
+            RosInput::CompressedImage => &s.compressed_image_topic,
+            RosInput::CameraInfo => &s.camera_info_topic,
+            RosInput::SourcePose => &s.source_pose_topic,
+            RosInput::TargetPose => &s.target_pose_topic,
+            RosInput::Tf => &s.tf_topic,
+            RosInput::TfStatic => &s.tf_static_topic,
+        }
+    }
+
+    /// The input a ROS topic is (`None`: a topic pourit does not read).
+    pub fn role(&self, topic: &str) -> Option<RosInput> {
+        RosInput::ALL.into_iter().find(|r| !topic.is_empty() && self.topic(*r) == topic)
+    }
+
+    fn issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
+        InputIssue::Ros2 { topic: self.topic(role).to_string(), problem }
+    }
+
+    /// Decodes one CDR message of `role` (`type_name`: the type its channel or key declares;
+    /// `log_time`: the stamp of messages whose header stamp is zero). A TF message gives every
+    /// transform pourit uses (none, when it holds other frames only).
+    pub fn decode(&self, role: RosInput, type_name: &str, data: &[u8], log_time: u64) -> Result<Vec<Input>, InputIssue> {
+        if type_name != role.type_name() {
+            return Err(self.issue(role, Ros2Problem::WrongType { expected: role.type_name(), got: type_name.to_string() }));
+        }
+        let undecodable = |e: &dyn std::fmt::Display| self.issue(role, Ros2Problem::Undecodable { log_time, reason: e.to_string() });
+        let stamp = |h: &Header| -> Result<u64, InputIssue> {
+            match nanos_from_time(&h.stamp) {
+                Some(0) => Ok(log_time),
+                Some(ns) => Ok(ns),
+                None => Err(self.issue(role, Ros2Problem::BadStamp { sec: h.stamp.sec, nanosec: h.stamp.nanosec })),
+            }
+        };
+        let s = &self.section;
+        match role {
+            RosInput::Image => {
+                let m: Image = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                if !IMAGE_ENCODINGS.contains(&m.encoding.as_str()) {
+                    return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "image encoding", got: m.encoding, supported: "rgb8, bgr8, rgba8, bgra8, mono8" }));
+                }
+                let stamp_ns = stamp(&m.header)?;
+                Ok(vec![Input::Image(ImageMsg { stamp_ns, format: m.encoding, data: m.data, raw: Some(RawLayout { width: m.width, height: m.height, step: m.step }) })])
+            }
+            RosInput::CompressedImage => {
+                let m: CompressedImage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                // image_transport writes "jpeg", "png" or "<encoding>; jpeg compressed <encoding>".
+                let f = m.format.to_ascii_lowercase();
+                let format = if f.contains("jpeg") || f.contains("jpg") {
+                    "jpeg"
+                } else if f.contains("png") {
+                    "png"
+                } else {
+                    return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "compressed format", got: m.format, supported: "jpeg, png" }));
+                };
+                let stamp_ns = stamp(&m.header)?;
+                Ok(vec![Input::Image(ImageMsg { stamp_ns, format: format.into(), data: m.data, raw: None })])
+            }
+            RosInput::CameraInfo => {
+                let m: CameraInfo = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let bad = |reason: String| self.issue(role, Ros2Problem::BadCameraInfo(reason));
+                if m.d.iter().any(|d| *d != 0.0) {
+                    return Err(bad(format!("non-zero distortion ({}): pourit needs rectified (pinhole) images", m.distortion_model)));
+                }
+                if m.binning_x > 1 || m.binning_y > 1 || m.roi.width != 0 || m.roi.height != 0 {
+                    return Err(bad("binning or a region of interest: pourit needs the full image's K".into()));
+                }
+                let k = Matrix3::from_row_slice(&m.k);
+                let intrinsics = Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?;
+                Ok(vec![Input::Calibration(intrinsics)])
+            }
+            RosInput::SourcePose | RosInput::TargetPose => {
+                let m: PoseStamped = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                if frame(&m.header.frame_id) != s.camera_frame {
+                    return Err(self.issue(role, Ros2Problem::WrongFrame { got: m.header.frame_id, want: s.camera_frame.clone() }));
+                }
+                let stamp_ns = stamp(&m.header)?;
+                let pose = isometry_from_pose(&m.pose.position, &m.pose.orientation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
+                Ok(vec![if role == RosInput::SourcePose { Input::SourcePose { stamp_ns, camera_from_source: pose } } else { Input::TargetPose { stamp_ns, camera_from_target: pose } }])
+            }
+            RosInput::Tf | RosInput::TfStatic => {
+                let m: TFMessage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let mut out = Vec::new();
+                for t in &m.transforms {
+                    let (parent, child) = (frame(&t.header.frame_id), frame(&t.child_frame_id));
+                    let edge = |a: &str, b: &str| parent == a && child == b;
+                    let wanted = edge(&s.base_frame, &s.camera_frame) || edge(&s.camera_frame, &s.base_frame) || edge(&s.camera_frame, &s.source_frame) || edge(&s.camera_frame, &s.target_frame);
+                    if !wanted {
+                        continue;
+                    }
+                    let stamp_ns = stamp(&t.header)?;
+                    let tr = &t.transform.translation;
+                    let p = isometry_from_pose(&Point { x: tr.x, y: tr.y, z: tr.z }, &t.transform.rotation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
+                    out.push(if edge(&s.base_frame, &s.camera_frame) {
+                        Input::HandEye { stamp_ns, base_from_camera: p }
+                    } else if edge(&s.camera_frame, &s.base_frame) {
+                        Input::HandEye { stamp_ns, base_from_camera: p.inverse() }
+                    } else if edge(&s.camera_frame, &s.source_frame) {
+                        Input::SourcePose { stamp_ns, camera_from_source: p }
+                    } else {
+                        Input::TargetPose { stamp_ns, camera_from_target: p }
+                    });
+                }
+                Ok(out)
+            }
+        }
+    }
+
+    /// A pourit input as the ROS 2 message a ROS robot would publish for it: (input, CDR bytes)
+    /// on its `[ros2]` topic. Ground truth and oracle masks have no ROS form (`None`), nor has a
+    /// kind whose topic is off.
+    pub fn message_from_input(&self, input: &Input) -> Option<(RosInput, Vec<u8>)> {
+        let s = &self.section;
+        let header = |stamp_ns: u64, frame_id: &str| Header { stamp: time_from_nanos(stamp_ns), frame_id: frame_id.to_string() };
+        let pose = |p: &Isometry3<f64>| {
+            let t = p.translation.vector;
+            let q = p.rotation.quaternion();
+            (Point { x: t.x, y: t.y, z: t.z }, RosQuaternion { x: q.i, y: q.j, z: q.k, w: q.w })
+        };
+        let (role, bytes) = match input {
+            Input::Image(img) => match img.raw {
+                Some(l) => (RosInput::Image, pourit_ros2::encode(&Image { header: header(img.stamp_ns, &s.camera_frame), height: l.height, width: l.width, encoding: img.format.clone(), is_bigendian: 0, step: l.step, data: img.data.clone() })),
+                None => (RosInput::CompressedImage, pourit_ros2::encode(&CompressedImage { header: header(img.stamp_ns, &s.camera_frame), format: img.format.clone(), data: img.data.clone() })),
+            },
+            Input::Calibration(k) => (
+                RosInput::CameraInfo,
+                pourit_ros2::encode(&CameraInfo {
+                    header: header(0, &s.camera_frame),
+                    height: k.height,
+                    width: k.width,
+                    distortion_model: "plumb_bob".into(),
+                    d: vec![0.0; 5],
+                    k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+                    r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                    p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                    binning_x: 0,
+                    binning_y: 0,
+                    roi: RegionOfInterest::default(),
+                }),
+            ),
+            Input::HandEye { stamp_ns, base_from_camera } => {
+                let (p, q) = pose(base_from_camera);
+                let t = TransformStamped { header: header(*stamp_ns, &s.base_frame), child_frame_id: s.camera_frame.clone(), transform: Transform { translation: Vector3 { x: p.x, y: p.y, z: p.z }, rotation: q } };
+                (RosInput::TfStatic, pourit_ros2::encode(&TFMessage { transforms: vec![t] }))
+            }
+            Input::SourcePose { stamp_ns, camera_from_source: c } | Input::TargetPose { stamp_ns, camera_from_target: c } => {
+                let (position, orientation) = pose(c);
+                let role = if matches!(input, Input::SourcePose { .. }) { RosInput::SourcePose } else { RosInput::TargetPose };
+                (role, pourit_ros2::encode(&PoseStamped { header: header(*stamp_ns, &s.camera_frame), pose: Pose { position, orientation } }))
+            }
+            Input::GroundTruth(_) | Input::OracleMask(_) => return None,
+        };
+        if self.topic(role).is_empty() {
+            return None;
+        }
+        bytes.ok().map(|b| (role, b))
+    }
+}
+
+/// An input decoded from ROS 2 in pourit's own format, as recordings and replay outputs keep
+/// their inputs: the message on its format topic, and its schema when it is not the topic's own
+/// (a raw image). `None` for inputs that come only in the own format (ground truth, oracle masks).
+pub fn own_message_from_input(input: &Input, log_time: u64) -> Option<(crate::writer::OutMessage, Option<crate::topics::SchemaDef>)> {
+    use crate::outputs::{calibration, compressed_image, frame_transform};
+    use crate::topics::{self as t, Topic};
+    use crate::writer::{encode, OutMessage};
+    let (topic, data, schema) = match input {
+        Input::Image(img) => match img.raw {
+            Some(l) => {
+                let m = foxglove::schemas::RawImage { timestamp: t::timestamp(img.stamp_ns), frame_id: t::CAMERA_FRAME.into(), width: l.width, height: l.height, encoding: img.format.clone(), step: l.step, data: img.data.clone().into() };
+                (Topic::Image, encode(&m), Some(t::raw_image_schema()))
+            }
+            None => (Topic::Image, encode(&compressed_image(img.stamp_ns, &img.format, img.data.clone())), None),
+        },
+        Input::Calibration(k) => (Topic::Calibration, encode(&calibration(log_time, k)), None),
+        Input::HandEye { stamp_ns, base_from_camera } => (Topic::HandEye, encode(&frame_transform(*stamp_ns, t::BASE_FRAME, t::CAMERA_FRAME, base_from_camera)), None),
+        Input::SourcePose { stamp_ns, camera_from_source } => (Topic::SourcePose, encode(&frame_transform(*stamp_ns, t::CAMERA_FRAME, t::SOURCE_FRAME, camera_from_source)), None),
+        Input::TargetPose { stamp_ns, camera_from_target } => (Topic::TargetPose, encode(&frame_transform(*stamp_ns, t::CAMERA_FRAME, t::TARGET_FRAME, camera_from_target)), None),
+        Input::GroundTruth(_) | Input::OracleMask(_) => return None,
+    };
+    Some((OutMessage { topic, log_time, data: data.ok()? }, schema))
+}
