@@ -1,5 +1,6 @@
 //! A seeded mutation fuzzer over the session reader and the input decoders: sessions (plain and
-//! zstd- and lz4-compressed, as other tools write them) with random byte changes, length-field
+//! zstd- and lz4-compressed, as other tools write them) and a rosbag2 (ROS 2 CDR through the
+//! `[ros2]` decoders) with random byte changes, length-field
 //! overwrites and cuts. Every case must end in messages and/or a named `read_error`, never a
 //! panic, an abort or an unbounded allocation.
 //!
@@ -53,6 +54,39 @@ fn session(compression: Option<mcap::Compression>) -> Vec<u8> {
     w.into_inner().into_inner()
 }
 
+/// A small rosbag2 (pourit's bag writer) with every ROS 2 input of the same frames as [`session`],
+/// as CDR on `[ros2]`'s default topics.
+fn ros_bag() -> Vec<u8> {
+    use pourit_session::inputs::{ImageMsg, Input};
+    use pourit_session::ros2::inputs::Ros2Inputs;
+    let dir = std::env::temp_dir().join(format!("pourit-mutation-bag-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut w = pourit_session::ros2::bag::Rosbag2Writer::create(&dir).unwrap();
+    let r = Ros2Inputs::default();
+    let k = pourit_core::camera::Intrinsics::new(100.0, 100.0, 15.5, 11.5, 32, 24).unwrap();
+    let pose = pourit_core::nalgebra::Isometry3::translation(0.0, 0.0, 0.5);
+    for i in 0..20u64 {
+        let t = i * 33_333_333;
+        let mut inputs = vec![
+            Input::SourcePose { stamp_ns: t, camera_from_source: pose },
+            Input::TargetPose { stamp_ns: t, camera_from_target: pose },
+            Input::Image(ImageMsg { stamp_ns: t, format: "rgb8".into(), data: vec![90; 32 * 24 * 3], raw: Some(pourit_session::inputs::RawLayout { width: 32, height: 24, step: 96 }) }),
+        ];
+        if i == 0 {
+            inputs.push(Input::Calibration(k));
+            inputs.push(Input::HandEye { stamp_ns: t, base_from_camera: pose });
+        }
+        for input in inputs {
+            let (role, cdr) = r.message_from_input(&input).unwrap();
+            w.write(r.topic(role), role.type_name(), role.type_hash(), &role.definition(), role.transient_local(), t, &cdr).unwrap();
+        }
+    }
+    let path = w.finish().unwrap();
+    let bytes = std::fs::read(path).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    bytes
+}
+
 fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
     for _ in 0..1 + rng.below(6) {
@@ -86,11 +120,13 @@ fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
 #[test]
 fn mutated_sessions_never_panic() {
     let cases: usize = std::env::var("POURIT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(3000);
-    let originals = [session(None), session(Some(mcap::Compression::Zstd)), session(Some(mcap::Compression::Lz4))];
+    let originals = [session(None), session(Some(mcap::Compression::Zstd)), session(Some(mcap::Compression::Lz4)), ros_bag()];
     for (k, o) in originals.iter().enumerate() {
         let s = read_session(o);
         assert!(s.read_error.is_none() && s.finished, "original {k}: {:?}", s.read_error);
-        assert_eq!(s.messages.len(), 82, "original {k}");
+        // The own sessions hold 82 messages, the bag 62 (no oracle masks); all decode.
+        assert_eq!(s.messages.len(), if k == 3 { 62 } else { 82 }, "original {k}");
+        assert!(s.messages.iter().all(|m| decode_record(m, &Default::default()).is_ok_and(|i| !i.is_empty())), "original {k}");
     }
     let (mut errors, mut decoded) = (0usize, 0usize);
     for case in 0..cases {

@@ -357,3 +357,94 @@ pub fn own_message_from_input(input: &Input, log_time: u64) -> Option<(crate::wr
     };
     Some((OutMessage { topic, log_time, data: data.ok()? }, schema))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pourit_core::nalgebra::Vector3 as NVector3;
+
+    fn inputs() -> Vec<Input> {
+        let pose = Isometry3::new(NVector3::new(0.1, -0.2, 0.5), NVector3::new(0.3, -0.1, 0.2));
+        vec![
+            Input::Image(ImageMsg { stamp_ns: 1_700_000_000_123_456_789, format: "bgr8".into(), data: (0..24).collect(), raw: Some(RawLayout { width: 2, height: 3, step: 8 }) }),
+            Input::Image(ImageMsg { stamp_ns: 5, format: "jpeg".into(), data: vec![0xff, 0xd8, 1, 2], raw: None }),
+            Input::Calibration(Intrinsics::new(600.0, 601.0, 239.5, 250.25, 480, 480).unwrap()),
+            Input::HandEye { stamp_ns: 7, base_from_camera: pose },
+            Input::SourcePose { stamp_ns: 8, camera_from_source: pose.inverse() },
+            Input::TargetPose { stamp_ns: 9, camera_from_target: pose * pose },
+        ]
+    }
+
+    #[test]
+    fn every_input_goes_to_ros_and_back_unchanged() {
+        let r = Ros2Inputs::default();
+        for input in inputs() {
+            let (role, cdr) = r.message_from_input(&input).unwrap();
+            let back = r.decode(role, role.type_name(), &cdr, 0).unwrap();
+            assert_eq!(back.len(), 1, "{input:?}");
+            match (&input, &back[0]) {
+                (Input::HandEye { base_from_camera: a, stamp_ns: s }, Input::HandEye { base_from_camera: b, stamp_ns: t })
+                | (Input::SourcePose { camera_from_source: a, stamp_ns: s }, Input::SourcePose { camera_from_source: b, stamp_ns: t })
+                | (Input::TargetPose { camera_from_target: a, stamp_ns: s }, Input::TargetPose { camera_from_target: b, stamp_ns: t }) => {
+                    assert_eq!(s, t);
+                    assert!((a.to_homogeneous() - b.to_homogeneous()).abs().max() < 1e-12, "{input:?}");
+                }
+                (a, b) => assert_eq!(a, b),
+            }
+        }
+    }
+
+    #[test]
+    fn tf_gives_the_hand_eye_and_the_poses_by_frame_name_and_ignores_the_rest() {
+        let r = Ros2Inputs::default();
+        let s = r.section().clone();
+        let iso = Isometry3::translation(1.0, 2.0, 3.0);
+        let t = |parent: &str, child: &str| TransformStamped {
+            header: Header { stamp: time_from_nanos(42), frame_id: parent.into() },
+            child_frame_id: child.into(),
+            transform: Transform { translation: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, rotation: RosQuaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } },
+        };
+        let msg = TFMessage { transforms: vec![t("odom", "base_link"), t(&s.camera_frame, &s.base_frame), t(&format!("/{}", s.camera_frame), &s.source_frame), t(&s.camera_frame, &s.target_frame)] };
+        let got = r.decode(RosInput::Tf, TFMessage::TYPE_NAME, &pourit_ros2::encode(&msg).unwrap(), 0).unwrap();
+        assert_eq!(got, vec![
+            Input::HandEye { stamp_ns: 42, base_from_camera: iso.inverse() },
+            Input::SourcePose { stamp_ns: 42, camera_from_source: iso },
+            Input::TargetPose { stamp_ns: 42, camera_from_target: iso },
+        ]);
+    }
+
+    #[test]
+    fn bad_messages_are_named_problems() {
+        let r = Ros2Inputs::default();
+        let problem = |role: RosInput, ty: &str, data: &[u8]| match r.decode(role, ty, data, 0) {
+            Err(InputIssue::Ros2 { topic, problem }) => {
+                assert_eq!(topic, r.topic(role));
+                problem
+            }
+            other => panic!("{other:?}"),
+        };
+        assert!(matches!(problem(RosInput::Image, "std_msgs/msg/String", &[0, 1, 0, 0]), Ros2Problem::WrongType { .. }));
+        let (_, img) = r.message_from_input(&inputs()[0]).unwrap();
+        for cut in [0, 3, 4, 10, img.len() - 1] {
+            assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &img[..cut]), Ros2Problem::Undecodable { .. }), "cut at {cut}");
+        }
+        let yuv = Image { encoding: "yuv422".into(), ..Image::default() };
+        assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &pourit_ros2::encode(&yuv).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
+        let tiff = CompressedImage { format: "tiff".into(), ..CompressedImage::default() };
+        assert!(matches!(problem(RosInput::CompressedImage, CompressedImage::TYPE_NAME, &pourit_ros2::encode(&tiff).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
+        let pose = PoseStamped { header: Header { stamp: time_from_nanos(1), frame_id: "world".into() }, pose: Pose { orientation: RosQuaternion { w: 1.0, ..RosQuaternion::default() }, ..Pose::default() } };
+        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&pose).unwrap()), Ros2Problem::WrongFrame { .. }));
+        let mut zero_q = pose.clone();
+        zero_q.header.frame_id = "camera_optical_frame".into();
+        zero_q.pose.orientation.w = 0.0;
+        assert!(matches!(problem(RosInput::TargetPose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&zero_q).unwrap()), Ros2Problem::BadTransform { .. }));
+        let mut before_1970 = pose.clone();
+        before_1970.header.frame_id = "camera_optical_frame".into();
+        before_1970.header.stamp.sec = -1;
+        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&before_1970).unwrap()), Ros2Problem::BadStamp { .. }));
+        let (_, info) = r.message_from_input(&inputs()[2]).unwrap();
+        let mut distorted: CameraInfo = pourit_ros2::decode(&info).unwrap();
+        distorted.d[0] = 0.1;
+        assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&distorted).unwrap()), Ros2Problem::BadCameraInfo(_)));
+    }
+}

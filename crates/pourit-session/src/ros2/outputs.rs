@@ -276,3 +276,48 @@ impl Ros2Outputs {
         MarkerArray { markers }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use foxglove::schemas::{LinePrimitive, Point3, SceneEntity, SpherePrimitive};
+
+    #[test]
+    fn commands_are_twists_in_the_base_frame_and_holds_are_zero() {
+        let track = proto::Command { stamp_ns: 1_500_000_000, mode: proto::CommandMode::Track as i32, velocity_base_xy: Some(proto::Vector2 { x: 0.05, y: -0.02 }), ..Default::default() };
+        let t = twist_from_command(&track, "base_link");
+        assert_eq!((t.header.stamp.sec, t.header.stamp.nanosec, t.header.frame_id.as_str()), (1, 500_000_000, "base_link"));
+        assert_eq!((t.twist.linear.x, t.twist.linear.y, t.twist.linear.z, t.twist.angular.z), (0.05, -0.02, 0.0, 0.0));
+        let hold = proto::Command { mode: proto::CommandMode::Hold as i32, velocity_base_xy: Some(proto::Vector2 { x: 0.05, y: 0.01 }), ..track };
+        assert_eq!((twist_from_command(&hold, "b").twist.linear.x, twist_from_command(&hold, "b").twist.linear.y), (0.0, 0.0));
+    }
+
+    #[test]
+    fn feedback_marks_what_is_unknown_as_nan_and_minus_one() {
+        let f = proto::Feedback { stamp_ns: 3, valid: false, invalid_reason: proto::InvalidReason::NoStream as i32, liquid_probability: 0.7, mask_pixels: 12, ..Default::default() };
+        let r = ros_feedback_from_own(&f, "base_link");
+        assert_eq!((r.invalid_reason, r.inside_mouth, r.source_pose_skew_ns, r.track_since_observation_ns), (RosFeedback::REASON_NO_STREAM, -1, -1, -1));
+        assert!(r.landing_point.x.is_nan() && r.distance.is_nan() && r.track_landing_point.z.is_nan());
+        let v = proto::Feedback { valid: true, landing_point_base: Some(proto::Vector3 { x: 0.1, y: 0.2, z: 0.3 }), distance_m: Some(0.01), inside_mouth: Some(true), source_pose_skew_ns: Some(5), ..f };
+        let r = ros_feedback_from_own(&v, "base_link");
+        assert_eq!((r.landing_point.x, r.landing_point.y, r.landing_point.z, r.distance, r.inside_mouth, r.source_pose_skew_ns), (0.1, 0.2, 0.3, 0.01, 1, 5));
+    }
+
+    #[test]
+    fn the_scene_becomes_rviz_markers() {
+        let out = Ros2Outputs::new(&Ros2Section::default());
+        let p = |x: f64| Point3 { x, y: 0.0, z: 0.0 };
+        let loop_ = LinePrimitive { r#type: line_primitive::Type::LineLoop as i32, points: vec![p(0.0), p(1.0), p(2.0)], thickness: 0.003, ..Default::default() };
+        let sphere = |x: f64, d: f64| SpherePrimitive { pose: Some(foxglove::schemas::Pose { position: Some(foxglove::schemas::Vector3 { x, y: 0.0, z: 0.0 }), orientation: None }), size: Some(foxglove::schemas::Vector3 { x: d, y: d, z: d }), color: None };
+        let entity = SceneEntity { frame_id: "base".into(), id: "pourit.stream".into(), lines: vec![loop_], spheres: vec![sphere(0.0, 0.003), sphere(1.0, 0.003), sphere(2.0, 0.012)], ..Default::default() };
+        let target = SceneEntity { frame_id: "target".into(), id: "pourit.target".into(), frame_locked: true, ..Default::default() };
+        let m = out.markers_from_scene(&SceneUpdate { deletions: vec![], entities: vec![entity, target] }, 2_000_000_000).markers;
+        assert_eq!(m[0].action, Marker::DELETEALL);
+        assert_eq!(m.len(), 4, "DELETEALL, the closed rim, two sphere sizes");
+        assert_eq!((m[1].r#type, m[1].points.len(), m[1].header.frame_id.as_str(), m[1].ns.as_str(), m[1].id), (Marker::LINE_STRIP, 4, "base_link", "pourit.stream", 0));
+        assert_eq!(m[1].points[3], m[1].points[0]);
+        assert_eq!((m[2].r#type, m[2].points.len(), m[2].scale.x), (Marker::SPHERE_LIST, 2, 0.003));
+        assert_eq!((m[3].points.len(), m[3].scale.x, m[3].id), (1, 0.012, 2));
+        assert!(m[1..].iter().all(|k| k.header.stamp.sec == 2 && k.action == Marker::ADD));
+    }
+}
