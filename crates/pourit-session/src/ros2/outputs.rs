@@ -155,6 +155,11 @@ impl Ros2Outputs {
         Self { section: section.clone() }
     }
 
+    /// The outputs of `[ros2]`'s defaults.
+    pub fn default_section() -> Self {
+        Self::new(&Ros2Section::default())
+    }
+
     /// The `[ros2]` topic of an output (empty: off).
     pub fn topic(&self, kind: RosOutput) -> &str {
         let s = &self.section;
