@@ -139,3 +139,13 @@ def make_input(sample: dict, mode: str, size: int, rng=None, augment=False, roi:
         m = m[:, ::-1] if m is not None else None
         flipped = True
     return normalize_image(x), (None if m is None else np.ascontiguousarray(m)), box, flipped
+
+
+def skip_augmentation(sample: dict, mode: str, size: int, rng, roi: dict | None = None) -> None:
+    """Draw from ``rng`` exactly what ``make_input(sample, mode, size, rng, augment=True, roi=roi)``
+    draws (the crop box, then the flip), without making the image. A training process of a
+    distributed run calls it for the samples of the global batch that precede its own shard, so
+    its shard is augmented exactly as a single process augments the same samples of the same
+    batch (tested against the unsharded batch in tests/test_distributed.py)."""
+    sample_box(sample, mode, size, rng, True, roi)
+    rng.random()

@@ -30,15 +30,26 @@ LN_EPS = 1e-6
 
 
 class DropPath(nn.Module):
+    """Stochastic depth. ``shard = (rank, world)``: in a distributed run (train.py sets it) each
+    process holds rows [rank B, (rank + 1) B) of the global batch; it draws the keep mask of the
+    whole global batch (the same torch RNG draws as a single process) and uses its rows, so the
+    masks are those of a single process training on the global batch."""
+
     def __init__(self, p: float = 0.0):
         super().__init__()
         self.p = p
+        self.shard = (0, 1)
 
     def forward(self, x):
         if self.p == 0.0 or not self.training:
             return x
         keep = 1 - self.p
-        mask = x.new_empty((x.shape[0],) + (1,) * (x.ndim - 1)).bernoulli_(keep)
+        rank, world = self.shard
+        if world == 1:
+            mask = x.new_empty((x.shape[0],) + (1,) * (x.ndim - 1)).bernoulli_(keep)
+        else:
+            B = x.shape[0]
+            mask = x.new_empty((B * world,) + (1,) * (x.ndim - 1)).bernoulli_(keep)[rank * B:(rank + 1) * B]
         return x * mask / keep
 
 

@@ -8,6 +8,17 @@ Loss: L_cls for the first ``--contrast-start`` iterations, then L_cls + w (L_pos
 (``--no-pos`` / ``--no-neg`` / ``--cls-only`` for the ablation).
 Writes OUT/train_log.jsonl (one JSON object per logged iteration), OUT/ckpt_last.pt (resumable),
 OUT/ckpt_iterN.pt for each ``--save-at`` N, and OUT/config.json.
+
+Distributed data parallel: launched by ``torchrun --nproc_per_node=N -m pourit_train.train ...``
+(detected from ``WORLD_SIZE`` > 1 in the environment; gloo on CPU, NCCL on CUDA, process ``r`` on
+``cuda:LOCAL_RANK``). ``--batch-size`` stays the global batch: each process takes its contiguous
+shard of the same global batch (batch / N samples, augmented as a single process augments them),
+the model is wrapped in DistributedDataParallel, and the per-sample outputs (logits, features, CAM)
+are all-gathered so that every loss is computed on the global batch exactly as one process
+computes it (the contrast and pixel losses are not means of per-sample terms). BatchNorm is frozen
+(EfficientNet) or absent (MiT), so no batch statistics differ between 1 and N processes. Only rank 0
+writes the log, config and checkpoints and shows the progress bar; every rank resumes from the
+same checkpoint. A checkpoint of an N-process run resumes with any number of processes.
 """
 
 from __future__ import annotations
@@ -20,8 +31,9 @@ import time
 
 import numpy as np
 import torch
+import torch.distributed as dist
 
-from .data import PourItSplit, make_input
+from .data import PourItSplit, make_input, skip_augmentation
 from .losses import cls_loss, contrast_losses, normalized_cam, pixel_losses, poly_lr
 from .model import BACKBONES, build_from_args, load_pretrained
 from .preprocess import roi_from_args
@@ -55,13 +67,26 @@ class SampleSource:
 
 
 def batch_for_iter(src: SampleSource, it: int, seed: int, batch: int, mode: str, size: int, roi: dict,
-                   with_masks: bool = False):
+                   with_masks: bool = False, shard: tuple[int, int] = (0, 1)):
+    """The global batch of iteration ``it`` (``batch`` samples of the epoch's permutation keyed by
+    (seed, epoch): the role of DistributedSampler.set_epoch), or with ``shard = (rank, world)`` its
+    rows [rank b, (rank + 1) b), b = batch / world: concatenated over the ranks they are the
+    unsharded batch, byte for byte."""
     n = len(src)
     epoch_len = max(1, n // batch)
     epoch, pos = divmod(it, epoch_len)
     perm = np.random.default_rng([seed, 17, epoch]).permutation(n)
     idx = perm[pos * batch:(pos + 1) * batch]
     rng = np.random.default_rng([seed, 29, it])
+    rank, world = shard
+    if world > 1:
+        if len(idx) != batch or batch % world:
+            raise ValueError(f"the global batch ({batch}) must be a multiple of the number of processes ({world}) "
+                             f"and at most the number of training frames ({n})")
+        per = batch // world
+        for i in idx[:rank * per]:
+            skip_augmentation(src.get(int(i)), mode, size, rng, roi)
+        idx = idx[rank * per:(rank + 1) * per]
     xs, ys, ms = [], [], []
     for i in idx:
         s = src.get(int(i))
@@ -167,17 +192,78 @@ def build_parser():
     return ap
 
 
-def save_ckpt(path, net, opt, it, args):
+def save_ckpt(path, net, opt, it, args, extra: dict | None = None):
     tmp = path + ".tmp"
     torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "iter": it, "args": vars(args),
-                "format": "pourit-train-ckpt-1"}, tmp)
+                "format": "pourit-train-ckpt-1", **(extra or {})}, tmp)
     os.replace(tmp, path)
 
 
+def world_from_env() -> tuple[int, int, int]:
+    """(rank, world size, local rank) of a torchrun launch; (0, 1, 0) without one (or with one process)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, 0
+    return int(os.environ["RANK"]), world, int(os.environ.get("LOCAL_RANK", "0"))
+
+
+class _GatherBatch(torch.autograd.Function):
+    """All-gather along the batch dimension with a gradient. Every rank computes the same loss on
+    the gathered tensor, so the gradient of its own rows is already the global one; it is
+    multiplied by the world size because DistributedDataParallel averages the ranks' gradients."""
+
+    @staticmethod
+    def forward(ctx, x):
+        world, rank = dist.get_world_size(), dist.get_rank()
+        x = x.contiguous()
+        parts = [torch.empty_like(x) for _ in range(world)]
+        dist.all_gather(parts, x)
+        ctx.rows = (rank * x.shape[0], (rank + 1) * x.shape[0])
+        ctx.world = world
+        return torch.cat(parts)
+
+    @staticmethod
+    def backward(ctx, g):
+        a, b = ctx.rows
+        return g[a:b] * ctx.world
+
+
+def global_from_shard(x: torch.Tensor) -> torch.Tensor:
+    """The global batch from each rank's rows (rank order = batch order), differentiable."""
+    if x.requires_grad:
+        return _GatherBatch.apply(x)
+    x = x.contiguous()
+    parts = [torch.empty_like(x) for _ in range(dist.get_world_size())]
+    dist.all_gather(parts, x)
+    return torch.cat(parts)
+
+
 def train(args) -> dict:
-    torch.set_num_threads(max(1, args.threads))
+    rank, world, local_rank = world_from_env()
+    if world == 1:
+        return _train(args, 0, 1, None)
     dev = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
-    os.makedirs(args.out, exist_ok=True)
+    if torch.device(dev).type == "cuda":
+        dev = f"cuda:{local_rank}" if torch.device(dev).index is None else dev
+        torch.cuda.set_device(torch.device(dev))
+        backend = "nccl"
+    else:
+        backend = "gloo"
+    dist.init_process_group(backend=backend)
+    try:
+        return _train(args, rank, world, dev)
+    finally:
+        dist.destroy_process_group()
+
+
+def _train(args, rank: int, world: int, dev: str | None) -> dict:
+    torch.set_num_threads(max(1, args.threads))
+    if dev is None:
+        dev = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    lead = rank == 0
+    say = print if lead else (lambda *a, **k: None)
+    if lead:
+        os.makedirs(args.out, exist_ok=True)
     torch.manual_seed(args.seed)
     splits = [PourItSplit(resolve_domain(d.strip(), args.domain), args.split) for d in args.data.split(",") if d.strip()]
     for sp in splits:
@@ -194,7 +280,7 @@ def train(args) -> dict:
             args.pretrained_path = rep["path"]
         else:
             rep = load_pretrained(net, args.pretrained)
-        print(f"pretrained: loaded {rep['loaded']} tensors from {args.pretrained}")
+        say(f"pretrained: loaded {rep['loaded']} tensors from {args.pretrained}")
     net.to(dev)
     if args.channels_last:
         net = net.to(memory_format=torch.channels_last)
@@ -204,28 +290,45 @@ def train(args) -> dict:
     if args.init and not args.resume:
         ck = torch.load(args.init, map_location=dev, weights_only=False)
         net.load_state_dict(ck["model"])
-        print(f"initialised from {args.init} (iteration {ck.get('iter')})")
+        say(f"initialised from {args.init} (iteration {ck.get('iter')})")
     if args.resume:
         ck = torch.load(args.resume, map_location=dev, weights_only=False)
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         start = int(ck["iter"])
-        print(f"resumed from {args.resume} at iteration {start}")
-    with open(os.path.join(args.out, "config.json"), "w") as f:
-        json.dump({**vars(args), "device": dev, "train_frames": len(src), "start_iter": start}, f, indent=1)
+        say(f"resumed from {args.resume} at iteration {start}")
+    model = net  # the module itself (cam, checkpoints); ``net`` runs the forward pass (DDP when world > 1)
+    ck_extra = None
+    if world > 1:
+        if args.batch_size % world:
+            raise ValueError(f"--batch-size {args.batch_size} (the global batch) is not divisible by the "
+                             f"{world} processes")
+        for m in model.modules():
+            if hasattr(m, "shard"):
+                m.shard = (rank, world)
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(model, device_ids=[torch.device(dev).index] if dev.startswith("cuda") else None)
+        ck_extra = {"world_size": world}
+    cfg = {**vars(args), "device": dev, "train_frames": len(src), "start_iter": start}
+    if world > 1:
+        cfg.update(world_size=world, batch_per_process=args.batch_size // world)
+    if lead:
+        with open(os.path.join(args.out, "config.json"), "w") as f:
+            json.dump(cfg, f, indent=1)
     save_at = {int(s) for s in args.save_at.split(",") if s.strip()}
-    log = open(os.path.join(args.out, "train_log.jsonl"), "a")
+    log = open(os.path.join(args.out, "train_log.jsonl"), "a") if lead else None
     bar = None
-    if not args.no_progress:
+    if not args.no_progress and lead:
         try:
             from tqdm import tqdm
             bar = tqdm(total=args.iters, initial=start, desc="train", dynamic_ncols=True)
         except Exception:  # pragma: no cover
             bar = None
     t0 = time.time()
-    net.train()
+    model.train()
     if args.backbone == "efficientnet_lite0":
-        freeze_batchnorm(net)
+        freeze_batchnorm(model)
     hist = []
     it = start
     for it in range(start, args.iters):
@@ -234,18 +337,22 @@ def train(args) -> dict:
             g["lr"] = poly_lr(it, args.lr, args.iters, args.warmup_iters, args.warmup_ratio) * g.get("lr_mult", 1.0)
         use_pix = args.pixel_weight > 0 and it >= args.pixel_start
         b = batch_for_iter(src, it, args.seed, args.batch_size, args.mode, args.input_size,
-                           roi_from_args(vars(args)), with_masks=use_pix)
+                           roi_from_args(vars(args)), with_masks=use_pix, shard=(rank, world))
         x, y = b[0].to(dev), b[1].to(dev)
         if args.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         with torch.autocast(torch.device(dev).type, dtype=torch.bfloat16, enabled=bool(args.bf16)):
             logit, f4 = net(x)
-            cam_raw = net.cam(f4)
+            cam_raw = model.cam(f4)
         logit, f4, cam_raw = logit.float(), f4.float(), cam_raw.float()
+        masks = b[2].to(dev) if use_pix else None
+        if world > 1:  # every loss on the global batch, as one process computes it
+            logit, f4, cam_raw, y = (global_from_shard(t) for t in (logit, f4, cam_raw, y))
+            masks = global_from_shard(masks) if use_pix else None
         l_cls = cls_loss(logit, y)
         l_dice = l_bce = torch.zeros((), device=dev)
         if use_pix:
-            l_dice, l_bce = pixel_losses(cam_raw, b[2].to(dev), y)
+            l_dice, l_bce = pixel_losses(cam_raw, masks, y)
         l_pos = l_neg = torch.zeros((), device=dev)
         nfg = 0
         use_con = (not args.cls_only) and it >= args.contrast_start and not (args.no_pos and args.no_neg)
@@ -265,7 +372,7 @@ def train(args) -> dict:
                "pos": l_pos.item(), "neg": l_neg.item(), "dice": l_dice.item(), "pix_bce": l_bce.item(), "n_fg": nfg,
                "acc": float(((logit.reshape(-1) > 0).float() == y).float().mean()), "time_s": time.time() - t0}
         hist.append(rec)
-        if (it + 1) % args.log_every == 0 or it + 1 == args.iters:
+        if lead and ((it + 1) % args.log_every == 0 or it + 1 == args.iters):
             w = hist[-args.log_every:]
             agg = {k: float(np.mean([r[k] for r in w])) for k in ("loss", "cls", "pos", "neg", "dice", "acc")}
             log.write(json.dumps({**rec, **{f"avg_{k}": v for k, v in agg.items()}}) + "\n")
@@ -276,17 +383,28 @@ def train(args) -> dict:
                             dice=f"{float(l_dice):.3f}",
                             lr=f"{opt.param_groups[0]['lr']:.2e}")
         if (it + 1) in save_at:
-            save_ckpt(os.path.join(args.out, f"ckpt_iter{it + 1}.pt"), net, opt, it + 1, args)
+            if lead:
+                save_ckpt(os.path.join(args.out, f"ckpt_iter{it + 1}.pt"), model, opt, it + 1, args, ck_extra)
+            if world > 1:
+                dist.barrier()
         stop = (args.time_limit > 0 and (time.time() - t0) > args.time_limit * 60) or \
             (getattr(args, "stop_at", 0) > 0 and it + 1 >= args.stop_at)
+        if world > 1 and args.time_limit > 0:  # rank 0's clock decides for every rank
+            flag = torch.tensor([float(stop)], device=dev)
+            dist.broadcast(flag, 0)
+            stop = bool(flag.item())
         if (it + 1) % args.ckpt_every == 0 or it + 1 == args.iters or stop:
-            save_ckpt(os.path.join(args.out, "ckpt_last.pt"), net, opt, it + 1, args)
+            if lead:
+                save_ckpt(os.path.join(args.out, "ckpt_last.pt"), model, opt, it + 1, args, ck_extra)
+            if world > 1:
+                dist.barrier()
         if stop:
-            print(f"stopped at iteration {it + 1}")
+            say(f"stopped at iteration {it + 1}")
             break
     if bar is not None:
         bar.close()
-    log.close()
+    if log is not None:
+        log.close()
     return {"iters_done": (hist[-1]["iter"] if hist else start), "history": hist}
 
 

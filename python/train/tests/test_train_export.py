@@ -1,45 +1,15 @@
 import json
 import os
-import pickle
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from PIL import Image
 
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
 from pourit_train import train as T  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def easy_set(tmp_path_factory):
-    """Positives: a bright thin vertical bar on a noisy grey background; negatives: no bar."""
-    root = tmp_path_factory.mktemp("easy")
-    rng = np.random.default_rng(0)
-    labels = {}
-    for split, n in (("train", 16), ("val", 6)):
-        os.makedirs(root / "JPEGImages" / split)
-        os.makedirs(root / "Annotations" / split)
-        names = []
-        for i in range(n):
-            img = (100 + rng.normal(0, 10, (64, 64, 3))).clip(0, 255)
-            m = np.zeros((64, 64), np.uint8)
-            if i % 2 == 0:
-                c = int(rng.integers(15, 50))
-                img[8:56, c:c + 3] = 250
-                m[8:56, c:c + 3] = 255
-            name = f"{len(labels):06d}_rgb"
-            Image.fromarray(img.astype(np.uint8)).save(root / "JPEGImages" / split / f"{name}.png")
-            Image.fromarray(m).save(root / "Annotations" / split / f"{name}.png")
-            labels[name] = np.array([float(i % 2 == 0)], np.float32)
-            names.append(name)
-        (root / f"{split}.txt").write_text("\n".join(names) + "\n")
-    with open(root / "cls_labels_onehot.npy", "wb") as f:
-        pickle.dump(labels, f)
-    return str(root)
 
 
 def _args(data, out, **kw):
