@@ -306,6 +306,12 @@ def _train(args, rank: int, world: int, dev: str | None) -> dict:
         for m in model.modules():
             if hasattr(m, "shard"):
                 m.shard = (rank, world)
+        # EfficientNet's ImageNet classifier stays in the module (weights load by key) but PourItNet
+        # never calls it: it gets no gradient in one process either, and DDP requires every
+        # trainable parameter to get one (find_unused_parameters would walk the graph every step)
+        for name, p in model.named_parameters():
+            if name.startswith("encoder._fc."):
+                p.requires_grad_(False)
         from torch.nn.parallel import DistributedDataParallel
 
         net = DistributedDataParallel(model, device_ids=[torch.device(dev).index] if dev.startswith("cuda") else None)
