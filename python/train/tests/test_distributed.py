@@ -14,8 +14,9 @@ a run repeats bit for bit):
   around zero) let the 1e-7 differences grow, smoothly;
 - the first step's gradients (Adam's exp_avg): max relative difference 1.4e-6.
 Asserted: 1e-5 abs before the contrast loss, 5e-3 relative on the whole curve (10x the worst
-measured), 1e-4 relative on the first gradients. A wrong shard, augmentation, loss reduction or
-gradient scale is off by 1e-2 or more from the first iteration on. With lr 1e-3 and the pixel loss
+measured), 1e-4 relative on the first gradients. Tried: stochastic-depth masks drawn per process
+give 1e-2 abs before the contrast loss; a gradient without the factor N gives 0.5 in the first
+gradients (Adam's curve is blind to it). With lr 1e-3 and the pixel loss
 from iteration 1 the curves drift apart by up to 0.18 abs in 30 iterations (the same growth,
 faster), so the comparison uses the smaller rate.
 """
