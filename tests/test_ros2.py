@@ -220,12 +220,21 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     classes = _example().message_classes()
     Feedback, Command = classes["Feedback"], classes["Command"]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    peer_endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = tmp_path / "robot.toml"
     config.write_text((SAMPLE / "robot.toml").read_text() + "\n[zenoh]\naccept_network_calibration = true\n\n[ros2]\nenabled = true\n")
     env = dict(os.environ, ORT_DYLIB_PATH=ort_library(), POURIT_LOG="info,zenoh=warn")
     log = open(tmp_path / "daemon.log", "w")
-    daemon = subprocess.Popen([str(daemon_bin), "--config", str(config), "--model", str(model), "--listen", endpoint,
-                               "--no-multicast-scouting", "--threads", "1"], stderr=log, env=env)
+    # A static transform broadcaster that publishes before the daemon starts (transient local:
+    # the daemon must get it from the publisher's cache, as a late-joining ROS node does).
+    latched_stamp_ns = 123_456_789
+    peer = Ros2Peer(node_name="camera_driver", listen=[peer_endpoint], connect=[], typestore=typestore())
+    hand_eye = next(m for _, t, _, m in ros2_bag.session_messages(SAMPLE / "session.mcap", ros2_bag.COMPRESSED_TOPICS, peer.typestore) if t == "/tf_static")
+    hand_eye.transforms[0].header.stamp.sec, hand_eye.transforms[0].header.stamp.nanosec = 0, latched_stamp_ns
+    static_pub = peer.publisher("/tf_static", "tf2_msgs/msg/TFMessage", qos=ros2_bag.TOPIC_QOS["/tf_static"])
+    static_pub.publish(hand_eye)
+    daemon = subprocess.Popen([str(daemon_bin), "--config", str(config), "--model", str(model), "--listen", endpoint, "--connect", peer_endpoint,
+                               "--no-multicast-scouting", "--threads", "1", "--record", str(tmp_path / "live.mcap")], stderr=log, env=env)
     own_cmds, own_fbs = [], []
     lock = threading.Lock()
 
@@ -234,11 +243,9 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
             (own_cmds if str(s.key_expr).endswith("/command") else own_fbs).append(s.payload.to_bytes())
 
     session = zenoh.open(zconf(endpoint))
-    peer = None
     try:
         wait_alive(session, daemon, tmp_path / "daemon.log")
         subs = [session.declare_subscriber(f"{BASE}/command", on_own), session.declare_subscriber(f"{BASE}/feedback", on_own)]
-        peer = Ros2Peer(node_name="camera_driver", connect=[endpoint], listen=[], typestore=typestore())
         twist_sub = peer.subscribe("/pourit/cmd_vel", "geometry_msgs/msg/TwistStamped")
         fb_sub = peer.subscribe("/pourit/feedback", "pourit_msgs/msg/Feedback")
         graph = peer.wait_for_graph(lambda g: "/pourit" in g.node_names() and len(g.of_node("/pourit").publishers_of("/pourit/feedback")) == 1, timeout=20)
@@ -289,8 +296,7 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
         for s in subs:
             s.undeclare()
     finally:
-        if peer is not None:
-            peer.close()
+        peer.close()
         session.close()
         if daemon.poll() is None:
             daemon.kill()
@@ -337,3 +343,10 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     assert abs(len(ros_fbs) - len(live)) <= 1
     valid_ros = sum(m.msg.valid for m in ros_fbs)
     assert abs(valid_ros - sum(fb.valid for fb in live)) <= 1 and valid_ros >= 40
+    # The latched /tf_static published before the daemon started reached it (its recording keeps
+    # the hand-eye it used, in the own format, with the broadcaster's stamp).
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+    with open(tmp_path / "live.mcap", "rb") as f:
+        stamps = [FrameTransform.FromString(m.data).timestamp.ToNanoseconds() for _, _, m in make_reader(f).iter_messages(topics=["/tf/base_from_camera"])]
+    assert latched_stamp_ns in stamps, stamps

@@ -14,7 +14,7 @@ use pourit_session::ros2::inputs::{Ros2Inputs, Ros2Problem, RosInput};
 use pourit_session::ros2::outputs::{Ros2Outputs, RosOutput};
 use pourit_session::ros2::section::{Reliability, Ros2Section};
 use pourit_session::writer::OutMessage;
-use pourit_transport::{Alive, CallbackSubscriber, Payload, Publisher, Received, Traffic, Transport, TransportError};
+use pourit_transport::{Alive, CallbackSubscriber, HistorySubscriber, Payload, Publisher, Received, Traffic, Transport, TransportError};
 
 /// A publisher's GID: 16 stable bytes from its liveliness token (rmw_zenoh hashes the token
 /// too; subscribers treat the GID as opaque). Two FNV-1a 64 hashes with different offsets.
@@ -70,6 +70,7 @@ pub struct Ros2Node {
     pub tokens: Vec<String>,
     _alive: Vec<Alive>,
     _subscribers: Vec<CallbackSubscriber>,
+    _history_subscribers: Vec<HistorySubscriber>,
 }
 
 fn qos(section: &Ros2Section, transient_local: bool) -> Qos {
@@ -91,6 +92,7 @@ impl Ros2Node {
         let mut entity_id = 0u64;
         let inputs = Ros2Inputs::new(section);
         let mut subscribers = Vec::new();
+        let mut history_subscribers = Vec::new();
         for (topic, role) in inputs.subscriptions() {
             entity_id += 1;
             let info = TopicInfo { name: node.qualify(topic), type_name: role.type_name().into(), type_hash: role.type_hash().into(), qos: qos(section, role.transient_local()) };
@@ -100,7 +102,12 @@ impl Ros2Node {
             // Any type and hash on the topic: a mismatch is counted, not silently unmatched.
             let key = rmw_zenoh::topic_key(section.domain_id, &info.name, "*", "*");
             let f = on_sample.clone();
-            subscribers.push(transport.subscriber_callback(&key, move |r| f(role, r)).await?);
+            if role.transient_local() {
+                // /tf_static: the latched transforms of publishers that started before us.
+                history_subscribers.push(transport.subscriber_callback_with_history(&key, info.qos.depth as usize, move |r| f(role, r)).await?);
+            } else {
+                subscribers.push(transport.subscriber_callback(&key, move |r| f(role, r)).await?);
+            }
         }
         let outputs = Ros2Outputs::new(section);
         let mut publishers = Vec::new();
@@ -115,7 +122,7 @@ impl Ros2Node {
             publishers.push((kind, RosPublisher { publisher, gid: gid_from_token(&token), sequence: AtomicI64::new(0) }));
             tokens.push(token);
         }
-        Ok(Self { outputs, publishers, tokens, _alive: alive, _subscribers: subscribers })
+        Ok(Self { outputs, publishers, tokens, _alive: alive, _subscribers: subscribers, _history_subscribers: history_subscribers })
     }
 
     /// Publishes the ROS 2 messages of one output message (feedback, command, scene); returns

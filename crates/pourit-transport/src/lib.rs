@@ -231,6 +231,11 @@ pub struct CallbackSubscriber {
     _inner: zenoh::pubsub::Subscriber<()>,
 }
 
+/// A subscriber with history (zenoh-ext's AdvancedSubscriber), undeclared when dropped.
+pub struct HistorySubscriber {
+    _inner: zenoh_ext::AdvancedSubscriber<()>,
+}
+
 /// A liveliness token, withdrawn when dropped.
 pub struct Alive {
     _token: zenoh::liveliness::LivelinessToken,
@@ -288,6 +293,25 @@ impl Transport {
             .await
             .map_err(zerr(format!("declaring subscriber {key_expr}")))?;
         Ok(CallbackSubscriber { _inner: inner })
+    }
+
+    /// [`Transport::subscriber_callback`] that also gets, first, the last `max_samples` samples
+    /// of every cache-enabled AdvancedPublisher on `key_expr`, including publishers that appear
+    /// later (how ROS 2's rmw_zenoh serves transient-local topics such as `/tf_static` to late
+    /// joiners).
+    pub async fn subscriber_callback_with_history<F>(&self, key_expr: &str, max_samples: usize, on_sample: F) -> Result<HistorySubscriber, TransportError>
+    where
+        F: Fn(Received) + Send + Sync + 'static,
+    {
+        use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
+        let inner = self
+            .session
+            .declare_subscriber(key_expr.to_string())
+            .history(HistoryConfig::default().detect_late_publishers().max_samples(max_samples.max(1)))
+            .callback(move |s| on_sample(Received::of(&s)))
+            .await
+            .map_err(zerr(format!("declaring subscriber with history {key_expr}")))?;
+        Ok(HistorySubscriber { _inner: inner })
     }
 
     pub async fn liveliness(&self, key: &str) -> Result<Alive, TransportError> {
