@@ -128,7 +128,7 @@ def test_bag_equals_the_session(bag):
     (t, tfm), = by_topic["/tf_static"]
     (ts_,) = tfm.transforms
     assert t == lt and header_ns(ts_.header) == ns(he.timestamp)
-    assert (ts_.header.frame_id, ts_.child_frame_id) == ("base", "camera_optical_frame")
+    assert (ts_.header.frame_id, ts_.child_frame_id) == ("base_link", "camera_optical_frame")
     tr, rot = ts_.transform.translation, ts_.transform.rotation
     assert (tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w) == (he.translation.x, he.translation.y, he.translation.z,
                                                               he.rotation.x, he.rotation.y, he.rotation.z, he.rotation.w)
