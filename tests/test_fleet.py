@@ -424,3 +424,84 @@ def test_every_recording_holds_every_processed_frame(fleet):
         rec = fleet["recordings"][r]
         assert len(rec["/pourit/feedback"]) == final["processed"], (r, len(rec["/pourit/feedback"]), final)
         assert len(rec["/camera/image"]) == final["received"], (r, len(rec["/camera/image"]), final)
+
+
+@pytest.fixture(scope="module")
+def tls_sites(bins, episode, tmp_path_factory):
+    """config/fleet/router-tls.json5 on two linked routers (site A, and site B connecting to A):
+    robot1's daemon and camera at A, robot2's at B, the supervisor at A; mutual TLS everywhere,
+    identities by certificate name."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test credentials")
+    where = tmp_path_factory.mktemp("tls")
+    a, b = f"tls/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+    robots = ["robot1", "robot2"]
+    site = {"robot1": a, "robot2": b}
+    users = [*robots, *(f"camera-{r}" for r in robots), "supervisor"]
+    r = subprocess.run(["bash", str(CREDS), str(where / "certs"), *users], env=dict(os.environ, POURIT_TLS_ENDPOINT=a),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    text = (FLEET / "router-tls.json5").read_text()
+    assert '"tls/127.0.0.1:7447"' in text
+    (where / "router.json5").write_text(text.replace('"tls/127.0.0.1:7447"', f'"{a}"'))
+    sections = fleet_sections().replace("../../certs/robot1-usrpwd.json5", "certs/robot1-tls.json5").replace('require = ["usrpwd"]', 'require = ["mtls"]')
+    assert 'require = ["mtls"]' in sections
+    config = where / "robot.toml"
+    config.write_text(episode["calibration"] + sections)
+    certs = where / "certs"
+    routers = [start_router(where, 0)]
+    routers.append(subprocess.Popen([sys.executable, str(ROUTER), "--config", str(where / "router.json5"), "--listen", b, "--connect", a],
+                                    cwd=where, stdout=subprocess.PIPE, stderr=open(where / "router-b.log", "w"), text=True))
+    assert "router listening" in routers[1].stdout.readline()
+    daemons = start_daemons(bins, where, config, lambda r: ["--zenoh-config", str(certs / f"{r}-tls.json5"), "--connect", site[r]], robots)
+    feedback: list[str] = []
+    out = {}
+    supervisor = None
+    try:
+        supervisor = open_file(certs / "supervisor-tls.json5")
+        wait_alive(supervisor, daemons, where)
+        sub = supervisor.declare_subscriber("pourit/v1/*/feedback", lambda s: feedback.append(str(s.key_expr).split("/")[2]))
+        time.sleep(0.5)
+        s0 = statuses(supervisor, robots)
+        pubs = {r: publisher(bins, episode["session"], "--zenoh-config", certs / f"camera-{r}-tls.json5", "--connect", site[r], robot=r,
+                             measure=where / f"measure-{r}.json") for r in robots}
+        out["published"] = {r: images_published(done(p)) for r, p in pubs.items()}
+        time.sleep(0.5)
+        s1 = statuses(supervisor, robots)
+        out["status"] = (s0, s1)
+        out["measure"] = {r: json.loads((where / f"measure-{r}.json").read_text()) for r in robots}
+        # robot 1's camera at site B, publishing as robot2: denied by site B's router.
+        p = publisher(bins, episode["session"], "--zenoh-config", certs / "camera-robot1-tls.json5", "--connect", b, robot="robot2",
+                      extra=["--duration", "2"])
+        out["denied_published"] = images_published(done(p))
+        time.sleep(0.5)
+        out["denied"] = (s1, statuses(supervisor, robots))
+        sub.undeclare()
+        out["feedback"] = list(feedback)
+        out["rc"] = stop(daemons)
+    finally:
+        for p in daemons.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        if supervisor is not None:
+            supervisor.close()
+        for p in routers:
+            p.send_signal(signal.SIGTERM)
+            p.wait(timeout=30)
+    return out
+
+
+def test_two_sites_over_mutual_tls(tls_sites):
+    t = tls_sites
+    for r in ("robot1", "robot2"):
+        n = t["published"][r]
+        got = processed(t["status"], r)
+        assert got >= 0.99 * n, (r, got, n)
+        assert t["feedback"].count(r) >= got
+    print(f"\nTLS, two routers: processed {[processed(t['status'], r) for r in ('robot1', 'robot2')]} of {t['published']}; "
+          f"publish -> feedback p99 ms {p99s(t['measure'])} (robot2: camera and daemon at site B, supervisor at site A)")
+    s1, s2 = t["denied"]
+    assert t["denied_published"] > 50
+    assert received(s2["robot2"]) == received(s1["robot2"])
+    assert t["rc"] == {"robot1": 0, "robot2": 0}
