@@ -237,6 +237,10 @@ def fleet(bins, episode, tmp_path_factory):
         out["published"] = {r: images_published(e) for r, e in errs.items()}
         out["measure"] = {r: json.loads((where / f"measure-{r}.json").read_text()) for r in ROBOTS}
         out["wildcard_status"] = wildcard_statuses(supervisor)
+        r = subprocess.run([str(bins["cli"]), "status", "--all", "--timeout-ms", "3000", "--zenoh-config", str(certs / "supervisor-usrpwd.json5")],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        out["cli_status"] = json.loads(r.stdout)
 
         # 2. Isolation: robot 1's camera as robot5 (no daemon) and as robot2 (denied by the ACL).
         s2 = statuses(supervisor)
@@ -346,6 +350,9 @@ def test_the_supervisor_receives_every_robots_feedback_and_status(fleet):
     for r in ROBOTS:
         assert per[r] >= processed(fleet["status"], r), (per, r)
     assert set(fleet["wildcard_status"]) == set(ROBOTS), fleet["wildcard_status"].keys()
+    # `pourit-cli status --all` with the supervisor's identity: every robot, alive.
+    docs = fleet["cli_status"]["daemons"]
+    assert sorted(d["key"] for d in docs if d["alive"]) == [f"pourit/v1/{r}/status" for r in ROBOTS], docs
 
 
 def test_latency_through_the_router_vs_direct(fleet, direct):
