@@ -13,7 +13,9 @@ daemons run with --oracle-mask so the 2 cores measure transport, not inference.
    own router, today's set-up): measured and printed (docs/fleet.md), asserted only loosely;
 2. isolation: robot 1's camera identity publishing as robot5 (no such daemon) and as robot2 (the
    ACL denies it at the router): no daemon receives a message; direct (no router, no ACL), a
-   publisher with the wrong robot id reaches the daemon's session but not its inputs;
+   publisher with the wrong robot id reaches the daemon's session but not its inputs; robot 1's
+   arm controller receives robot 1's commands only, none put by robot 2's daemon identity or by
+   the supervisor;
 3. the router SIGKILLed mid-run and restarted on the same port 2 s later: every daemon's recording
    shows a watchdog HOLD within feedback_timeout + hold_period of its last input and HOLDs only
    until inputs return; then TRACK again, feedback again at the supervisor;
@@ -50,6 +52,7 @@ ROBOTS = [f"robot{k}" for k in range(1, 5)]
 ROUTER = REPO / "scripts/zenoh-router.py"
 FLEET = REPO / "config/fleet"
 CREDS = REPO / "scripts/make-zenoh-credentials.sh"
+MARK = b"NOT-THIS-ROBOTS-COMMAND"
 FEEDBACK_TIMEOUT_S, HOLD_PERIOD_S = 0.200, 0.050  # config/robot.toml defaults
 SIM_CONFIG = """[camera]
 oracle_picture = "mask"
@@ -196,7 +199,7 @@ def fleet(bins, episode, tmp_path_factory):
     where = tmp_path_factory.mktemp("fleet")
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    users = [*ROBOTS, *(f"camera-{r}" for r in ROBOTS), "supervisor"]
+    users = [*ROBOTS, *(f"camera-{r}" for r in ROBOTS), *(f"arm-{r}" for r in ROBOTS), "supervisor"]
     r = subprocess.run(["bash", str(CREDS), str(where / "certs"), *users], env=dict(os.environ, POURIT_TCP_ENDPOINT=endpoint),
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -217,11 +220,25 @@ def fleet(bins, episode, tmp_path_factory):
         with lock:
             feedback.append((time.time(), str(s.key_expr).split("/")[2]))
 
-    supervisor = None
+    arm_got: dict[str, list[tuple[str, bytes]]] = {"own": [], "wildcard": []}
+
+    def on_arm(which):
+        def cb(s):
+            with lock:
+                arm_got[which].append((str(s.key_expr), bytes(s.payload.to_bytes())))
+        return cb
+
+    supervisor = arm = None
     try:
         supervisor = open_file(certs / "supervisor-usrpwd.json5")
         wait_alive(supervisor, daemons, where)
         sub = supervisor.declare_subscriber("pourit/v1/*/feedback", on_feedback)
+        # Robot 1's arm controller subscribes to its robot's commands and to every robot's; robot
+        # 2's daemon identity and the supervisor try to command robot 1.
+        arm = open_file(certs / "arm-robot1-usrpwd.json5")
+        arm_subs = [arm.declare_subscriber("pourit/v1/robot1/command", on_arm("own")),
+                    arm.declare_subscriber("pourit/v1/*/command", on_arm("wildcard"))]
+        rogue = open_file(certs / "robot2-usrpwd.json5")
         time.sleep(0.5)
 
         # 1. Every robot through the router at 30 Hz.
@@ -229,8 +246,18 @@ def fleet(bins, episode, tmp_path_factory):
         t0 = time.time()
         pubs = {r: publisher(bins, episode["session"], "--zenoh-config", certs / f"camera-{r}-usrpwd.json5", robot=r,
                              measure=where / f"measure-{r}.json") for r in ROBOTS}
+        time.sleep(2.5)
+        for _ in range(20):
+            rogue.put("pourit/v1/robot1/command", MARK)
+            supervisor.put("pourit/v1/robot1/command", MARK)
+            time.sleep(0.02)
         errs = {r: done(p) for r, p in pubs.items()}
         time.sleep(0.5)
+        rogue.close()
+        for x in arm_subs:
+            x.undeclare()
+        with lock:
+            out["arm"] = {k: list(v) for k, v in arm_got.items()}
         out["phase1"] = (t0, time.time())
         s1 = statuses(supervisor)
         out["status"] = (s0, s1)
@@ -273,8 +300,9 @@ def fleet(bins, episode, tmp_path_factory):
             if p.poll() is None:
                 p.kill()
                 p.wait()
-        if supervisor is not None:
-            supervisor.close()
+        for x in (supervisor, arm):
+            if x is not None:
+                x.close()
         router.send_signal(signal.SIGTERM)
         router.wait(timeout=30)
     with lock:
@@ -385,6 +413,20 @@ def test_the_acl_denies_robot1s_camera_on_robot2s_keys(fleet):
     s0, s1 = fleet["isolation"]
     assert s1["robot2"]["frames"]["received"] == s0["robot2"]["frames"]["received"]
     assert fleet["published"]["robot1"] > 0 and processed(fleet["status"], "robot1") > 0
+
+
+def test_only_a_robots_daemon_commands_it(fleet):
+    """Robot 1's arm controller gets robot 1's daemon's commands on pourit/v1/robot1/command, and
+    not the commands robot 2's daemon identity and the supervisor put on that key. Its
+    subscription to pourit/v1/*/command (beyond robot 1's keys) is refused by the router: it sees
+    only what its session receives for the first subscription (Zenoh matches samples to every
+    local subscriber), never another robot's command."""
+    own = fleet["arm"]["own"]
+    assert {k for k, _ in own} == {"pourit/v1/robot1/command"}
+    assert len(own) >= 100, len(own)
+    assert all(p != MARK for _, p in own)
+    wild = fleet["arm"]["wildcard"]
+    assert {k for k, _ in wild} <= {"pourit/v1/robot1/command"} and all(p != MARK for _, p in wild)
 
 
 def gap_of(rec, t_kill, t_restart):
