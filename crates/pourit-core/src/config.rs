@@ -423,7 +423,7 @@ mod example_file_tests {
     fn committed_example_documents_the_defaults() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml");
         let text = std::fs::read_to_string(path).unwrap();
-        let others = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog"];
+        let others = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog", "ros2"];
         let c = RobotConfig::from_toml_str_beside(&text, &others).unwrap();
         assert_eq!(c.stage_params(), StageParams::default());
         // The other sections' defaults are checked by pourit-shell's test of the same file.

@@ -218,6 +218,7 @@ mod example_file_tests {
         assert_eq!(c.viewer, ViewerSection::default());
         assert_eq!(c.frame_loop, FrameLoopSection::default());
         assert_eq!(c.watchdog, WatchdogSection::default());
+        assert_eq!(c.ros2, Ros2Section::default());
         // The file shows every section (an absent one would pass the comparisons above).
         let text = std::fs::read_to_string(path).unwrap();
         for s in RobotConfig::SECTIONS.iter().chain(SHELL_SECTIONS.iter()) {
