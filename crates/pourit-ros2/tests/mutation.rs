@@ -11,21 +11,10 @@
 use pourit_ros2::msg::{builtin_interfaces as bi, geometry_msgs as gm, pourit_msgs, sensor_msgs as sm, std_msgs as st, tf2_msgs, visualization_msgs as vm};
 use pourit_ros2::{decode, encode, RosMessage};
 
-/// xorshift64*: every failing case is reproducible from its seed.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+// The workspace's seeded generator (xorshift64*: every failing case is reproducible from its seed).
+#[path = "../../pourit-session/tests/support/rng.rs"]
+mod rng;
+use rng::Rng;
 
 fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();

@@ -1,5 +1,5 @@
 //! The fuzzers' seeded generator (xorshift64*): every failing case is reproducible from its
-//! number. Shared by the session, runtime and shell mutation tests.
+//! number. Shared by the session, runtime, shell and ROS 2 mutation tests.
 
 pub struct Rng(pub u64);
 
