@@ -192,6 +192,21 @@ def recording(path: Path, classes) -> dict:
     return out
 
 
+def kill_left(daemons: dict) -> None:
+    """Kills the daemons still running (a test that failed before stopping them)."""
+    for p in daemons.values():
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def make_credentials(where, users, **endpoint_env) -> None:
+    """Certificates and usrpwd files for `users` under where/certs (scripts/make-zenoh-credentials.sh)."""
+    r = subprocess.run(["bash", str(CREDS), str(where / "certs"), *users], env=dict(os.environ, **endpoint_env),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
 @pytest.fixture(scope="module")
 def fleet(bins, episode, tmp_path_factory):
     if shutil.which("openssl") is None:
@@ -199,10 +214,7 @@ def fleet(bins, episode, tmp_path_factory):
     where = tmp_path_factory.mktemp("fleet")
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    users = [*ROBOTS, *(f"camera-{r}" for r in ROBOTS), *(f"arm-{r}" for r in ROBOTS), "supervisor"]
-    r = subprocess.run(["bash", str(CREDS), str(where / "certs"), *users], env=dict(os.environ, POURIT_TCP_ENDPOINT=endpoint),
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    make_credentials(where, [*ROBOTS, *(f"camera-{r}" for r in ROBOTS), *(f"arm-{r}" for r in ROBOTS), "supervisor"], POURIT_TCP_ENDPOINT=endpoint)
     text = (FLEET / "router.json5").read_text()
     assert '"tcp/127.0.0.1:7447"' in text
     (where / "router.json5").write_text(text.replace('"tcp/127.0.0.1:7447"', f'"{endpoint}"'))
@@ -296,10 +308,7 @@ def fleet(bins, episode, tmp_path_factory):
         sub.undeclare()
         out["rc"] = stop(daemons)
     finally:
-        for p in daemons.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_left(daemons)
         for x in (supervisor, arm):
             if x is not None:
                 x.close()
@@ -341,10 +350,7 @@ def direct(bins, episode, tmp_path_factory):
         out["measure"] = {r: json.loads((where / f"measure-{r}.json").read_text()) for r in ROBOTS}
         out["rc"] = stop(daemons)
     finally:
-        for p in daemons.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_left(daemons)
         for s in sessions.values():
             s.close()
     return out
@@ -486,10 +492,7 @@ def tls_sites(bins, episode, tmp_path_factory):
     a, b = f"tls/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
     robots = ["robot1", "robot2"]
     site = {"robot1": a, "robot2": b}
-    users = [*robots, *(f"camera-{r}" for r in robots), "supervisor"]
-    r = subprocess.run(["bash", str(CREDS), str(where / "certs"), *users], env=dict(os.environ, POURIT_TLS_ENDPOINT=a),
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    make_credentials(where, [*robots, *(f"camera-{r}" for r in robots), "supervisor"], POURIT_TLS_ENDPOINT=a)
     text = (FLEET / "router-tls.json5").read_text()
     assert '"tls/127.0.0.1:7447"' in text
     (where / "router.json5").write_text(text.replace('"tls/127.0.0.1:7447"', f'"{a}"'))
@@ -529,10 +532,7 @@ def tls_sites(bins, episode, tmp_path_factory):
         out["feedback"] = list(feedback)
         out["rc"] = stop(daemons)
     finally:
-        for p in daemons.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_left(daemons)
         if supervisor is not None:
             supervisor.close()
         for p in routers:
