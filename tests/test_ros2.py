@@ -350,3 +350,13 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     with open(tmp_path / "live.mcap", "rb") as f:
         stamps = [FrameTransform.FromString(m.data).timestamp.ToNanoseconds() for _, _, m in make_reader(f).iter_messages(topics=["/tf/base_from_camera"])]
     assert latched_stamp_ns in stamps, stamps
+    # Record == replay holds for ROS 2 inputs too: the recording keeps them in the own format
+    # with the loop's events, and its replay gives the daemon's commands byte for byte, in order.
+    from test_daemon import recorded
+
+    r = run(cli, "replay", tmp_path / "live.mcap", "--model", model, "--threads", "1", "--no-images", "--out", tmp_path / "live-replay.mcap",
+            "--summary-json", tmp_path / "live-replay.json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "live-replay.json").read_text())["schedule"] == "recorded"
+    commands_recorded, replayed = recorded(tmp_path / "live.mcap"), recorded(tmp_path / "live-replay.mcap")
+    assert len(commands_recorded) >= 100 and replayed == commands_recorded, (len(commands_recorded), len(replayed))
