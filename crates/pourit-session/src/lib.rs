@@ -9,12 +9,15 @@
 //!   command) as typed [`writer::OutMessage`]s.
 //! * [`writer`] / [`reader`]: MCAP files with protobuf messages, time from the session only, and
 //!   the `pourit` metadata records.
+//! * [`integrity`]: the CRCs of a session file, verified while reading: corrupt chunks are
+//!   reported and skipped.
 //! * [`folder`]: frame folders (the renderer's sequences, the example frames) for `make-session`.
 //! * [`proto`]: pourit's own `pourit.v1` messages.
 //! * [`ros2`]: `[ros2]`, ROS 2 inputs and outputs (CDR), rosbag2 MCAP recordings.
 
 pub mod folder;
 pub mod inputs;
+pub mod integrity;
 pub mod outputs;
 pub mod proto;
 pub mod reader;
