@@ -2,7 +2,10 @@
 //! zstd- and lz4-compressed, as other tools write them) and a rosbag2 (ROS 2 CDR through the
 //! `[ros2]` decoders) with random byte changes, length-field
 //! overwrites and cuts. Every case must end in messages and/or a named `read_error`, never a
-//! panic, an abort or an unbounded allocation.
+//! panic, an abort or an unbounded allocation. A CRC failure is never silent: the fuzzer walks
+//! the file's records itself, and for every chunk whose stored CRC does not match its records
+//! (and a data section whose CRC does not match) the reader must report that chunk (section), or
+//! have stopped before it with a `read_error`.
 //!
 //! CI runs `POURIT_FUZZ_CASES` (default 3000) cases; the documented long run is
 //! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-session --test mutation` under
@@ -87,6 +90,60 @@ fn ros_bag() -> Vec<u8> {
     bytes
 }
 
+/// What an independent walk over the top-level records finds: the offsets of chunks whose stored
+/// CRC (non-zero) mismatches their decompressed records, and whether the data section's CRC
+/// (non-zero) mismatches. The walk stops at the first record that does not fit.
+fn crc_truth(b: &[u8]) -> (Vec<u64>, bool) {
+    fn u64_at(b: &[u8], at: usize) -> Option<u64> {
+        Some(u64::from_le_bytes(b.get(at..at + 8)?.try_into().ok()?))
+    }
+    fn u32_at(b: &[u8], at: usize) -> Option<u32> {
+        Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?))
+    }
+    /// The chunk's CRC mismatch: `Some(true)` bad, `Some(false)` good or CRC 0, `None` unreadable.
+    fn chunk_bad(body: &[u8]) -> Option<bool> {
+        let (usize_, crc) = (u64_at(body, 16)?, u32_at(body, 24)?);
+        let clen = u32_at(body, 28)? as usize;
+        let compression = std::str::from_utf8(body.get(32..32 + clen)?).ok()?;
+        let size = u64_at(body, 32 + clen)? as usize;
+        let data = body.get(40 + clen..40 + clen + size)?;
+        if crc == 0 || usize_ > 64 << 20 {
+            return Some(false);
+        }
+        let records = match compression {
+            "" => data.to_vec(),
+            "zstd" => zstd::bulk::decompress(data, usize_ as usize).ok()?,
+            "lz4" => {
+                use std::io::Read;
+                let mut out = Vec::new();
+                lz4::Decoder::new(data).ok()?.take(usize_ + 1).read_to_end(&mut out).ok()?;
+                out
+            }
+            _ => return None,
+        };
+        (records.len() == usize_ as usize).then(|| crc32fast::hash(&records) != crc)
+    }
+    let (mut bad_chunks, mut data_bad) = (Vec::new(), false);
+    if b.get(..8) != Some(mcap::MAGIC) {
+        return (bad_chunks, data_bad);
+    }
+    let mut at = 8usize;
+    while let (Some(&opcode), Some(len)) = (b.get(at), u64_at(b, at + 1)) {
+        let Some(body) = usize::try_from(len).ok().filter(|n| *n <= 64 << 20).and_then(|n| b.get(at + 9..at + 9 + n)) else { break };
+        match opcode {
+            0x06 if chunk_bad(body) == Some(true) => bad_chunks.push(at as u64),
+            0x0F => {
+                let saved = u32_at(body, 0).unwrap_or(0);
+                data_bad = saved != 0 && crc32fast::hash(&b[..at]) != saved;
+                break;
+            }
+            _ => {}
+        }
+        at += 9 + body.len();
+    }
+    (bad_chunks, data_bad)
+}
+
 fn mutate(rng: &mut Rng, bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
     for _ in 0..1 + rng.below(6) {
@@ -128,7 +185,7 @@ fn mutated_sessions_never_panic() {
         assert_eq!(s.messages.len(), if k == 3 { 62 } else { 82 }, "original {k}");
         assert!(s.messages.iter().all(|m| decode_record(m, &Default::default()).is_ok_and(|i| !i.is_empty())), "original {k}");
     }
-    let (mut errors, mut decoded) = (0usize, 0usize);
+    let (mut errors, mut decoded, mut crc_failures) = (0usize, 0usize, 0usize);
     for case in 0..cases {
         let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (case as u64 + 1));
         let original = &originals[case % originals.len()];
@@ -136,17 +193,29 @@ fn mutated_sessions_never_panic() {
         let result = std::panic::catch_unwind(|| {
             let s = read_session(&bytes);
             let ok = s.messages.iter().filter(|m| decode_record(m, &Default::default()).is_ok()).count();
-            (s.read_error.is_some(), ok)
+            (s.read_error.is_some() || s.integrity.is_corrupt(), ok, s)
         });
         match result {
-            Ok((err, ok)) => {
+            Ok((err, ok, s)) => {
                 errors += usize::from(err);
                 decoded += ok;
+                let (bad_chunks, data_bad) = crc_truth(&bytes);
+                crc_failures += bad_chunks.len();
+                if s.read_error.is_none() {
+                    for offset in &bad_chunks {
+                        assert!(s.integrity.corrupt_chunks.iter().any(|c| c.offset == *offset), "case {case}: the chunk at byte {offset} fails its CRC, the reader did not say so: {:?}", s.integrity);
+                    }
+                    if data_bad {
+                        assert!(matches!(s.integrity.data_section, pourit_session::integrity::SectionCrc::Mismatch { .. }), "case {case}: the data section fails its CRC, the reader did not say so: {:?}", s.integrity);
+                    }
+                }
             }
             Err(_) => panic!("case {case} panicked (reproduce with this case number)"),
         }
     }
-    // The mutations do hit: most cases end in a named read error.
+    // The mutations do hit: most cases end in a named read error or a reported corruption, and
+    // many of them damage a chunk's records.
     assert!(errors * 2 > cases, "only {errors} of {cases} cases were errors");
+    assert!(crc_failures * 10 > cases, "only {crc_failures} chunk CRC failures in {cases} cases");
     assert!(decoded > 0);
 }
