@@ -147,6 +147,9 @@ pub enum InputError {
     /// A replay that processed no frame (`reason`: the most frequent skip, or no images).
     #[error("{}: no frame could be processed ({reason})", path.display())]
     NoFrameProcessed { path: PathBuf, reason: String },
+    /// A session that fails its CRC checks, with `--strict` (`problems`: one per line).
+    #[error("{}: corrupt (--strict): {problems}", path.display())]
+    Corrupt { path: PathBuf, problems: String },
     /// A session with no inputs to publish.
     #[error("{}: no input messages to publish", path.display())]
     NoInputs { path: PathBuf },

@@ -147,6 +147,24 @@ pub struct Summary {
     pub ground_truth_pouring_frames_with_valid_feedback: u64,
     pub session_duration_s: f64,
     pub timing_median_ms: BTreeMap<&'static str, f64>,
+    /// What the input file's CRC checks found (filled by the reader's owner: a replay).
+    pub integrity: IntegritySummary,
+}
+
+/// The input file's integrity in a summary: what was lost to corrupt chunks (whose messages
+/// were skipped, never used) and what could not be verified.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct IntegritySummary {
+    /// Whether CRCs were verified.
+    pub crc_verified: bool,
+    pub corrupt_chunks: u64,
+    pub messages_lost_to_corruption: u64,
+    /// Camera images in corrupt chunks (also counted in `skipped` as `corrupt_chunk`).
+    pub frames_lost_to_corruption: u64,
+    /// Chunks written without a CRC (used, but unverifiable).
+    pub unverifiable_chunks: u64,
+    /// One line per problem (corrupt chunks, section and attachment CRC mismatches).
+    pub problems: Vec<String>,
 }
 
 fn bump(map: &mut BTreeMap<String, u64>, kind: &str) {
@@ -267,6 +285,7 @@ impl RunStats {
                 _ => 0.0,
             },
             timing_median_ms: self.timings.iter().filter_map(|(k, v)| v.spread().map(|s| (*k, s.median))).collect(),
+            integrity: IntegritySummary::default(),
         }
     }
 }

@@ -8,7 +8,8 @@ use anyhow::Result;
 use clap::Args;
 use pourit_session::inputs::Input;
 use pourit_session::reader::{decode_record, SessionReader};
-use pourit_session::ros2::inputs::Ros2Inputs;
+use pourit_session::integrity::SectionCrc;
+use pourit_session::ros2::inputs::{Ros2Inputs, RosInput};
 use pourit_session::topics;
 use serde_json::json;
 
@@ -25,6 +26,9 @@ pub struct InfoArgs {
     /// `[ros2]` topic names).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Do not verify the CRCs (every chunk that parses is counted, damaged or not).
+    #[arg(long)]
+    pub no_verify_crc: bool,
 }
 
 pub fn run(args: &InfoArgs) -> Result<()> {
@@ -35,6 +39,9 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     };
     let ros2 = Ros2Inputs::new(&ros2_section);
     let mut s = SessionReader::open(&args.session).map_err(InputError::from)?;
+    if args.no_verify_crc {
+        s = s.without_crc_checks();
+    }
     s.peek_start();
     if !s.has_pending() && s.read_error.is_some() {
         return Err(InputError::NotASession { path: args.session.clone(), reason: s.read_error.unwrap_or_default() }.into());
@@ -129,6 +136,14 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         "read_error": s.read_error,
         "finished": s.finished,
         "log_time_regressions": s.log_time_regressions,
+        "integrity": {
+            "corrupt": s.integrity.is_corrupt(),
+            "messages_lost": s.integrity.messages_lost(),
+            "images_lost": s.integrity.lost_on(|t| t == topics::IMAGE || matches!(ros2.role(t), Some(RosInput::Image | RosInput::CompressedImage))),
+            "unverifiable": s.integrity.has_unverifiable(),
+            "problems": s.integrity.problems(),
+            "checks": &s.integrity,
+        },
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -140,6 +155,25 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
     } else if !s.finished {
         println!("  INCOMPLETE: no summary/footer (the writer did not finish; every message is readable)");
+    }
+    let integrity = &s.integrity;
+    for p in integrity.problems() {
+        println!("  {p}");
+    }
+    let mut unverifiable = Vec::new();
+    if !integrity.unverifiable_chunks.is_empty() {
+        unverifiable.push(format!("{} of {} chunks", integrity.unverifiable_chunks.len(), integrity.chunks));
+    }
+    if integrity.data_section == SectionCrc::Unverifiable {
+        unverifiable.push("the data section".into());
+    }
+    if integrity.summary_section == SectionCrc::Unverifiable {
+        unverifiable.push("the summary".into());
+    }
+    if !unverifiable.is_empty() {
+        println!("  unverifiable (written without CRCs): {}", unverifiable.join(", "));
+    } else if !integrity.is_corrupt() && integrity.chunks > 0 {
+        println!("  CRCs: {} chunks, data section and summary verified", integrity.chunks);
     }
     for (t, (schema, n, a, b)) in &channels {
         println!("  {t:<28} {schema:<28} {n:>6} msgs  {:.3} .. {:.3} s", *a as f64 / 1e9, *b as f64 / 1e9);
@@ -153,7 +187,9 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     if s.log_time_regressions > 0 {
         println!("  {} messages out of log-time order in the file (replay sorts them)", s.log_time_regressions);
     }
-    if missing.is_empty() {
+    if missing.is_empty() && integrity.is_corrupt() {
+        println!("  nothing missing from the readable part, but {} messages were in corrupt chunks and are lost", integrity.messages_lost());
+    } else if missing.is_empty() {
         println!("  nothing missing");
     }
     for m in &missing {

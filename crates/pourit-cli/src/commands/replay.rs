@@ -81,6 +81,14 @@ pub struct ReplayArgs {
     /// which reproduces the daemon's dropped frames and watchdog HOLDs).
     #[arg(long)]
     pub every_frame: bool,
+    /// Refuse a session that fails a CRC check (a corrupt chunk, a data-section, summary or
+    /// attachment CRC mismatch): exit 2 instead of skipping the corrupt chunks' messages.
+    #[arg(long)]
+    pub strict: bool,
+    /// Do not verify the session's CRCs: every chunk that parses is used, damaged or not (for
+    /// measuring what verification costs).
+    #[arg(long, conflicts_with = "strict")]
+    pub no_verify_crc: bool,
     /// Serve the replay live on ADDR (e.g. 127.0.0.1:8765) to the Foxglove app or Lichtblick
     /// (Foxglove WebSocket protocol): camera, overlay, 3D scene, tf, feedback, command, status,
     /// paced by --rate. It has NO AUTHENTICATION: an address other than loopback also needs
@@ -147,7 +155,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let mut head = open()?;
     head.peek_start();
     if !head.has_pending() {
-        let why = head.read_error.clone().unwrap_or_else(|| "it holds no messages".into());
+        let why = head.read_error.clone().or_else(|| head.integrity.is_corrupt().then(|| head.integrity.problems().join("; "))).unwrap_or_else(|| "it holds no messages".into());
         return Err(InputError::NothingToReplay { path: args.session.clone(), reason: why }.into());
     }
     let session = head;
@@ -272,6 +280,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
     let read_bytes = Arc::new(AtomicU64::new(0));
     let reader = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
+    let reader = if args.no_verify_crc { reader.without_crc_checks() } else { reader };
     // A daemon's recording replays in the order its loop saw the messages.
     let mut session = if recorded_loop { reader.in_file_order() } else { reader };
     let terminal = std::io::stderr().is_terminal();
@@ -294,7 +303,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     let mut feed = SessionFeed::new(loop_cfg.schedule, Ros2Inputs::new(&ros2_section));
     let mut messages = 0usize;
     let mut fed = Ok(());
-    for msg in session.by_ref() {
+    while let Some(msg) = session.next() {
         messages += 1;
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
@@ -302,6 +311,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         }
         fed = feed.message(&msg, &mut frame_loop, &mut sink);
         if fed.is_err() {
+            break;
+        }
+        if args.strict && session.integrity.is_corrupt() {
             break;
         }
         if let Some(b) = &bar {
@@ -339,7 +351,20 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if session.yielded_out_of_order > 0 {
         eprintln!("warning: {}: {} messages more than {} out of log-time order were replayed in file order", args.session.display(), session.yielded_out_of_order, pourit_session::reader::REORDER_WINDOW);
     }
-    let summary = stats.summary();
+    if args.strict && session.integrity.is_corrupt() {
+        return Err(InputError::Corrupt { path: args.session.clone(), problems: session.integrity.problems().join("; ") }.into());
+    }
+    let mut summary = stats.summary();
+    summary.integrity = integrity_summary(&session.integrity, &Ros2Inputs::new(&ros2_section));
+    if summary.integrity.frames_lost_to_corruption > 0 {
+        *summary.skipped.entry("corrupt_chunk".into()).or_default() += summary.integrity.frames_lost_to_corruption;
+    }
+    for p in &summary.integrity.problems {
+        eprintln!("warning: {}: {p}", args.session.display());
+    }
+    if !session.integrity.unverifiable_chunks.is_empty() {
+        eprintln!("note: {}: {} of {} chunks were written without CRCs: unverifiable", args.session.display(), session.integrity.unverifiable_chunks.len(), session.integrity.chunks);
+    }
     let schedule = if recorded_loop { "the recording's loop events" } else { "every frame" };
     print_summary(&summary, wall_s, &args.session, was_interrupted, schedule);
     if let Some(p) = &args.summary_json {
@@ -363,6 +388,21 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         return Err(InputError::NoFrameProcessed { path: args.session.clone(), reason: why }.into());
     }
     Ok(())
+}
+
+/// The reader's CRC findings for the summary: camera images (own or `[ros2]` image topics) in
+/// corrupt chunks are the frames lost.
+fn integrity_summary(i: &pourit_session::integrity::Integrity, ros2: &Ros2Inputs) -> pourit_runtime::stats::IntegritySummary {
+    use pourit_session::ros2::inputs::RosInput;
+    let is_image = |t: &str| t == Topic::Image.name() || matches!(ros2.role(t), Some(RosInput::Image | RosInput::CompressedImage));
+    pourit_runtime::stats::IntegritySummary {
+        crc_verified: i.verified,
+        corrupt_chunks: i.corrupt_chunks.len() as u64,
+        messages_lost_to_corruption: i.messages_lost() as u64,
+        frames_lost_to_corruption: i.lost_on(is_image) as u64,
+        unverifiable_chunks: i.unverifiable_chunks.len() as u64,
+        problems: i.problems(),
+    }
 }
 
 /// A progress bar on a terminal (by bytes read: frames, x real time, time left), none otherwise.
@@ -600,6 +640,16 @@ fn print_summary(s: &Summary, wall_s: f64, session: &Path, interrupted: bool, sc
     line(format!("  watchdog: {} HOLDs {:?}", s.watchdog_holds.values().sum::<u64>(), s.watchdog_holds));
     if !s.input_issues.is_empty() {
         line(format!("  inputs not used: {:?}", s.input_issues));
+    }
+    let i = &s.integrity;
+    if !i.crc_verified {
+        line("  integrity: CRCs not verified (--no-verify-crc)".into());
+    } else if i.corrupt_chunks > 0 || !i.problems.is_empty() {
+        line(format!("  integrity: CORRUPT: {} chunks skipped, {} messages lost to corruption, {} of them frames", i.corrupt_chunks, i.messages_lost_to_corruption, i.frames_lost_to_corruption));
+    } else if i.unverifiable_chunks > 0 {
+        line(format!("  integrity: {} chunks unverifiable (written without CRCs), no CRC mismatch", i.unverifiable_chunks));
+    } else {
+        line("  integrity: every CRC checked out".into());
     }
     if let Some(d) = s.distance_m {
         line(format!("  distance landing->mouth: median {:.1} mm, p90 {:.1} mm, max {:.1} mm (n={})", d.median * 1e3, d.p90 * 1e3, d.max * 1e3, d.n));
