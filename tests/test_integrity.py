@@ -8,7 +8,9 @@ by `pourit-cli info` and `replay` on copies of the committed sample with one byt
   exit 0; `--strict` exits 2;
 * every file the independent reader (the Python `mcap` package, `validate_crcs=True`) rejects
   for a CRC, of a seeded set of mutated copies, pourit reports as corrupt (or unreadable);
-* the files pourit writes pass that reader's CRC checks and carry non-zero chunk CRCs.
+* the files pourit writes (replay --out in both formats, make-session) pass that reader's CRC
+  checks and carry non-zero chunk CRCs (record and the daemon's recorder use the same
+  SessionWriter; crates/pourit-session/tests/mutation.rs checks the writers' CRCs too).
 
 The byte positions are found by walking the file's records here (not with pourit's code).
 Runs the release binary POURIT_CLI_RELEASE (missing: skip, or fail under POURIT_REQUIRE_RUST=1).
@@ -261,6 +263,29 @@ def test_every_crc_failure_the_independent_reader_sees_is_reported(cli, tmp_path
     assert flagged >= 20, flagged
 
 
+def check_crcs_written(f: Path):
+    """The independent reader's CRC checks pass, every chunk CRC is non-zero, the data-section CRC
+    is the file's."""
+    b = f.read_bytes()
+    assert python_crc_error(b) is None, f
+    cs = [body for at, op, body, n in records(b) if op == 0x06]
+    assert cs and all(struct.unpack_from("<I", b, body + 24)[0] != 0 for body in cs), f
+    ends = [body for at, op, body, n in records(b) if op == 0x0F]
+    assert ends and struct.unpack_from("<I", b, ends[0])[0] == zlib.crc32(b[:ends[0] - 9]), f
+
+
+def test_make_session_writes_crcs(cli, tmp_path):
+    from conftest import examples_dir
+
+    d = examples_dir()
+    if not os.path.isdir(d):
+        pytest.skip(f"real example frames not available at {d} (set POURIT_EXAMPLES)")
+    out = tmp_path / "real.mcap"
+    r = run(cli, "make-session", "--frames", d, "--out", out)
+    assert r.returncode == 0, r.stderr
+    check_crcs_written(out)
+
+
 def test_pourit_writes_crcs(cli, model, tmp_path):
     out = tmp_path / "out.mcap"
     r = run(cli, "replay", SAMPLE / "session.mcap", "--model", model, "--threads", "1", "--out", out, "--no-images")
@@ -271,9 +296,4 @@ def test_pourit_writes_crcs(cli, model, tmp_path):
     files = [out, *bag.glob("*.mcap")]
     assert len(files) == 2
     for f in files:
-        b = f.read_bytes()
-        assert python_crc_error(b) is None, f
-        cs = [(at, body) for at, op, body, n in records(b) if op == 0x06]
-        assert cs and all(struct.unpack_from("<I", b, body + 24)[0] != 0 for _, body in cs), f
-        ends = [body for at, op, body, n in records(b) if op == 0x0F]
-        assert ends and struct.unpack_from("<I", b, ends[0])[0] == zlib.crc32(b[:ends[0] - 9]), f
+        check_crcs_written(f)
