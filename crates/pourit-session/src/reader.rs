@@ -421,16 +421,12 @@ impl<R: std::io::Read> SessionReader<R> {
     /// channels not known yet are taken from it). Returns whether a message was added.
     fn take(&mut self, record: mcap::records::Record<'_>, trusted: bool) -> bool {
         match record {
-            mcap::records::Record::Schema { header, data } => {
-                if trusted || !self.schemas.contains_key(&header.id) {
-                    self.schemas.insert(header.id, SchemaDef { name: header.name, encoding: header.encoding, data: data.into_owned().into() });
-                }
+            mcap::records::Record::Schema { header, data } if trusted || !self.schemas.contains_key(&header.id) => {
+                self.schemas.insert(header.id, SchemaDef { name: header.name, encoding: header.encoding, data: data.into_owned().into() });
             }
-            mcap::records::Record::Channel(c) => {
-                if trusted || !self.channels.contains_key(&c.id) {
-                    let schema = self.schemas.get(&c.schema_id).cloned();
-                    self.channels.insert(c.id, Arc::new(ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema }));
-                }
+            mcap::records::Record::Channel(c) if trusted || !self.channels.contains_key(&c.id) => {
+                let schema = self.schemas.get(&c.schema_id).cloned();
+                self.channels.insert(c.id, Arc::new(ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema }));
             }
             _ if !trusted => {}
             mcap::records::Record::Metadata(md) => {
