@@ -73,6 +73,9 @@ pub struct Integrity {
     pub corrupt_attachments: Vec<String>,
     /// Bytes the CRCs were computed over.
     pub verified_bytes: u64,
+    /// Messages taken from a chunk cut off by the end of the file (its CRC cannot be checked:
+    /// used unverified, as a truncated file's complete messages are).
+    pub unverified_truncated_chunk_messages: usize,
 }
 
 impl Integrity {
@@ -94,7 +97,7 @@ impl Integrity {
 
     /// Whether something could not be verified (chunks or sections written without CRCs).
     pub fn has_unverifiable(&self) -> bool {
-        !self.unverifiable_chunks.is_empty() || self.data_section == SectionCrc::Unverifiable || self.summary_section == SectionCrc::Unverifiable
+        !self.unverifiable_chunks.is_empty() || self.unverified_truncated_chunk_messages > 0 || self.data_section == SectionCrc::Unverifiable || self.summary_section == SectionCrc::Unverifiable
     }
 
     /// One line per problem, for warnings and `info` (empty when everything checked out).
@@ -150,6 +153,25 @@ pub(crate) fn decompress(compression: &str, data: &[u8], uncompressed_size: u64,
         return Err(format!("records are {} bytes, the header says {size}", out.len()));
     }
     Ok(out)
+}
+
+/// The complete records at the start of a cut-off chunk record's `body` (uncompressed chunks
+/// only: a cut compressed stream is not decoded), for a file truncated inside its last chunk.
+pub(crate) fn truncated_chunk_records(body: &[u8]) -> Vec<(u8, &[u8])> {
+    let Some(clen) = body.get(28..32).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes) else { return Vec::new() };
+    let start = 32 + clen as usize + 8;
+    if clen != 0 || body.len() < start {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    let mut rest = &body[start..];
+    while let Some((head, after)) = rest.split_first_chunk::<9>() {
+        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
+        let Some(data) = usize::try_from(len).ok().and_then(|n| after.get(..n)) else { break };
+        out.push((head[0], data));
+        rest = &after[data.len()..];
+    }
+    out
 }
 
 /// Splits a chunk's records into (opcode, body); an error names the first record that does not

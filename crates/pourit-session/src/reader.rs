@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crate::inputs::{self, Input, InputIssue};
-use crate::integrity::{decompress, split_records, ChunkProblem, CorruptChunk, Integrity, SectionCrc};
+use crate::integrity::{decompress, split_records, truncated_chunk_records, ChunkProblem, CorruptChunk, Integrity, SectionCrc};
 use crate::ros2::inputs::{Ros2Inputs, Ros2Problem};
 use crate::topics::{SchemaDef, Topic};
 
@@ -224,6 +224,10 @@ pub struct SessionReader<R: std::io::Read> {
     offset: u64,
     /// The running CRC of the current section (data, then summary).
     section_hasher: Option<crc32fast::Hasher>,
+    /// The bytes read but not yet yielded as records (from `tail_start`): what is left of a
+    /// chunk the file's end cuts off.
+    tail: Vec<u8>,
+    tail_start: usize,
 }
 
 impl SessionReader<std::io::BufReader<std::fs::File>> {
@@ -260,6 +264,9 @@ impl<R: std::io::Read> SessionReader<R> {
             verify: true,
             offset: mcap::MAGIC.len() as u64,
             section_hasher: Some(data_section_hasher()),
+            tail: Vec::new(),
+            // The start magic is read without a record event.
+            tail_start: mcap::MAGIC.len(),
         }
     }
 
@@ -303,6 +310,7 @@ impl<R: std::io::Read> SessionReader<R> {
                     // is then only unfinished. Finished means footer and end magic both read.
                     if !self.data_end_seen {
                         self.read_error = Some(e.to_string());
+                        self.salvage_truncated_chunk();
                     }
                     self.finished = false;
                     self.ended = true;
@@ -314,7 +322,10 @@ impl<R: std::io::Read> SessionReader<R> {
                 LinearReadEvent::ReadRequest(need) => {
                     let buf = self.reader.insert(need.clamp(1, READ_SIZE));
                     match self.src.read(buf) {
-                        Ok(n) => self.reader.notify_read(n),
+                        Ok(n) => {
+                            self.tail.extend_from_slice(&buf[..n]);
+                            self.reader.notify_read(n);
+                        }
                         Err(e) => {
                             self.read_error = Some(format!("reading: {e}"));
                             self.ended = true;
@@ -327,6 +338,11 @@ impl<R: std::io::Read> SessionReader<R> {
             };
             let offset = self.offset;
             self.offset += (9 + data.len()) as u64;
+            self.tail_start = (self.tail_start + 9 + data.len()).min(self.tail.len());
+            if self.tail_start > self.tail.len() / 2 {
+                self.tail.drain(..self.tail_start);
+                self.tail_start = 0;
+            }
             // The section CRCs: over every record's bytes (opcode, length, body) from the start
             // magic to DataEnd, and from there up to the footer's CRC field.
             if self.verify {
@@ -377,6 +393,25 @@ impl<R: std::io::Read> SessionReader<R> {
             }
             if self.take(record, true) {
                 return;
+            }
+        }
+    }
+
+    /// A file cut inside an uncompressed chunk: its complete messages are used, unverified (the
+    /// CRC covers the whole chunk), as a truncated file's messages before the cut always were.
+    fn salvage_truncated_chunk(&mut self) {
+        let pending = self.tail.get(self.tail_start..).unwrap_or_default();
+        if pending.first() != Some(&mcap::records::op::CHUNK) {
+            return;
+        }
+        let parsed: Vec<mcap::records::Record<'static>> = truncated_chunk_records(pending.get(9..).unwrap_or_default()).into_iter().map_while(|(op, data)| mcap::parse_record(op, data).ok().map(|r| r.into_owned())).collect();
+        for r in parsed {
+            let is_message = matches!(r, mcap::records::Record::Message { .. });
+            if self.take(r, true) && is_message {
+                self.integrity.unverified_truncated_chunk_messages += 1;
+            }
+            if self.ended {
+                break;
             }
         }
     }

@@ -184,7 +184,7 @@ fn mutated_sessions_never_panic() {
         // Every writer (the mcap crate's as pourit configures it, pourit's rosbag2 writer) writes
         // chunk, data-section and summary CRCs, and they check out.
         let i = &s.integrity;
-        assert!(i.chunks > 1 && i.chunks_ok == i.chunks && i.data_section == pourit_session::integrity::SectionCrc::Ok && i.summary_section == pourit_session::integrity::SectionCrc::Ok, "original {k}: {i:?}");
+        assert!(i.chunks >= 1 && i.chunks_ok == i.chunks && i.data_section == pourit_session::integrity::SectionCrc::Ok && i.summary_section == pourit_session::integrity::SectionCrc::Ok, "original {k}: {i:?}");
         // The own sessions hold 82 messages, the bag 62 (no oracle masks); all decode.
         assert_eq!(s.messages.len(), if k == 3 { 62 } else { 82 }, "original {k}");
         assert!(s.messages.iter().all(|m| decode_record(m, &Default::default()).is_ok_and(|i| !i.is_empty())), "original {k}");

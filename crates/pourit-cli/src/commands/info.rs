@@ -164,6 +164,9 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     if !integrity.unverifiable_chunks.is_empty() {
         unverifiable.push(format!("{} of {} chunks", integrity.unverifiable_chunks.len(), integrity.chunks));
     }
+    if integrity.unverified_truncated_chunk_messages > 0 {
+        unverifiable.push(format!("{} messages of the chunk the end of the file cuts off", integrity.unverified_truncated_chunk_messages));
+    }
     if integrity.data_section == SectionCrc::Unverifiable {
         unverifiable.push("the data section".into());
     }
