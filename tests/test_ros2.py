@@ -90,7 +90,7 @@ def test_a_rosbag2_of_the_sample_replays_to_the_sample_feedback(cli, model, own,
     # commands, byte for byte.
     assert (tmp_path / "compressed.jsonl").read_text() == own["jsonl"].read_text()
     # rgb8 pixels decoded by Pillow instead of pourit's JPEG decoder: the same frames valid, the
-    # landing points within 3 mm (measured: see docs/ros2.md).
+    # landing points within 3 mm (measured: 0.08 mm median, 1.9 mm max; docs/ros2.md).
     a, b = jsonl(own["jsonl"]), jsonl(tmp_path / "raw.jsonl")
     assert [x["stamp_ns"] for x in a] == [x["stamp_ns"] for x in b]
     assert [x["feedback"]["valid"] for x in a] == [x["feedback"]["valid"] for x in b]
