@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use pourit_session::topics::SchemaDef;
+use pourit_session::topics::{SchemaDef, Topic};
 use pourit_viewer::{Viewer, ViewerSection, STATUS_TOPIC};
 use serde_json::json;
 
@@ -19,6 +19,10 @@ const STATUS_PERIOD: Duration = Duration::from_secs(1);
 const SLEEP_SLICE: Duration = Duration::from_millis(50);
 /// At the end, queued messages get this long to reach the viewer.
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
+/// After a viewer connects: how long its subscriptions may take at most, and how long they must
+/// stay unchanged before the replay starts.
+const SUBSCRIBE_WAIT: Duration = Duration::from_secs(3);
+const SUBSCRIBE_SETTLE: Duration = Duration::from_millis(300);
 
 /// What `--viewer` asks for.
 pub struct ViewRequest<'a> {
@@ -58,6 +62,12 @@ impl LiveView {
         let viewer = pourit_shell::viewer::start_viewer(o, "pourit-cli replay", [("session".to_string(), req.session.clone())].into(), runtime.handle()).map_err(InputError::from)?;
         let addr = viewer.local_addr();
         eprintln!("viewer: serving ws://{addr} (Foxglove WebSocket protocol, no authentication)");
+        // Every channel a replay can send, advertised before it starts, so that a viewer's
+        // subscriptions are in place for the first message of each.
+        for t in Topic::ALL {
+            viewer.advertise(t.name(), &t.schema());
+        }
+        viewer.advertise(STATUS_TOPIC, &pourit_viewer::status_schema());
         if !req.wait.is_zero() {
             eprintln!("viewer: waiting up to {:.0} s for a viewer to connect (Foxglove: Open connection, Foxglove WebSocket, ws://{addr})", req.wait.as_secs_f64());
             let until = Instant::now() + req.wait;
@@ -66,6 +76,18 @@ impl LiveView {
             }
             if viewer.stats().clients_connected == 0 {
                 eprintln!("viewer: nobody connected; replaying anyway");
+            } else {
+                // The viewer subscribes to the channels it was shown: start when its
+                // subscriptions have settled, so that it gets the first messages too.
+                let until = Instant::now() + SUBSCRIBE_WAIT;
+                let (mut seen, mut since) = (viewer.subscriptions(), Instant::now());
+                while Instant::now() < until && !interrupted.load(Ordering::SeqCst) && (seen == 0 || since.elapsed() < SUBSCRIBE_SETTLE) {
+                    std::thread::sleep(SLEEP_SLICE);
+                    let now = viewer.subscriptions();
+                    if now != seen {
+                        (seen, since) = (now, Instant::now());
+                    }
+                }
             }
         }
         Ok(Self { viewer, runtime, rate: req.rate, origin: None, interrupted, last_status: Instant::now(), session: req.session, messages: 0, frames: 0, last_log: 0 })

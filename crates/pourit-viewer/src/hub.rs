@@ -277,10 +277,17 @@ impl Hub {
         }
     }
 
-    pub fn send(&self, topic: &str, schema: &SchemaDef, log_time_ns: u64, data: &[u8]) {
+    /// Advertises the channel of (topic, schema) now, before its first message (a no-op when it
+    /// exists), so that viewers can subscribe before the first message is sent.
+    pub fn advertise(&self, topic: &str, schema: &SchemaDef) {
         let mut s = lock(&self.state);
         let State { channels, clients, .. } = &mut *s;
-        let idx = match channels.iter().position(|c| c.channel.topic == topic && c.channel.schema_name == schema.name) {
+        self.channel_index(channels, clients, topic, schema);
+    }
+
+    /// The index of the channel of (topic, schema), advertised to every client when new.
+    fn channel_index(&self, channels: &mut Vec<ChannelEntry>, clients: &mut BTreeMap<u64, ClientEntry>, topic: &str, schema: &SchemaDef) -> usize {
+        match channels.iter().position(|c| c.channel.topic == topic && c.channel.schema_name == schema.name) {
             Some(i) => i,
             None => {
                 let channel = Channel {
@@ -309,7 +316,13 @@ impl Hub {
                 channels.push(ChannelEntry { channel, latched, last: None });
                 channels.len() - 1
             }
-        };
+        }
+    }
+
+    pub fn send(&self, topic: &str, schema: &SchemaDef, log_time_ns: u64, data: &[u8]) {
+        let mut s = lock(&self.state);
+        let State { channels, clients, .. } = &mut *s;
+        let idx = self.channel_index(channels, clients, topic, schema);
         let entry = &mut channels[idx];
         if entry.latched || !clients.is_empty() {
             entry.last = Some((log_time_ns, Bytes::copy_from_slice(data)));

@@ -138,6 +138,12 @@ impl Viewer {
         self.hub.send(topic, schema, log_time_ns, data);
     }
 
+    /// Advertises the channel of (topic, schema) before its first message (see
+    /// [`Viewer::send`]): a viewer can then subscribe before anything is sent.
+    pub fn advertise(&self, topic: &str, schema: &SchemaDef) {
+        self.hub.advertise(topic, schema);
+    }
+
     /// Counters: clients, messages sent and dropped, clients refused or disconnected by reason.
     pub fn stats(&self) -> ViewerStats {
         self.hub.stats()
