@@ -11,9 +11,10 @@ rmw_zenoh peer written from rmw_zenoh's design doc (tests/ros2_peer.py, zenoh-py
 3. Bad ROS 2 messages in a bag (wrong type, cut CDR, a length that lies, an encoding pourit does
    not take, a pose in another frame) are counted, named skips.
 4. Live on loopback: the daemon with `[ros2] enabled` is a node the peer's graph lists with its
-   publishers and subscriptions; the peer publishes the sample's Image/CameraInfo/poses/tf_static
-   and receives TwistStamped commands equal to the daemon's own-key commands for the same frames,
-   and feedback equal to replay's for those frames; samples without the attachment, with a wrong
+   publishers and subscriptions; the peer publishes the sample's CompressedImage (then raw Image)
+   /CameraInfo/poses/tf_static and receives TwistStamped commands equal to the daemon's own-key
+   commands for the same frames, and feedback equal to replay's for those frames (of the session,
+   and of the same raw frames as a bag); samples without the attachment, with a wrong
    type hash, cut CDR or an unsupported encoding are counted by kind and the daemon keeps running.
 """
 from __future__ import annotations
@@ -212,6 +213,31 @@ def test_bad_ros2_messages_in_a_bag_are_counted_named_skips(cli, model, own, tmp
     assert (tmp_path / "bad.jsonl").read_text() == own["jsonl"].read_text()
 
 
+#: The raw-image phase of the live test runs this much later in capture time than the first.
+RAW_SHIFT_NS = 10_000_000_000
+
+
+def publish_shifted(peer, topics, shift_ns: int) -> dict[str, int]:
+    """The sample over `peer` at its recorded rate with every header stamp `shift_ns` later."""
+    pubs, counts = {}, {}
+    t0 = None
+    for log_time, topic, t, msg in ros2_bag.session_messages(SAMPLE / "session.mcap", topics, peer.typestore):
+        headers = [x.header for x in msg.transforms] if t == "tf2_msgs/msg/TFMessage" else [msg.header]
+        for h in headers:
+            ns = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec + shift_ns
+            h.stamp.sec, h.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        if topic not in pubs:
+            pubs[topic] = peer.publisher(topic, t, qos=ros2_bag.TOPIC_QOS.get(topic, ros2_bag.QOS_DEFAULT))
+            peer.wait_for_subscribers(pubs[topic], 1, timeout=10)
+        t0 = t0 if t0 is not None else (time.monotonic(), log_time)
+        delay = t0[0] + (log_time - t0[1]) / 1e9 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        pubs[topic].publish(msg, source_time_ns=log_time + shift_ns)
+        counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
 def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, tmp_path):
     from mcap.reader import make_reader
 
@@ -272,6 +298,11 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
         # The sample as a ROS camera driver and pose estimator publish it (recorded stamps).
         counts = ros2_bag.publish_session(peer, SAMPLE / "session.mcap", rate=1.0, topics=ros2_bag.COMPRESSED_TOPICS, wait_for_subscribers=1)
         assert counts["/camera/image_raw/compressed"] == 90
+        time.sleep(1.0)
+        with lock:
+            n_compressed = len(own_fbs)
+        # Again as a camera driver publishing raw sensor_msgs/Image (rgb8), RAW_SHIFT_NS later.
+        assert publish_shifted(peer, ros2_bag.DEFAULT_TOPICS, RAW_SHIFT_NS)["/camera/image_raw"] == 90
         time.sleep(1.0)
         # Bad samples, each a counted skip.
         img_pub = peer.publisher("/camera/image_raw", "sensor_msgs/msg/Image")
@@ -334,12 +365,28 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
             fb = Feedback.FromString(m.data)
             replay_fb[fb.stamp_ns] = frame_own_feedback(Feedback, m.data)
     compared = 0
-    for fb in live:
+    for fb in live[:n_compressed]:
         mine = frame_own_feedback(Feedback, fb.SerializeToString())
         if mine is not None and replay_fb.get(fb.stamp_ns) is not None:
             assert mine == replay_fb[fb.stamp_ns], fb.stamp_ns
             compared += 1
     assert compared >= 40, compared
+    # The raw frames give what replay of the same raw frames as a rosbag2 gives.
+    raw_bag = ros2_bag.write_rosbag2_from_session(SAMPLE / "session.mcap", tmp_path / "raw_bag")
+    r = run(cli, "replay", raw_bag, "--config", SAMPLE / "robot.toml", "--model", model, "--out", tmp_path / "raw.mcap", "--no-images", "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    raw_fb = {}
+    with open(tmp_path / "raw.mcap", "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(topics=["/pourit/feedback"]):
+            raw_fb[Feedback.FromString(m.data).stamp_ns] = frame_own_feedback(Feedback, m.data)
+    compared_raw = 0
+    for fb in live[n_compressed:]:
+        fb.stamp_ns -= RAW_SHIFT_NS
+        mine = frame_own_feedback(Feedback, fb.SerializeToString())
+        if mine is not None and raw_fb.get(fb.stamp_ns) is not None:
+            assert mine == raw_fb[fb.stamp_ns], fb.stamp_ns
+            compared_raw += 1
+    assert compared_raw >= 40, compared_raw
     assert abs(len(ros_fbs) - len(live)) <= 1
     valid_ros = sum(m.msg.valid for m in ros_fbs)
     assert abs(valid_ros - sum(fb.valid for fb in live)) <= 1 and valid_ros >= 40
