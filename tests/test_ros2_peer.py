@@ -145,10 +145,18 @@ def test_attachment_layout_is_zenoh_ext_serialisation():
 
 def _load_zenoh_ros2_sdk():
     """zenoh-ros2-sdk's pure modules, without its package __init__ (which opens sessions and
-    clones message repositories): ZENOH_ROS2_SDK_DIR or the unpacked wheel in /tmp/probe."""
-    root = Path(os.environ.get("ZENOH_ROS2_SDK_DIR", "/tmp/probe/py/sdk")) / "zenoh_ros2_sdk"
+    clones message repositories): the installed package (python/train's test extra), or the
+    folder ZENOH_ROS2_SDK_DIR holding `zenoh_ros2_sdk/`."""
+    import importlib.util
+
+    if "ZENOH_ROS2_SDK_DIR" in os.environ:
+        root = Path(os.environ["ZENOH_ROS2_SDK_DIR"]) / "zenoh_ros2_sdk"
+    else:
+        spec = importlib.util.find_spec("zenoh_ros2_sdk") if "zenoh_ros2_sdk" not in sys.modules else None
+        locations = list(spec.submodule_search_locations or []) if spec else list(getattr(sys.modules.get("zenoh_ros2_sdk"), "__path__", []))
+        root = Path(locations[0]) if locations else Path("zenoh_ros2_sdk-not-installed")
     if not (root / "keyexpr.py").exists():
-        pytest.skip(f"zenoh_ros2_sdk sources not found at {root}")
+        pytest.skip(f"zenoh_ros2_sdk sources not found at {root} (pip install zenoh-ros2-sdk: python/train[test])")
     if "zenoh_ros2_sdk" not in sys.modules:
         pkg = types.ModuleType("zenoh_ros2_sdk")
         pkg.__path__ = [str(root)]
