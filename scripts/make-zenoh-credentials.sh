@@ -48,6 +48,15 @@ issue() {
 
 sans="DNS:localhost,IP:127.0.0.1${POURIT_DAEMON_SANS:+,$POURIT_DAEMON_SANS}"
 issue pourit-daemon "$sans" serverAuth,clientAuth
+# The link-fault settings every client file carries (docs/fleet.md "Link faults").
+retry='retry: { period_init_ms: 100, period_max_ms: 200, period_increase_factor: 2 }'
+tx='tx: { lease: 1000, keep_alive: 4, queue: { size: { real_time: 1 } } }'
+link_faults='  // Link faults (docs/fleet.md): a silent router is declared dead after 1 s (keep-alives every
+  // 250 ms; Zenoh'"'"'s default is 10 s), its tokens are withdrawn, and reconnection is tried at once,
+  // then every 100-200 ms (default 1 s doubling to 4 s). Every put carries its send time
+  // (timestamping). One real-time batch per link: commands are dropped, not queued, when the link
+  // stalls (only the newest command may act, docs/arm.md).
+  timestamping: { enabled: true },'
 : > "$dir/users.txt"
 for n in "${names[@]}"; do
   issue "$n" "DNS:$n" clientAuth
@@ -57,15 +66,22 @@ for n in "${names[@]}"; do
 // Zenoh client configuration for identity "$n" (mutual TLS), made by make-zenoh-credentials.sh.
 {
   mode: "client",
-  connect: { endpoints: ["$tls_endpoint"] },
+  connect: { endpoints: ["$tls_endpoint"], $retry },
   scouting: { multicast: { enabled: false } },
-  transport: { link: { tls: {
-    root_ca_certificate: "$dir/ca.pem",
-    enable_mtls: true,
-    connect_certificate: "$dir/$n.pem",
-    connect_private_key: "$dir/$n.key",
-    verify_name_on_connect: true,
-  } } },
+$link_faults
+  transport: {
+    unicast: { open_timeout: 2000 },
+    link: {
+      $tx,
+      tls: {
+        root_ca_certificate: "$dir/ca.pem",
+        enable_mtls: true,
+        connect_certificate: "$dir/$n.pem",
+        connect_private_key: "$dir/$n.key",
+        verify_name_on_connect: true,
+      },
+    },
+  },
 }
 JSON
   cat > "$dir/$n-usrpwd.json5" <<JSON
@@ -73,9 +89,14 @@ JSON
 // encrypted), made by make-zenoh-credentials.sh.
 {
   mode: "client",
-  connect: { endpoints: ["$tcp_endpoint"] },
+  connect: { endpoints: ["$tcp_endpoint"], $retry },
   scouting: { multicast: { enabled: false } },
-  transport: { auth: { usrpwd: { user: "$n", password: "$pw" } } },
+$link_faults
+  transport: {
+    unicast: { open_timeout: 2000 },
+    link: { $tx },
+    auth: { usrpwd: { user: "$n", password: "$pw" } },
+  },
 }
 JSON
 done

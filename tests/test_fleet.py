@@ -1,6 +1,7 @@
 """A fleet on loopback: four robots' daemons, their publishers and a supervisor through one Zenoh
-router (scripts/zenoh-router.py: a router-mode session of the Zenoh engine, run with the shipped
-config/fleet/router.json5: usrpwd identities and access control per robot), the daemons run with
+router run with the shipped config/fleet/router.json5 (usrpwd identities and access control per
+robot): the real `zenohd` when it is installed (`scripts/setup.sh --zenohd`; tests/fleet_router.py),
+else scripts/zenoh-router.py (a router-mode session of the same engine). The daemons run with
 config/fleet/robot.toml's [zenoh]/[topics] (client, require usrpwd).
 
 Inputs: a short simulated oracle episode (python/sim, 30 Hz, 115 frames, mask pictures), the
@@ -41,6 +42,7 @@ from pathlib import Path
 import pytest
 
 from rust_tools import REPO, binary
+import fleet_router
 
 zenoh = pytest.importorskip("zenoh")
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -49,7 +51,6 @@ pytest.importorskip("pourit_sim")
 from test_daemon import _example, enum, free_port, zconf  # noqa: E402
 
 ROBOTS = [f"robot{k}" for k in range(1, 5)]
-ROUTER = REPO / "scripts/zenoh-router.py"
 FLEET = REPO / "config/fleet"
 CREDS = REPO / "scripts/make-zenoh-credentials.sh"
 MARK = b"NOT-THIS-ROBOTS-COMMAND"
@@ -72,16 +73,14 @@ def bins() -> dict:
             "cli": binary("POURIT_CLI_RELEASE", "release pourit-cli binary")}
 
 
-@pytest.fixture(scope="module")
-def episode(bins, tmp_path_factory):
-    """A simulated oracle episode (session with /camera/mask) and the robot.toml sections of its
-    calibration (everything before the sim's [zenoh] section)."""
-    where = tmp_path_factory.mktemp("episode")
-    (where / "sim.toml").write_text(SIM_CONFIG)
+def render_episode(bins, where: Path, sim_config: str, timeout: float = 300) -> dict:
+    """A simulated oracle episode of `sim_config` (session with /camera/mask), the robot.toml
+    sections of its calibration (everything before the sim's [zenoh] section) and its frame count."""
+    (where / "sim.toml").write_text(sim_config)
     env = dict(os.environ, POURIT_DAEMON=str(bins["daemon"]), POURIT_CLI=str(bins["cli"]))
     r = subprocess.run([sys.executable, "-m", "pourit_sim.cli", "episode", "--config", str(where / "sim.toml"), "--perception", "oracle",
                         "--scenario", "static", "--record", str(where / "oracle.mcap"), "--work", str(where / "work")],
-                       env=env, capture_output=True, text=True, timeout=300)
+                       env=env, capture_output=True, text=True, timeout=timeout)
     assert r.returncode == 0, r.stderr[-3000:]
     (toml,) = (where / "work").glob("*.toml")
     calibration = toml.read_text().split("\n[zenoh]")[0]
@@ -90,16 +89,20 @@ def episode(bins, tmp_path_factory):
     return {"session": where / "oracle.mcap", "calibration": calibration, "frames": frames}
 
 
+@pytest.fixture(scope="module")
+def episode(bins, tmp_path_factory):
+    return render_episode(bins, tmp_path_factory.mktemp("episode"), SIM_CONFIG)
+
+
 def fleet_sections() -> str:
     return (FLEET / "robot.toml").read_text().split("# --- fleet sections ---")[1]
 
 
-def start_router(where: Path, port: int) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, str(ROUTER), "--config", str(where / "router.json5")], cwd=where,
-                         stdout=subprocess.PIPE, stderr=open(where / "router.log", "a"), text=True)
-    line = p.stdout.readline()
-    assert "router listening" in line, (where / "router.log").read_text()
-    return p
+def start_router(where: Path, listen: str, connect=(), log_name="router.log") -> fleet_router.Router:
+    """The fleet's router (zenohd when installed) from where/router.json5, listening on `listen`."""
+    r = fleet_router.Router(fleet_router.default_kind(), where / "router.json5", where, listen, list(connect), log_name)
+    r.start()
+    return r
 
 
 def open_file(path: Path):
@@ -223,7 +226,7 @@ def fleet(bins, episode, tmp_path_factory):
     classes = _example().message_classes()
     out = {"where": where, "endpoint": endpoint, "classes": classes}
     certs = where / "certs"
-    router = start_router(where, port)
+    router = start_router(where, endpoint)
     daemons = start_daemons(bins, where, config, lambda r: ["--zenoh-config", str(certs / f"{r}-usrpwd.json5")])
     feedback: list[tuple[float, str]] = []
     lock = threading.Lock()
@@ -294,12 +297,9 @@ def fleet(bins, episode, tmp_path_factory):
         pubs = {r: publisher(bins, episode["session"], "--zenoh-config", certs / f"camera-{r}-usrpwd.json5", robot=r,
                              extra=["--loop", "--duration", "9"]) for r in ROBOTS}
         time.sleep(1.5 + 3.0)
-        router.kill()
-        router.wait()
-        out["t_kill"] = time.time()
+        out["t_kill"] = router.kill()
         time.sleep(2.0)
-        router = start_router(where, port)
-        out["t_restart"] = time.time()
+        out["t_restart"] = router.start()
         for p in pubs.values():
             done(p)
         time.sleep(1.0)
@@ -312,8 +312,7 @@ def fleet(bins, episode, tmp_path_factory):
         for x in (supervisor, arm):
             if x is not None:
                 x.close()
-        router.send_signal(signal.SIGTERM)
-        router.wait(timeout=30)
+        router.stop()
     with lock:
         out["feedback"] = list(feedback)
     out["recordings"] = {r: recording(where / f"{r}.mcap", classes) for r in ROBOTS}
@@ -501,10 +500,8 @@ def tls_sites(bins, episode, tmp_path_factory):
     config = where / "robot.toml"
     config.write_text(episode["calibration"] + sections)
     certs = where / "certs"
-    routers = [start_router(where, 0)]
-    routers.append(subprocess.Popen([sys.executable, str(ROUTER), "--config", str(where / "router.json5"), "--listen", b, "--connect", a],
-                                    cwd=where, stdout=subprocess.PIPE, stderr=open(where / "router-b.log", "w"), text=True))
-    assert "router listening" in routers[1].stdout.readline()
+    routers = [start_router(where, a)]
+    routers.append(start_router(where, b, [a], "router-b.log"))
     daemons = start_daemons(bins, where, config, lambda r: ["--zenoh-config", str(certs / f"{r}-tls.json5"), "--connect", site[r]], robots)
     feedback: list[str] = []
     out = {}
@@ -536,8 +533,7 @@ def tls_sites(bins, episode, tmp_path_factory):
         if supervisor is not None:
             supervisor.close()
         for p in routers:
-            p.send_signal(signal.SIGTERM)
-            p.wait(timeout=30)
+            p.stop()
     return out
 
 

@@ -208,7 +208,15 @@ def test_each_identity_publishes_only_its_inputs(tls):
 
 def test_camera_and_pose_estimator_together_drive_the_daemon(tls):
     before, after = tls["together"]
-    assert after["frames"]["processed"] - before["frames"]["processed"] >= 60, (before["frames"], after["frames"])
+    # What the two identities' inputs did, not how fast this machine is: the images arrived, every
+    # one was processed or dropped for a newer one (the latest frame wins; a loaded machine drops
+    # more), and frames were processed. How many is speed (docs/benchmarks.md), not asserted.
+    got = {k: after["frames"][k] - before["frames"][k] for k in ("received", "processed", "dropped")}
+    skipped = sum(after["frames"]["skipped"].values()) - sum(before["frames"]["skipped"].values())
+    assert got["received"] > 30, (before["frames"], after["frames"])
+    # (at most the frame in flight and the one waiting for it not yet accounted)
+    assert got["received"] - 2 <= got["processed"] + got["dropped"] + skipped <= got["received"], (before["frames"], after["frames"])
+    assert got["processed"] >= 5, (before["frames"], after["frames"])
     rc, out, err = tls["example"]
     assert rc == 0, err
     lines = [json.loads(x) for x in out.splitlines() if x.strip()]

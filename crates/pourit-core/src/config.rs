@@ -211,6 +211,9 @@ impl StageParams {
         non_negative("control.target_feedforward", c.target_feedforward)?;
         positive("control.target_velocity_tau_s", c.target_velocity_tau_s)?;
         non_negative("control.latency_compensation_s", c.latency_compensation_s)?;
+        if !(1..=10_000).contains(&c.command_lifetime_ms) {
+            return Err(bad("control.command_lifetime_ms", format!("must be in 1..=10000, got {}", c.command_lifetime_ms)));
+        }
         if self.sync.max_pose_skew_ms == 0 {
             return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
         }
@@ -372,6 +375,8 @@ base_from_camera = [
             ("[control]\nkp = 0.0\nki = 0.0", "control.kp"),
             ("[control]\ndeadband_m = nan", "control.deadband_m"),
             ("[control]\nfeedback_timeout_ms = 0", "control.feedback_timeout_ms"),
+            ("[control]\ncommand_lifetime_ms = 0", "control.command_lifetime_ms"),
+            ("[control]\ncommand_lifetime_ms = 10001", "control.command_lifetime_ms"),
             ("[sync]\nmax_pose_skew_ms = 0", "sync.max_pose_skew_ms"),
             ("[pose_health]\nwindow_frames = 0", "pose_health.window_frames"),
             ("[pose_health]\nmax_mean_translation_m = -0.01", "pose_health.max_mean_translation_m"),

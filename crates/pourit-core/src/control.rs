@@ -68,6 +68,19 @@ pub struct ControlParams {
     /// standard deviation of centimetres per second, millimetres at 0.1 s, the size of the
     /// deadband).
     pub latency_compensation_s: f64,
+    /// How long a command may act after the capture it answers (ms, >= 1): every command's
+    /// `deadline_ns` is its `stamp_ns` plus this. An arm acts on a command only before its
+    /// deadline and stops when no command that may act has arrived (docs/arm.md). Default 200:
+    /// two camera periods at 30 Hz (67 ms) plus a 133 ms latency budget for perception (the
+    /// daemon's p99 image to command is 22-29 ms on 2 cores), transport and the arm's own cycle.
+    pub command_lifetime_ms: u64,
+}
+
+impl ControlParams {
+    /// [`ControlParams::command_lifetime_ms`] in ns.
+    pub fn command_lifetime_ns(&self) -> u64 {
+        self.command_lifetime_ms.saturating_mul(1_000_000)
+    }
 }
 
 impl Default for ControlParams {
@@ -83,6 +96,7 @@ impl Default for ControlParams {
             target_feedforward: 0.0,
             target_velocity_tau_s: 0.15,
             latency_compensation_s: 0.0,
+            command_lifetime_ms: 200,
         }
     }
 }
@@ -137,8 +151,12 @@ pub enum CommandMode {
 /// The command for the robot.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Command {
-    /// Time the command was computed for (ns).
+    /// The capture time the command answers (ns): a frame's capture stamp, or the capture clock
+    /// when the watchdog held.
     pub stamp_ns: u64,
+    /// The time after which the command must not act (ns, the clock of `stamp_ns`): `stamp_ns`
+    /// plus `control.command_lifetime_ms`.
+    pub deadline_ns: u64,
     /// Capture time of the feedback it is based on, if any.
     pub feedback_stamp_ns: Option<u64>,
     pub mode: CommandMode,
@@ -150,9 +168,10 @@ pub struct Command {
 }
 
 impl Command {
-    /// A HOLD (zero velocity) at `stamp_ns` for `reason`, after the feedback of `feedback_stamp_ns`.
-    pub fn hold(stamp_ns: u64, reason: HoldReason, feedback_stamp_ns: Option<u64>) -> Self {
-        Self { stamp_ns, feedback_stamp_ns, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None }
+    /// A HOLD (zero velocity) at `stamp_ns` for `reason`, after the feedback of
+    /// `feedback_stamp_ns`, that may act for `lifetime_ns`.
+    pub fn hold(stamp_ns: u64, lifetime_ns: u64, reason: HoldReason, feedback_stamp_ns: Option<u64>) -> Self {
+        Self { stamp_ns, deadline_ns: stamp_ns.saturating_add(lifetime_ns), feedback_stamp_ns, mode: CommandMode::Hold, hold_reason: Some(reason), velocity_base_xy: [0.0, 0.0], error_base_xy: None }
     }
 }
 
@@ -181,7 +200,7 @@ impl Controller {
     fn hold(&mut self, now_ns: u64, reason: HoldReason, feedback_ns: Option<u64>) -> Command {
         self.integral = Vector2::zeros();
         self.last_output = Vector2::zeros();
-        Command::hold(now_ns, reason, feedback_ns)
+        Command::hold(now_ns, self.params.command_lifetime_ns(), reason, feedback_ns)
     }
 
     /// One control step at time `now_ns` with the latest feedback (`None`: nothing new).
@@ -199,7 +218,7 @@ impl Controller {
                 Some(t) if now_ns.saturating_sub(t) <= self.params.feedback_timeout_ms * 1_000_000 => {
                     // Nothing new but not stale yet: keep the last output.
                     let v = self.last_output;
-                    Command { stamp_ns: now_ns, feedback_stamp_ns: Some(t), mode: CommandMode::Track, hold_reason: None, velocity_base_xy: [v.x, v.y], error_base_xy: None }
+                    Command { stamp_ns: now_ns, deadline_ns: now_ns.saturating_add(self.params.command_lifetime_ns()), feedback_stamp_ns: Some(t), mode: CommandMode::Track, hold_reason: None, velocity_base_xy: [v.x, v.y], error_base_xy: None }
                 }
                 Some(t) => self.hold(now_ns, HoldReason::StaleFeedback, Some(t)),
                 None => self.hold(now_ns, HoldReason::NoFeedback, None),
@@ -247,6 +266,7 @@ impl Controller {
         self.last_output = u;
         Command {
             stamp_ns: now_ns,
+            deadline_ns: now_ns.saturating_add(p.command_lifetime_ns()),
             feedback_stamp_ns: Some(fb.stamp_ns),
             mode: CommandMode::Track,
             hold_reason: None,

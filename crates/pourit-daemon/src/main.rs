@@ -350,7 +350,7 @@ async fn serve(
     let loop_cfg = LoopConfig {
         schedule: Schedule::Live,
         jobs: perceivers.len(),
-        watchdog: cfg.watchdog.timing(cfg.core.control.feedback_timeout_ms),
+        watchdog: cfg.watchdog.timing(&cfg.core.control),
         accept_input_calibration: cfg.zenoh.accept_network_calibration,
         intake_capacity: cfg.frame_loop.intake_queue,
     };
@@ -412,9 +412,9 @@ async fn serve(
         None
     };
     let outputs = Arc::new(Outputs {
-        feedback: publisher(keys::FEEDBACK, Traffic::Control).await?,
-        feedback_json: if cfg.topics.json_mirror { Some(publisher(keys::FEEDBACK_JSON, Traffic::Control).await?) } else { None },
-        command: publisher(keys::COMMAND, Traffic::Control).await?,
+        feedback: publisher(keys::FEEDBACK, Traffic::Latest).await?,
+        feedback_json: if cfg.topics.json_mirror { Some(publisher(keys::FEEDBACK_JSON, Traffic::Latest).await?) } else { None },
+        command: publisher(keys::COMMAND, Traffic::Command).await?,
         overlay: publisher(keys::OVERLAY, Traffic::Bulk).await?,
         ros2: ros2_node,
     });

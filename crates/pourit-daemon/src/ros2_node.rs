@@ -116,7 +116,11 @@ impl Ros2Node {
             let info = TopicInfo { name: node.qualify(topic), type_name: kind.type_name().into(), type_hash: kind.type_hash().into(), qos: qos(section, false) };
             let token = node.publisher_token(entity_id, &info);
             let key = rmw_zenoh::topic_key(section.domain_id, &info.name, kind.type_name(), kind.type_hash());
-            let traffic = if kind == RosOutput::Markers { Traffic::Bulk } else { Traffic::Control };
+            let traffic = match kind {
+                RosOutput::CmdVel => Traffic::Command,
+                RosOutput::Markers => Traffic::Bulk,
+                RosOutput::LandingPoint | RosOutput::LowestPoint | RosOutput::Feedback => Traffic::Latest,
+            };
             let publisher = transport.publisher(&key, Payload::Cdr, traffic).await?;
             alive.push(transport.liveliness(&token).await?);
             publishers.push((kind, RosPublisher { publisher, gid: gid_from_token(&token), sequence: AtomicI64::new(0) }));

@@ -207,7 +207,7 @@ mod tests {
             st.skip("dropped");
             st.arrival("/camera/image", clock.now_ns(), Some(7));
             st.arrival("/pose/camera_from_source", clock.now_ns(), None);
-            st.watchdog_hold(&Command::hold(1, HoldReason::StaleFeedback, Some(0)));
+            st.watchdog_hold(&Command::hold(1, 200_000_000, HoldReason::StaleFeedback, Some(0)));
         }
         let j = s.to_json();
         assert_eq!((j["state"].as_str(), j["hold_reason"].as_str()), (Some("holding"), Some("stale_feedback")));

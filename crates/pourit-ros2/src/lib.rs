@@ -6,12 +6,15 @@
 //! - [`description`] and [`type_hash`]: the field table of every type and the RIHS01 type hash
 //!   (REP 2011) computed from it; [`RosMessage::ros2msg_schema`] gives the rosbag2 MCAP schema;
 //! - [`rmw_zenoh`]: the key expressions, liveliness tokens and attachments of ROS 2's Zenoh
-//!   middleware (`rmw_zenoh_cpp`).
+//!   middleware (`rmw_zenoh_cpp`);
+//! - [`tf_buffer`]: a transform buffer as tf2 keeps one (a tree of frames, bounded history,
+//!   interpolated lookups, tf2's named errors).
 
 pub mod cdr_codec;
 pub mod description;
 pub mod msg;
 pub mod rmw_zenoh;
+pub mod tf_buffer;
 pub mod type_hash;
 
 use serde::de::DeserializeOwned;

@@ -96,9 +96,9 @@ impl WatchdogSection {
         Ok(())
     }
 
-    /// The frame loop's watchdog timing with core's feedback timeout.
-    pub fn timing(&self, feedback_timeout_ms: u64) -> WatchdogTiming {
-        WatchdogTiming::from_ms(self.tick_ms, self.hold_period_ms, feedback_timeout_ms)
+    /// The frame loop's watchdog timing with core's feedback timeout and command lifetime.
+    pub fn timing(&self, control: &pourit_core::control::ControlParams) -> WatchdogTiming {
+        WatchdogTiming::from_ms(self.tick_ms, self.hold_period_ms, control.feedback_timeout_ms, control.command_lifetime_ms)
     }
 }
 
@@ -112,7 +112,7 @@ mod tests {
         assert_eq!((f.jobs, f.intake_queue, w.tick_ms, w.hold_period_ms), (1, 1024, 10, 50));
         f.validate().unwrap();
         w.validate(200).unwrap();
-        assert_eq!(w.timing(200), WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000 });
+        assert_eq!(w.timing(&pourit_core::control::ControlParams::default()), WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000, command_lifetime_ns: 200_000_000 });
     }
 
     #[test]

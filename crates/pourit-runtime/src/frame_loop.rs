@@ -68,13 +68,20 @@ pub struct WatchdogTiming {
     /// Valid feedback older than this is stale (`control.feedback_timeout_ms` less one tick, so
     /// that the HOLD is out within the timeout).
     pub timeout_ns: u64,
+    /// How long a HOLD may act (`control.command_lifetime_ms`): its deadline is its stamp plus this.
+    pub command_lifetime_ns: u64,
 }
 
 impl WatchdogTiming {
     /// From the configuration's values (ms).
-    pub fn from_ms(tick_ms: u64, hold_period_ms: u64, feedback_timeout_ms: u64) -> Self {
+    pub fn from_ms(tick_ms: u64, hold_period_ms: u64, feedback_timeout_ms: u64, command_lifetime_ms: u64) -> Self {
         let tick_ns = tick_ms.max(1) * 1_000_000;
-        Self { tick_ns, hold_period_ns: hold_period_ms.max(1) * 1_000_000, timeout_ns: (feedback_timeout_ms * 1_000_000).saturating_sub(tick_ns) }
+        Self {
+            tick_ns,
+            hold_period_ns: hold_period_ms.max(1) * 1_000_000,
+            timeout_ns: (feedback_timeout_ms * 1_000_000).saturating_sub(tick_ns),
+            command_lifetime_ns: command_lifetime_ms.saturating_mul(1_000_000),
+        }
     }
 }
 
@@ -286,7 +293,7 @@ impl FrameLoop {
         Ok(Self {
             cfg: LoopConfig { jobs: cfg.jobs.max(1), ..cfg },
             processor,
-            watchdog: Watchdog::new(w.timeout_ns, w.hold_period_ns),
+            watchdog: Watchdog::new(w.timeout_ns, w.hold_period_ns, w.command_lifetime_ns),
             workers,
             tx,
             rx,

@@ -37,6 +37,9 @@ pub mod loop_keys {
     pub const TICK_NS: &str = "watchdog_tick_ns";
     pub const HOLD_PERIOD_NS: &str = "watchdog_hold_period_ns";
     pub const TIMEOUT_NS: &str = "watchdog_timeout_ns";
+    /// How long each command may act (`control.command_lifetime_ms`, ns); absent in recordings
+    /// made before commands carried a deadline (replay then takes robot.toml's).
+    pub const COMMAND_LIFETIME_NS: &str = "command_lifetime_ns";
 }
 
 /// The [`LOOP_METADATA`] record of a live loop's recording.
@@ -48,6 +51,7 @@ pub fn loop_metadata(cfg: &LoopConfig) -> BTreeMap<String, String> {
         (loop_keys::TICK_NS, cfg.watchdog.tick_ns.to_string()),
         (loop_keys::HOLD_PERIOD_NS, cfg.watchdog.hold_period_ns.to_string()),
         (loop_keys::TIMEOUT_NS, cfg.watchdog.timeout_ns.to_string()),
+        (loop_keys::COMMAND_LIFETIME_NS, cfg.watchdog.command_lifetime_ns.to_string()),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
@@ -64,8 +68,9 @@ pub struct LoopMetadataError {
 }
 
 /// The watchdog timing a recording's loop ran with (`None`: a recording from before these keys,
-/// which ran with the defaults of its configuration).
-pub fn recorded_timing(meta: &BTreeMap<String, String>) -> Result<Option<WatchdogTiming>, LoopMetadataError> {
+/// which ran with the defaults of its configuration). A recording from before commands carried
+/// a deadline has no lifetime: `default_lifetime_ns` (robot.toml's) fills it.
+pub fn recorded_timing(meta: &BTreeMap<String, String>, default_lifetime_ns: u64) -> Result<Option<WatchdogTiming>, LoopMetadataError> {
     let get = |key: &'static str, min: u64| -> Result<Option<u64>, LoopMetadataError> {
         match meta.get(key) {
             None => Ok(None),
@@ -75,8 +80,9 @@ pub fn recorded_timing(meta: &BTreeMap<String, String>) -> Result<Option<Watchdo
             },
         }
     };
+    let command_lifetime_ns = get(loop_keys::COMMAND_LIFETIME_NS, 1)?.unwrap_or(default_lifetime_ns);
     match (get(loop_keys::TICK_NS, 1)?, get(loop_keys::HOLD_PERIOD_NS, 1)?, get(loop_keys::TIMEOUT_NS, 0)?) {
-        (Some(tick_ns), Some(hold_period_ns), Some(timeout_ns)) => Ok(Some(WatchdogTiming { tick_ns, hold_period_ns, timeout_ns })),
+        (Some(tick_ns), Some(hold_period_ns), Some(timeout_ns)) => Ok(Some(WatchdogTiming { tick_ns, hold_period_ns, timeout_ns, command_lifetime_ns })),
         _ => Ok(None),
     }
 }
@@ -198,19 +204,24 @@ mod tests {
 
     #[test]
     fn a_recording_carries_the_watchdog_timing_its_loop_ran_with() {
-        let cfg = LoopConfig { schedule: Schedule::Live, jobs: 2, watchdog: WatchdogTiming::from_ms(10, 50, 200), accept_input_calibration: false, intake_capacity: 8 };
+        let cfg = LoopConfig { schedule: Schedule::Live, jobs: 2, watchdog: WatchdogTiming::from_ms(10, 50, 200, 150), accept_input_calibration: false, intake_capacity: 8 };
         let meta = loop_metadata(&cfg);
         assert_eq!(meta.get(loop_keys::EVENTS).map(String::as_str), Some("1"));
         assert_eq!(meta.get(loop_keys::JOBS).map(String::as_str), Some("2"));
         assert_eq!(meta.get(loop_keys::ACCEPT_INPUT_CALIBRATION).map(String::as_str), Some("false"));
-        // 10 ms ticks, 50 ms HOLD period, stale after 200 ms less one tick.
-        assert_eq!(recorded_timing(&meta), Ok(Some(WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000 })));
+        // 10 ms ticks, 50 ms HOLD period, stale after 200 ms less one tick, 150 ms lifetime.
+        let recorded = WatchdogTiming { tick_ns: 10_000_000, hold_period_ns: 50_000_000, timeout_ns: 190_000_000, command_lifetime_ns: 150_000_000 };
+        assert_eq!(recorded_timing(&meta, 1), Ok(Some(recorded)));
+        // Before commands had a deadline: the caller's lifetime.
+        let mut no_lifetime = meta.clone();
+        no_lifetime.remove(loop_keys::COMMAND_LIFETIME_NS);
+        assert_eq!(recorded_timing(&no_lifetime, 7), Ok(Some(WatchdogTiming { command_lifetime_ns: 7, ..recorded })));
         let mut old = meta.clone();
         old.remove(loop_keys::TIMEOUT_NS);
-        assert_eq!(recorded_timing(&old), Ok(None));
+        assert_eq!(recorded_timing(&old, 1), Ok(None));
         let mut bad = meta;
         bad.insert(loop_keys::TICK_NS.into(), "0".into());
-        let e = recorded_timing(&bad).unwrap_err();
+        let e = recorded_timing(&bad, 1).unwrap_err();
         assert_eq!(e.key, loop_keys::TICK_NS);
         assert!(e.to_string().contains("pourit.loop.watchdog_tick_ns"), "{e}");
     }

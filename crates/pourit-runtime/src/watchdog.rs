@@ -25,13 +25,15 @@ pub struct Watchdog {
     capture: Option<(u64, u64)>,
     /// When the next HOLD is due (monotonic ns) while feedback is not fresh.
     next_hold_ns: Option<u64>,
+    /// How long a HOLD may act (its deadline is its stamp plus this).
+    lifetime_ns: u64,
 }
 
 impl Watchdog {
     /// `timeout_ns`: valid feedback older than this (capture time) is stale; `period_ns`: the
-    /// HOLD period while it is.
-    pub fn new(timeout_ns: u64, period_ns: u64) -> Self {
-        Self { timeout_ns, period_ns: period_ns.max(1), last_valid_ns: None, capture: None, next_hold_ns: None }
+    /// HOLD period while it is; `lifetime_ns`: how long each HOLD may act.
+    pub fn new(timeout_ns: u64, period_ns: u64, lifetime_ns: u64) -> Self {
+        Self { timeout_ns, period_ns: period_ns.max(1), last_valid_ns: None, capture: None, next_hold_ns: None, lifetime_ns }
     }
 
     /// An image with capture stamp `stamp_ns` arrived at `arrival_ns` (loop clock).
@@ -72,7 +74,7 @@ impl Watchdog {
             Some(t) if now_ns - t < self.period_ns => t + self.period_ns,
             _ => now_ns + self.period_ns,
         });
-        Some(Command::hold(capture_now, reason, self.last_valid_ns))
+        Some(Command::hold(capture_now, self.lifetime_ns, reason, self.last_valid_ns))
     }
 }
 
@@ -90,7 +92,7 @@ mod tests {
 
     #[test]
     fn holds_at_a_fixed_rate_until_feedback_is_fresh() {
-        let mut w = Watchdog::new(200 * MS, 50 * MS);
+        let mut w = Watchdog::new(200 * MS, 50 * MS, 150 * MS);
         // No image yet: NO_FEEDBACK stamped with the loop clock.
         let h = w.poll(0).unwrap();
         assert_eq!((h.mode, h.hold_reason, h.stamp_ns, h.feedback_stamp_ns), (CommandMode::Hold, Some(HoldReason::NoFeedback), 0, None));
@@ -107,6 +109,7 @@ mod tests {
         let h = w.poll(260 * MS + 1).unwrap();
         assert_eq!(h.hold_reason, Some(HoldReason::StaleFeedback));
         assert_eq!(h.stamp_ns, 1200 * MS + 1, "stamped on the capture clock");
+        assert_eq!(h.deadline_ns, 1350 * MS + 1, "may act for the lifetime after its stamp");
         assert_eq!(h.feedback_stamp_ns, Some(1000 * MS));
         // 20 Hz while stale: due at +50 ms, not before.
         assert!(w.poll(300 * MS).is_none());
@@ -119,7 +122,7 @@ mod tests {
 
     #[test]
     fn invalid_frames_do_not_refresh_and_new_images_keep_the_clock() {
-        let mut w = Watchdog::new(100 * MS, 50 * MS);
+        let mut w = Watchdog::new(100 * MS, 50 * MS, 200 * MS);
         w.image(5000 * MS, 0);
         w.frame(5000 * MS, true);
         // Images keep arriving but are invalid: stale once the last valid one is 100 ms old.
@@ -138,7 +141,7 @@ mod tests {
     /// spells, a dead camera and a late loop.
     #[test]
     fn polls_without_a_hold_change_nothing() {
-        let mut every = Watchdog::new(190 * MS, 50 * MS);
+        let mut every = Watchdog::new(190 * MS, 50 * MS, 200 * MS);
         let mut only = every.clone();
         let mut holds = 0;
         // Images every 33 ms for 3 s, valid in 0.5..1.2 s and 2.0..2.3 s, none after 2.6 s; the

@@ -127,7 +127,7 @@ impl Sink for TestSink {
 }
 
 fn config(schedule: Schedule, jobs: usize) -> LoopConfig {
-    LoopConfig { schedule, jobs, watchdog: WatchdogTiming::from_ms(10, 50, 200), accept_input_calibration: true, intake_capacity: 1024 }
+    LoopConfig { schedule, jobs, watchdog: WatchdogTiming::from_ms(10, 50, 200, 200), accept_input_calibration: true, intake_capacity: 1024 }
 }
 
 fn start(schedule: Schedule, jobs: usize, delay: Duration, clock: Monotonic) -> FrameLoop {

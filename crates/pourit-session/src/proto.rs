@@ -158,6 +158,8 @@ pub struct Command {
     pub velocity_base_xy: Option<Vector2>,
     #[prost(message, optional, tag = "8")]
     pub error_base_xy: Option<Vector2>,
+    #[prost(uint64, tag = "9")]
+    pub deadline_ns: u64,
 }
 
 #[derive(Clone, PartialEq, ::prost::Message)]
@@ -301,6 +303,7 @@ impl Command {
             invalid_feedback_reason: invalid as i32,
             velocity_base_xy: Some(v2(c.velocity_base_xy)),
             error_base_xy: c.error_base_xy.map(v2),
+            deadline_ns: c.deadline_ns,
         }
     }
 }

@@ -124,6 +124,7 @@ pub fn session_options(config_path: &Path, zenoh: &ZenohSection, o: &ZenohOverri
         multicast_scouting: if o.no_multicast_scouting { Some(false) } else { from_toml.then_some(zenoh.multicast_scouting) },
         config_file: file,
         require: zenoh.require.clone(),
+        link: from_toml.then(|| zenoh.link()),
     }
 }
 

@@ -90,6 +90,37 @@ pub struct SessionOptions {
     pub multicast_scouting: Option<bool>,
     /// What the final configuration must provide ([`security::check`]).
     pub require: Vec<security::Requirement>,
+    /// Link liveness and recovery; `None`: the file's (or Zenoh's default) settings.
+    pub link: Option<LinkOptions>,
+}
+
+/// How fast a dead or silent link is found and a lost endpoint reconnected, and how commands
+/// queue (docs/fleet.md, "Link faults").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinkOptions {
+    /// `transport/link/tx/lease` (ms): the time after which peers declare this session dead.
+    pub lease_ms: u64,
+    /// `transport/link/tx/keep_alive`: keep-alives per lease.
+    pub keep_alive: u32,
+    /// `connect/retry`: first and largest wait between reconnection attempts (ms), doubling.
+    pub retry_init_ms: u64,
+    pub retry_max_ms: u64,
+}
+
+impl LinkOptions {
+    /// The Zenoh configuration entries (key, JSON5 value). Besides the timing: every put carries
+    /// its send time (`timestamping`), and one real-time batch per link, so commands are dropped
+    /// rather than queued behind a stalled link.
+    pub fn entries(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("transport/link/tx/lease", self.lease_ms.to_string()),
+            ("transport/link/tx/keep_alive", self.keep_alive.to_string()),
+            ("connect/retry", format!("{{ period_init_ms: {}, period_max_ms: {}, period_increase_factor: 2 }}", self.retry_init_ms, self.retry_max_ms)),
+            ("transport/unicast/open_timeout", "2000".to_string()),
+            ("timestamping/enabled", "true".to_string()),
+            ("transport/link/tx/queue/size/real_time", "1".to_string()),
+        ]
+    }
 }
 
 fn json5_string_list(items: &[String]) -> Result<String, TransportError> {
@@ -120,18 +151,45 @@ impl SessionOptions {
         if let Some(on) = self.multicast_scouting {
             set("scouting/multicast/enabled", on.to_string())?;
         }
+        if let Some(link) = &self.link {
+            for (key, value) in link.entries() {
+                set(key, value)?;
+            }
+        }
         security::check(&config, &self.require)?;
         Ok(config)
     }
 }
 
-/// What a publisher carries: decides congestion control and priority.
+/// What a publisher carries: decides congestion control and priority. Every publisher is
+/// express (sent at once, not held back for batching).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Traffic {
-    /// Commands, feedback, poses, calibration: never dropped (blocking congestion control).
-    Control,
-    /// Images, overlays: dropped under congestion.
+    /// Commands: only the newest may act (docs/arm.md). Dropped rather than queued when the link
+    /// is congested or stalled (`CongestionControl::Drop`), so a stalled link never builds a
+    /// backlog that a resumed link would deliver late; `Priority::RealTime`, ahead of everything
+    /// else on the link.
+    Command,
+    /// Feedback: the newest value is what an observer needs. Dropped rather than queued,
+    /// `Priority::InteractiveHigh`.
+    Latest,
+    /// Inputs a daemon takes in order (poses, calibration): blocking congestion control, never
+    /// dropped by the sender, `Priority::InteractiveHigh`.
+    Reliable,
+    /// Images, overlays, markers: dropped under congestion, `Priority::DataHigh`.
     Bulk,
+}
+
+impl Traffic {
+    /// The Zenoh congestion control and priority of this traffic.
+    pub fn qos(self) -> (CongestionControl, Priority) {
+        match self {
+            Traffic::Command => (CongestionControl::Drop, Priority::RealTime),
+            Traffic::Latest => (CongestionControl::Drop, Priority::InteractiveHigh),
+            Traffic::Reliable => (CongestionControl::Block, Priority::InteractiveHigh),
+            Traffic::Bulk => (CongestionControl::Drop, Priority::DataHigh),
+        }
+    }
 }
 
 /// A payload's encoding: `application/protobuf` with a schema name, or JSON.
@@ -236,6 +294,11 @@ pub struct HistorySubscriber {
     _inner: zenoh_ext::AdvancedSubscriber<()>,
 }
 
+/// A liveliness subscriber, undeclared when dropped.
+pub struct LivelinessSubscriber {
+    _inner: zenoh::pubsub::Subscriber<()>,
+}
+
 /// A liveliness token, withdrawn when dropped.
 pub struct Alive {
     _token: zenoh::liveliness::LivelinessToken,
@@ -259,10 +322,7 @@ impl Transport {
     }
 
     pub async fn publisher(&self, key: &str, payload: Payload, traffic: Traffic) -> Result<Publisher, TransportError> {
-        let (cc, prio) = match traffic {
-            Traffic::Control => (CongestionControl::Block, Priority::InteractiveHigh),
-            Traffic::Bulk => (CongestionControl::Drop, Priority::DataHigh),
-        };
+        let (cc, prio) = traffic.qos();
         let inner = self
             .session
             .declare_publisher(key.to_string())
@@ -317,6 +377,26 @@ impl Transport {
     pub async fn liveliness(&self, key: &str) -> Result<Alive, TransportError> {
         let token = self.session.liveliness().declare_token(key.to_string()).await.map_err(zerr(format!("declaring liveliness token {key}")))?;
         Ok(Alive { _token: token })
+    }
+
+    /// Calls `on_change(key, alive)` on Zenoh's receiving thread whenever a liveliness token under
+    /// `key_expr` appears (`true`) or is withdrawn (`false`), the tokens alive now included (the
+    /// subscriber's history). A token is withdrawn when its owner undeclares it, when its
+    /// session closes, and when the link to it dies (lease expiry): the arm's signal that its
+    /// daemon is gone.
+    pub async fn liveliness_subscriber<F>(&self, key_expr: &str, on_change: F) -> Result<LivelinessSubscriber, TransportError>
+    where
+        F: Fn(String, bool) + Send + Sync + 'static,
+    {
+        let inner = self
+            .session
+            .liveliness()
+            .declare_subscriber(key_expr.to_string())
+            .history(true)
+            .callback(move |s| on_change(s.key_expr().as_str().to_string(), s.kind() == zenoh::sample::SampleKind::Put))
+            .await
+            .map_err(zerr(format!("declaring liveliness subscriber {key_expr}")))?;
+        Ok(LivelinessSubscriber { _inner: inner })
     }
 
     /// Keys of the liveliness tokens alive under `key_expr`.
@@ -404,7 +484,7 @@ mod tests {
         let a = Transport::open(&SessionOptions { listen: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
         let b = Transport::open(&SessionOptions { connect: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
         let sub = b.subscriber("test/**").await.unwrap();
-        let publ = a.publisher("test/x", Payload::Protobuf("pourit.v1.Command"), Traffic::Control).await.unwrap();
+        let publ = a.publisher("test/x", Payload::Protobuf("pourit.v1.Command"), Traffic::Command).await.unwrap();
         let _q = a.json_queryable("test/status", || "{\"state\":\"ok\"}".to_string()).await.unwrap();
         let token = a.liveliness("test/alive").await.unwrap();
         let mut got = None;

@@ -36,13 +36,50 @@ pub struct ZenohSection {
     /// any of "mtls", "usrpwd", "access_control" ([`crate::security::check`]). Default none.
     #[serde(deserialize_with = "require_at_load")]
     pub require: Vec<Requirement>,
+    /// A peer that hears nothing from this session for this long declares it dead (ms,
+    /// 100..=600000): its liveliness tokens are withdrawn and its links closed. Zenoh's own
+    /// default is 10 s; 1000 (the default) lets an arm learn within about a second that the daemon
+    /// (or the router it listens through) is gone or stalled. Ignored when a configuration file
+    /// is given (its `transport/link/tx/lease`).
+    #[serde(deserialize_with = "lease_at_load")]
+    pub lease_ms: u64,
+    /// Keep-alives per lease while nothing else is sent (1..=64). Default 4 (every 250 ms).
+    /// Ignored with a configuration file (`transport/link/tx/keep_alive`).
+    #[serde(deserialize_with = "keep_alive_at_load")]
+    pub keep_alive: u32,
+    /// Reconnection to a lost `connect` endpoint: at once, then after this many ms, growing
+    /// twofold up to `retry_max_ms` (1..=60000). Defaults 100 and 200 (Zenoh's own: 1000, up
+    /// to 4000). Ignored with a configuration file (`connect/retry`).
+    #[serde(deserialize_with = "retry_init_at_load")]
+    pub retry_init_ms: u64,
+    #[serde(deserialize_with = "retry_max_at_load")]
+    pub retry_max_ms: u64,
 }
 
 impl Default for ZenohSection {
     fn default() -> Self {
         // Reachable from this host only, no discovery: other hosts need an explicit listen
         // endpoint (docs/daemon.md), so the network is never open by default.
-        Self { config_file: PathBuf::new(), mode: Mode::Peer, connect: Vec::new(), listen: vec![DEFAULT_LISTEN.into()], multicast_scouting: false, accept_network_calibration: false, require: Vec::new() }
+        Self {
+            config_file: PathBuf::new(),
+            mode: Mode::Peer,
+            connect: Vec::new(),
+            listen: vec![DEFAULT_LISTEN.into()],
+            multicast_scouting: false,
+            accept_network_calibration: false,
+            require: Vec::new(),
+            lease_ms: 1000,
+            keep_alive: 4,
+            retry_init_ms: 100,
+            retry_max_ms: 200,
+        }
+    }
+}
+
+impl ZenohSection {
+    /// The link timing these keys give ([`crate::LinkOptions`]).
+    pub fn link(&self) -> crate::LinkOptions {
+        crate::LinkOptions { lease_ms: self.lease_ms, keep_alive: self.keep_alive, retry_init_ms: self.retry_init_ms, retry_max_ms: self.retry_max_ms.max(self.retry_init_ms) }
     }
 }
 
@@ -69,6 +106,31 @@ impl Default for TopicsSection {
 fn mode_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<Mode, D::Error> {
     let text = String::deserialize(d)?;
     text.parse().map_err(|reason| serde::de::Error::custom(SectionError { key: "zenoh.mode", reason }))
+}
+
+fn ranged_at_load<'de, D: Deserializer<'de>>(d: D, key: &'static str, range: std::ops::RangeInclusive<u64>) -> Result<u64, D::Error> {
+    let v = u64::deserialize(d)?;
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(SectionError { key, reason: format!("must be in {}..={}, got {v}", range.start(), range.end()) }))
+    }
+}
+
+fn lease_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    ranged_at_load(d, "zenoh.lease_ms", 100..=600_000)
+}
+
+fn keep_alive_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    ranged_at_load(d, "zenoh.keep_alive", 1..=64).map(|v| v as u32)
+}
+
+fn retry_init_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    ranged_at_load(d, "zenoh.retry_init_ms", 1..=60_000)
+}
+
+fn retry_max_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    ranged_at_load(d, "zenoh.retry_max_ms", 1..=60_000)
 }
 
 fn require_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Requirement>, D::Error> {
@@ -99,7 +161,14 @@ mod tests {
         assert_eq!((z.mode, z.require), (Mode::Client, vec![Requirement::Mtls, Requirement::AccessControl]));
         assert_eq!(toml::from_str::<ZenohSection>("").unwrap(), ZenohSection::default());
         assert_eq!(ZenohSection::default().listen, vec!["tcp/127.0.0.1:7447".to_string()]);
-        for (text, key) in [("mode = \"server\"", "zenoh.mode"), ("require = [\"tls\"]", "zenoh.require")] {
+        for (text, key) in [
+            ("mode = \"server\"", "zenoh.mode"),
+            ("require = [\"tls\"]", "zenoh.require"),
+            ("lease_ms = 99", "zenoh.lease_ms"),
+            ("keep_alive = 0", "zenoh.keep_alive"),
+            ("retry_init_ms = 0", "zenoh.retry_init_ms"),
+            ("retry_max_ms = 60001", "zenoh.retry_max_ms"),
+        ] {
             let e = toml::from_str::<ZenohSection>(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
         }

@@ -107,6 +107,11 @@ class RobotConfig:
                                           "through short perception gaps would gain", ">=0")
     workspace_radius_m: float = _f(0.35, "the container stays within this horizontal distance of its "
                                    "start (m); velocity out of the disc is cut", ">0")
+    max_command_lifetime_ms: int = _f(1000, "the arm's command gate (pourit_arm, docs/arm.md; synced clocks: the "
+                                      "simulated time): a command whose deadline_ns - stamp_ns exceeds this is refused "
+                                      "(ms). Every command passes the gate at its arrival; an accepted one acts until "
+                                      "its deadline plus latency_s, a refused one (expired, older, no deadline, ...) not at all",
+                                      "int>0")
 
 
 @dataclass(frozen=True)

@@ -3,17 +3,25 @@
 Lockstep (``run_lockstep``): simulated time advances one camera period per frame. For frame k at
 t_k = k / rate the simulator publishes the target pose, the source pose, (oracle: the mask) and
 the image, all stamped t_k, then waits (at most ``link.command_wait_s`` of wall time) for the
-daemon's command stamped t_k. That command reaches the arm at t_k + ``perception.latency_s``
+daemon's command stamped t_k. That command reaches the arm at t_k + the perception latency
 (simulated) and the arm executes it ``robot.latency_s`` later. A command that does not come is a
-missed command: the arm goes on with its last one until its own timeout brakes it. The daemon's
-watchdog HOLDs (stamped on its wall-clock-driven capture clock) are counted, not executed: in
-lockstep the daemon's wall clock is not the simulated one.
+missed command: the arm goes on with its last one until its deadline or its own timeout brakes
+it. With ``daemon.clock = "sim"`` the daemon's watchdog HOLDs are stamped on the simulated time
+and reach the arm too; on the system clock they are counted, not executed (in lockstep the
+daemon's wall clock is not the simulated one).
 
-Real-time (``run_realtime``): simulated time is wall time since the start; frames go out at
-``camera.realtime_rate_hz`` (a frame is published when it is rendered: the render time is the
-camera's latency; a tick missed by more than a quarter period is skipped, as a camera drops a
-frame, and counted as late) and every command, the watchdog's included, reaches the arm when it
-arrives.
+Real-time (``run_realtime``): simulated time is wall time since the start, and the stamps are
+the wall clock (``time.time_ns()`` at the start plus simulated time: the daemon's own clock, which
+stamps its watchdog HOLDs before the first image); frames go out at ``camera.realtime_rate_hz``
+(a frame is published when it is rendered: the render time is the camera's latency; a tick
+missed by more than a quarter period is skipped, as a camera drops a frame, and counted as late)
+and every command, the watchdog's included, reaches the arm when it arrives.
+
+The arm (both modes) passes every command it receives through the command gate of pourit_arm
+(``GatedArm``: docs/arm.md, "synced" clocks, now = the simulated time of its arrival at the arm):
+only an accepted command reaches ``world.command``, and its velocity stops at its deadline plus
+the arm's latency (or earlier, at the arm's ``robot.command_timeout_s``). The result's ``gate``
+counts the decisions.
 
 Perception: ``model`` (the daemon runs the shipped model on the images), ``oracle`` (the daemon
 takes the renderer's ground-truth mask from camera/mask; run it with --oracle-mask), ``open-loop``
@@ -29,6 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pourit_train.geometry import inv_T
+
+from pourit_arm.gate import CommandGate, GateConfig, Move
+from pourit_arm.wire import WireError, decode_command
 
 from . import messages as M
 from . import world
@@ -51,6 +62,48 @@ def stamp_of(t: float) -> int:
 
 def time_of(stamp_ns: int) -> float:
     return (stamp_ns - EPOCH_NS) * 1e-9
+
+
+class GatedArm:
+    """The simulated arm's command gate (pourit_arm, docs/arm.md) with synced clocks: a stamp
+    ``epoch_ns + t`` is simulated time t, and a command's arrival at the arm is the gate's now."""
+
+    def __init__(self, cfg: SimConfig, epoch_ns: int = EPOCH_NS):
+        self.gate = CommandGate(GateConfig(clock="synced", max_lifetime_ms=cfg.robot.max_command_lifetime_ms))
+        self.epoch_ns = epoch_ns
+        self.undecodable = 0
+
+    def ns(self, t: float) -> int:
+        return self.epoch_ns + int(round(t * 1e9))
+
+    def s(self, stamp_ns: int) -> float:
+        return (stamp_ns - self.epoch_ns) * 1e-9
+
+    def offer(self, payload: bytes, t_arrival: float):
+        """The order after the command in ``payload`` arrived at simulated time ``t_arrival``
+        (``Move`` or ``Stop("hold", ...)``), or None when the gate refused it."""
+        try:
+            c = decode_command(payload)
+        except WireError:
+            self.undecodable += 1
+            return None
+        now = self.ns(t_arrival)
+        if not self.gate.offer(c, now).accepted:
+            return None
+        return self.gate.poll(now)
+
+    def apply(self, ep: world.Episode, state: world.State, t_arrival: float, order, velocity=None) -> world.State:
+        """``order`` (from ``offer``) reaching the arm at ``t_arrival``: a Move's velocity until its
+        deadline, a HOLD's zero velocity; ``velocity`` replaces the order's (the coasting what-if),
+        acting until the accepted command's deadline."""
+        until = self.s(self.gate.current.local_deadline_ns)
+        if velocity is None:
+            velocity = (order.vx, order.vy) if isinstance(order, Move) else (0.0, 0.0)
+        return world.command(ep, state, t_arrival, velocity, until)
+
+    def counters(self) -> dict:
+        c = self.gate.counters
+        return {"accepted": c["accepted"], "rejected": c["rejected"], "undecodable": self.undecodable}
 
 
 @dataclass
@@ -268,6 +321,7 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
     clock_sent: dict[int, float] = {}
     latencies: list[float] = []
     watchdog_executed = 0
+    arm = GatedArm(cfg)
 
     def latency(sent_wall: float | None, r) -> float:
         """Capture to arrival at the robot: measured (wall time from publishing to receiving) or fixed."""
@@ -305,6 +359,7 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
                                 cfg.link.command_wait_s if down_since is None else min(cfg.link.command_wait_s, 0.5))
             if got and cfg.link.feedback_wait_s > 0:
                 link.wait_for(lambda r: r.kind == "feedback" and r.msg.get("stamp_ns") == stamp, cfg.link.feedback_wait_s)
+            arrivals = []  # (simulated arrival at the arm, "frame" | "watchdog", received)
             for r in link.take():
                 s_ns = r.msg.get("stamp_ns")
                 if r.kind == "command":
@@ -316,8 +371,7 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
                         tally.watchdog += 1
                         # On the system clock its stamp is the daemon's wall time: counted, not executed.
                         if sim_clock and s_ns in clock_sent:
-                            state = world.command(ep, state, time_of(s_ns) + latency(clock_sent[s_ns], r), (0.0, 0.0))
-                            watchdog_executed += 1
+                            arrivals.append((time_of(s_ns) + latency(clock_sent[s_ns], r), "watchdog", r))
                             if recorder is not None:
                                 recorder.add("command", s_ns, r.payload)
                     else:
@@ -330,21 +384,29 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
                     hold_while_down += 1
             else:
                 tally.command(cmd.msg, t)
-                v = cmd.msg["velocity"] if cmd.msg["mode"] == "TRACK" else (0.0, 0.0)
-                if cmd.msg["mode"] == "TRACK":
-                    last_track = (t, v)
-                elif (cfg.robot.coast_on_perception_gap_s > 0 and last_track is not None
-                      and cmd.msg["invalid_feedback_reason"] in PERCEPTION_GAPS
-                      and t - last_track[0] <= cfg.robot.coast_on_perception_gap_s + 1e-9):
-                    v = last_track[1]
-                    coasted += 1
                 lat = latency(image_sent, cmd)
                 latencies.append(lat)
-                state = world.command(ep, state, t + lat, v)
+                arrivals.append((t + lat, "frame", cmd))
                 if restarts and cmd.msg["mode"] == "TRACK":
                     track_after_restart += 1
                 if recorder is not None:
                     recorder.add("command", stamp, cmd.payload)
+            # the arm's gate decides in the order the commands reach the arm (stable: receipt order on ties)
+            for t_arr, kind, r in sorted(arrivals, key=lambda a: a[0]):
+                order = arm.offer(r.payload, t_arr)
+                if order is None:
+                    continue  # refused: the arm goes on with what it was doing
+                v = None
+                if kind == "watchdog":
+                    watchdog_executed += 1
+                elif isinstance(order, Move):
+                    last_track = (t, (order.vx, order.vy))
+                elif (cfg.robot.coast_on_perception_gap_s > 0 and last_track is not None
+                      and r.msg["invalid_feedback_reason"] in PERCEPTION_GAPS
+                      and t - last_track[0] <= cfg.robot.coast_on_perception_gap_s + 1e-9):
+                    v = last_track[1]  # the what-if: keep the last TRACK's velocity through the gap
+                    coasted += 1
+                state = arm.apply(ep, state, t_arr, order, v)
             if fb is not None and recorder is not None:
                 recorder.add("feedback", stamp, fb.payload)
             if events.pose_gap_at_s is not None and cmd is not None:
@@ -363,7 +425,7 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
             on_frame(k, tr, state, cmd.msg if cmd else None)
     state = world.advance(ep, state, max(state.t, ep.duration))
     extra = {"rate_hz": rate, "coasted_holds": coasted, "clock": cfg.daemon.clock if perception != "open-loop" else None,
-             "watchdog_holds_executed": watchdog_executed,
+             "watchdog_holds_executed": watchdog_executed, "gate": arm.counters(),
              "latency_median_s": float(np.median(latencies)) if latencies else None,
              "latency_p90_s": float(np.quantile(latencies, 0.9)) if latencies else None}
     if events.kill_daemon_at_s is not None:
@@ -385,8 +447,11 @@ def run_realtime(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
     pub = Publisher(ep, cfg, perception, link if perception != "open-loop" else None, recorder, camera)
     tally = Tally(ep, cfg)
     state = world.initial_state(ep)
-    wall0 = time.monotonic()
-    pub.static(stamp_of(0.0))
+    # stamps on the wall clock, the daemon's (--clock system) own: its watchdog HOLDs before the
+    # first image carry it, and the arm's gate compares every stamp with one clock
+    epoch_ns, wall0 = time.time_ns(), time.monotonic()
+    arm = GatedArm(cfg, epoch_ns)
+    pub.static(arm.ns(0.0))
     late_frames = 0
     render_s = []
     k = 0
@@ -405,11 +470,11 @@ def run_realtime(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
         if now < t_cap:
             time.sleep(t_cap - now)
         # the world at the capture time, with every command that arrived before it
-        state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_cap, frame_stamps, perception)
+        state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_cap, frame_stamps, perception, arm)
         state = world.advance(ep, state, max(state.t, t_cap))
         tr = world.observe(ep, state)
         tally.truth(tr, period)
-        stamp = stamp_of(t_cap)
+        stamp = arm.ns(t_cap)
         frame_stamps.add(stamp)
         r0 = time.monotonic()
         pub.frame(tr, k, stamp, tally, poses_off=False)
@@ -423,17 +488,17 @@ def run_realtime(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
     now = time.monotonic() - wall0
     if now < end:
         time.sleep(end - now)
-    state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, end, frame_stamps, perception)
+    state = _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, end, frame_stamps, perception, arm)
     state = world.advance(ep, state, max(state.t, end))
-    extra = {"rate_hz": rate, "late_frames": late_frames, "frames_captured": len(render_s),
+    extra = {"rate_hz": rate, "late_frames": late_frames, "frames_captured": len(render_s), "gate": arm.counters(),
              "render_s": {"median": float(np.median(render_s)), "max": float(np.max(render_s))} if render_s else None}
     res = tally.result(state, perception, "realtime", time.monotonic() - wall0, extra)
     return res
 
 
-def _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_now, frame_stamps, perception):
+def _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_now, frame_stamps, perception, arm: GatedArm):
     """Advance the world through the commands that arrived up to simulated (= wall) time t_now,
-    each executed from its arrival."""
+    each offered to the arm's gate at its arrival and, if accepted, executed from then."""
     if link is None or perception == "open-loop":
         return state
     items = sorted(link.take(), key=lambda r: r.wall_s)
@@ -448,11 +513,12 @@ def _apply_arrivals(ep, cfg, state, link, tally, recorder, wall0, t_now, frame_s
         if "mode" not in msg:
             continue
         if msg["stamp_ns"] in frame_stamps:
-            tally.command(msg, time_of(msg["stamp_ns"]))
+            tally.command(msg, arm.s(msg["stamp_ns"]))
         else:
             tally.watchdog += 1
-        v = msg["velocity"] if msg["mode"] == "TRACK" else (0.0, 0.0)
-        state = world.command(ep, state, t_arr, v)
+        order = arm.offer(r.payload, t_arr)
+        if order is not None:
+            state = arm.apply(ep, state, t_arr, order)
         if recorder is not None:
             recorder.add("command", msg["stamp_ns"], r.payload)
     return state

@@ -152,7 +152,8 @@ def enum_name(msg, field: str) -> str:
 
 def decode_command(payload: bytes) -> dict:
     c = pourit_classes()["Command"].FromString(payload)
-    out = {"stamp_ns": int(c.stamp_ns), "mode": enum_name(c, "mode"), "hold_reason": enum_name(c, "hold_reason"),
+    out = {"stamp_ns": int(c.stamp_ns), "deadline_ns": int(c.deadline_ns), "mode": enum_name(c, "mode"),
+           "hold_reason": enum_name(c, "hold_reason"),
            "invalid_feedback_reason": enum_name(c, "invalid_feedback_reason"),
            "velocity": (float(c.velocity_base_xy.x), float(c.velocity_base_xy.y)),
            "feedback_stamp_ns": int(c.feedback_stamp_ns) if c.HasField("feedback_stamp_ns") else None,

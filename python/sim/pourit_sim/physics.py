@@ -5,7 +5,8 @@ time values: no clock, no I/O, no randomness (random draws happen once, in ``wor
   container after ``latency``, with a speed limit and an acceleration limit (a vector rate limiter,
   integrated exactly: velocity ramps at ``max_accel`` towards the command, position is the
   integral of that piecewise-linear velocity), and brakes to rest when its last command is older
-  than ``command_timeout`` (silence is HOLD).
+  than ``command_timeout`` (silence is HOLD) or when the command's deadline (``until``, the arm
+  gate's local deadline, docs/arm.md) plus ``latency`` has passed.
 - The pour (``PourProfile``, ``flow``): a tilt profile of cosine-eased segments; the stream's exit
   speed follows Torricelli (v = sqrt(2 g h), the head h over the lip growing linearly with the
   tilt past the threshold), its lip diameter the renderer's model, and the flow rate mass
@@ -70,14 +71,16 @@ class ArmLimits:
 @dataclass(frozen=True)
 class Arm:
     """The source container's horizontal motion: ``p`` its displacement from the start and ``v``
-    its velocity (base x, y; m, m/s); ``cmd`` the velocity it is executing since ``cmd_t``;
-    ``pending`` the commands received but not yet executing, as (execution time, vx, vy)."""
+    its velocity (base x, y; m, m/s); ``cmd`` the velocity it is executing since ``cmd_t``, at the
+    latest until ``cmd_until``; ``pending`` the commands received but not yet executing, as
+    (execution time, vx, vy, execution end)."""
 
     p: tuple = (0.0, 0.0)
     v: tuple = (0.0, 0.0)
     cmd: tuple = (0.0, 0.0)
     cmd_t: float | None = None
     pending: tuple = ()
+    cmd_until: float = math.inf
 
 
 def ramp(p: np.ndarray, v: np.ndarray, c: np.ndarray, a: float, dt: float):
@@ -99,13 +102,18 @@ def clip_speed(c: np.ndarray, vmax: float) -> np.ndarray:
     return c * (vmax / s) if s > vmax else c
 
 
-def arm_command(arm: Arm, t_arrival: float, velocity, lim: ArmLimits) -> Arm:
+def arm_command(arm: Arm, t_arrival: float, velocity, lim: ArmLimits, until: float | None = None) -> Arm:
     """A command (velocity, m/s; HOLD = zero) arriving at ``t_arrival``: executed from
-    ``t_arrival + latency``."""
+    ``t_arrival + latency`` until ``until + latency`` (``until``: the command's deadline on the
+    arm's clock, s; None: no deadline), or until the arm's own ``command_timeout``."""
     vx, vy = float(velocity[0]), float(velocity[1])
     if not (math.isfinite(vx) and math.isfinite(vy)):
         raise ValueError(f"arm_command: velocity must be finite, got {velocity}")
-    pend = tuple(sorted(arm.pending + ((t_arrival + lim.latency_s, vx, vy),)))
+    end = math.inf if until is None else float(until) + lim.latency_s
+    if math.isnan(end):
+        raise ValueError(f"arm_command: until must be a time, got {until}")
+    # by execution time; on a tie the command given later executes later (a stable sort)
+    pend = tuple(sorted(arm.pending + ((t_arrival + lim.latency_s, vx, vy, end),), key=lambda c: c[0]))
     return replace(arm, pending=pend)
 
 
@@ -115,14 +123,14 @@ def arm_advance(arm: Arm, t0: float, t1: float, lim: ArmLimits) -> Arm:
     if t1 < t0:
         raise ValueError(f"arm_advance: time runs backwards ({t0} -> {t1})")
     p, v = np.array(arm.p, float), np.array(arm.v, float)
-    cmd, cmd_t, pending = np.array(arm.cmd, float), arm.cmd_t, list(arm.pending)
+    cmd, cmd_t, cmd_until, pending = np.array(arm.cmd, float), arm.cmd_t, arm.cmd_until, list(arm.pending)
     t = t0
     while True:
-        # events in (t, t1]: the next pending command, the current command's timeout
+        # events in (t, t1]: the next pending command, the current command's timeout or deadline
         t_next = t1
         if pending and pending[0][0] < t_next:
             t_next = max(pending[0][0], t)
-        expiry = None if cmd_t is None else cmd_t + lim.command_timeout_s
+        expiry = None if cmd_t is None else min(cmd_t + lim.command_timeout_s, cmd_until)
         if expiry is not None and t < expiry < t_next and np.any(cmd != 0):
             t_next = expiry
         c = clip_speed(cmd, lim.max_speed_m_s) if (expiry is None or t < expiry) else np.zeros(2)
@@ -139,13 +147,16 @@ def arm_advance(arm: Arm, t0: float, t1: float, lim: ArmLimits) -> Arm:
                 v = v - out * n
         t = t_next
         while pending and pending[0][0] <= t:
-            te, vx, vy = pending.pop(0)
+            te, vx, vy, cmd_until = pending.pop(0)
             cmd, cmd_t = np.array([vx, vy]), te
+        # the expiry of the command executing now (a command that starts after the previous one
+        # expired is not expired with it)
+        expiry = None if cmd_t is None else min(cmd_t + lim.command_timeout_s, cmd_until)
         if expiry is not None and t >= expiry:
             cmd = np.zeros(2)
         if t >= t1:
             break
-    return Arm(p=tuple(p), v=tuple(v), cmd=tuple(cmd), cmd_t=cmd_t, pending=tuple(pending))
+    return Arm(p=tuple(p), v=tuple(v), cmd=tuple(cmd), cmd_t=cmd_t, pending=tuple(pending), cmd_until=cmd_until)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -242,9 +242,11 @@ def observe(ep: Episode, state: State) -> Truth:
                  mouth_center=mouth, mouth_radius=ep.mouth_radius, landing=ld, inside_fraction=f_in, landing_error=err)
 
 
-def command(ep: Episode, state: State, t_arrival: float, velocity) -> State:
-    """A velocity command (m/s, base x/y; HOLD = (0, 0)) reaching the arm at ``t_arrival``."""
-    return replace(state, arm=physics.arm_command(state.arm, t_arrival, velocity, ep.limits))
+def command(ep: Episode, state: State, t_arrival: float, velocity, until: float | None = None) -> State:
+    """A velocity command (m/s, base x/y; HOLD = (0, 0)) reaching the arm at ``t_arrival``; it
+    acts until ``until`` (its local deadline, s; None: until the arm's own timeout), each moment
+    delayed by the arm's latency."""
+    return replace(state, arm=physics.arm_command(state.arm, t_arrival, velocity, ep.limits, until))
 
 
 def advance(ep: Episode, state: State, t_end: float) -> State:

@@ -13,7 +13,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from pourit_sim import messages as M
 from pourit_sim import world
 from pourit_sim.config import SimConfig
-from pourit_sim.episode import Events, n_frames, run_lockstep, stamp_of
+from pourit_sim.episode import Events, n_frames, run_lockstep, run_realtime, stamp_of
 from pourit_sim.link import Received
 
 SHORT = {"approach_s": 0.2, "aim_s": 0.1, "ramp_s": 0.3, "hold_s": 0.5, "return_s": 0.2, "settle_s": 0.1}
@@ -53,11 +53,21 @@ class ScriptedLink:
         return out
 
 
-def command(stamp, mode="TRACK", v=(0.0, 0.0), reason=0, invalid=0):
+LIFETIME_NS = 200_000_000  # the daemon's control.command_lifetime_ms default
+
+
+def command(stamp, mode="TRACK", v=(0.0, 0.0), reason=0, invalid=0, lifetime_ns=LIFETIME_NS):
+    """A Command as the daemon sends it: deadline_ns = stamp_ns + the lifetime (0: no deadline
+    field, a daemon from before it; the arm's gate refuses those)."""
     C = M.pourit_classes()["Command"]
-    c = C(stamp_ns=stamp, frame_id="base", mode=1 if mode == "TRACK" else 2, hold_reason=reason, invalid_feedback_reason=invalid)
+    c = C(stamp_ns=stamp, frame_id="base", mode=1 if mode == "TRACK" else 2, hold_reason=reason, invalid_feedback_reason=invalid,
+          deadline_ns=stamp + lifetime_ns if lifetime_ns is not None else 0)
     c.velocity_base_xy.x, c.velocity_base_xy.y = v
     return c.SerializeToString()
+
+
+def no_rejections(**nonzero) -> dict:
+    return {r: nonzero.get(r, 0) for r in ("malformed", "no_deadline", "lifetime_too_long", "daemon_lost", "expired", "older")}
 
 
 def test_constant_command_moves_the_arm_as_the_latencies_say():
@@ -71,6 +81,36 @@ def test_constant_command_moves_the_arm_as_the_latencies_say():
     assert res["arm_final_m"][1] == pytest.approx(0.0, abs=1e-15)
     assert res["commands"] == {"track": n_frames(ep, cfg.camera.rate_hz), "hold": 0} and res["missed_commands"] == 0
     assert res["time_to_first_valid_command_s"] == pytest.approx(-ep.profile.times[1])
+    # each command is accepted and acts until stamp + 0.2 + 0.05 s, after the next one (0.1 s later) took over
+    assert res["gate"] == {"accepted": n_frames(ep, cfg.camera.rate_hz), "rejected": no_rejections(), "undecodable": 0}
+
+
+def test_a_command_acts_until_its_deadline_plus_the_arm_latency():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    v = 0.01
+    L = cfg.perception.latency_s + cfg.robot.latency_s
+    # one TRACK, for frame 0, living 0.1 s: it executes from L = 0.08 s to 0.1 + 0.05 s (ramping up and
+    # down at the same acceleration, the arm covers v times that span)
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, v=(v, 0.0), lifetime_ns=100_000_000) if s == stamp_of(0.0) else None))
+    assert res["arm_final_m"][0] == pytest.approx(v * (0.1 + cfg.robot.latency_s - L), abs=1e-12)
+    # living 1 s, the arm's own command timeout (0.25 s) stops it first
+    res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, v=(v, 0.0), lifetime_ns=1_000_000_000) if s == stamp_of(0.0) else None))
+    assert res["arm_final_m"][0] == pytest.approx(v * cfg.robot.command_timeout_s, abs=1e-12)
+
+
+def test_the_gate_refuses_commands_without_a_deadline_expired_or_too_long_lived():
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    n = n_frames(ep, cfg.camera.rate_hz)
+    cases = [(None, "no_deadline"),  # a daemon from before deadline_ns
+             (20_000_000, "expired"),  # 20 ms to live, 30 ms of perception latency
+             (2_000_000_000, "lifetime_too_long")]  # over robot.max_command_lifetime_ms (1 s)
+    for life, reason in cases:
+        res = run_lockstep(ep, cfg, "oracle", link=ScriptedLink(lambda s: command(s, v=(0.05, 0.0), lifetime_ns=life)))
+        assert res["arm_final_m"] == [0.0, 0.0], reason
+        assert res["gate"] == {"accepted": 0, "rejected": no_rejections(**{reason: n}), "undecodable": 0}, reason
+        assert res["commands"]["track"] == n and res["missed_commands"] == 0  # received, not acted on
 
 
 def test_silence_is_a_missed_command_and_the_arm_stays_put():
@@ -214,4 +254,78 @@ def test_watchdog_holds_act_on_simulated_time_and_only_count_on_the_system_clock
     # clock it runs on until its own command timeout after the last TRACK (0.4 s) and goes farther
     v = 0.02
     assert r_sim["arm_final_m"][0] == pytest.approx(v * 0.5, abs=1e-12)
-    assert r_sys["arm_final_m"][0] > r_sim["arm_final_m"][0] + 0.002
+    # On the system clock the last TRACK (0.4 s) acts until its deadline, 0.4 + 0.2 s, plus the arm's
+    # 0.05 s: v (0.65 - L). (Before the arm's gate it ran on to its own command timeout, 0.4 + L + 0.25 s.)
+    assert r_sys["arm_final_m"][0] == pytest.approx(v * (0.4 + 0.2 + 0.05 - 0.08), abs=1e-12)
+    assert r_sim["gate"]["accepted"] == 5 + frames_after and r_sys["gate"]["accepted"] == 5
+
+
+def test_a_watchdog_hold_and_the_frames_track_for_one_stamp_are_both_accepted():
+    """Equal stamps are accepted: the later decision about the same instant acts. The HOLD comes
+    first (it answers the clock sample, before the image), so the frame's TRACK moves the arm."""
+
+    class SameStampLink(ScriptedLink):
+        def put_clock(self, stamp_ns):
+            super().put_clock(stamp_ns)
+            b = command(stamp_ns, mode="HOLD", reason=2)
+            self.inbox.append(Received("command", time.monotonic(), b, M.decode_command(b)))
+
+    cfg = cfg_short()
+    ep = world.make_episode(1, "static", 0, cfg)
+    n = n_frames(ep, cfg.camera.rate_hz)
+    v = -0.01  # negative: the later command wins a tie by order, not by sorting below the HOLD's 0
+    res = run_lockstep(ep, cfg, "oracle", link=SameStampLink(lambda s: command(s, v=(v, 0.0))))
+    assert res["gate"]["accepted"] == 2 * n and res["watchdog_holds_executed"] == n
+    # both arrive 0.03 s after their stamp: the HOLD's and the TRACK's executions start at the same
+    # instant, the TRACK's the later, so the arm moves as under TRACKs alone
+    L = cfg.perception.latency_s + cfg.robot.latency_s
+    assert res["arm_final_m"][0] == pytest.approx(v * (ep.duration - L) + v * v / (2 * cfg.robot.max_accel_m_s2), abs=1e-12)
+
+
+def test_realtime_stamps_are_the_wall_clock_and_commands_pass_the_gate():
+    """Real time: the stamps are time.time_ns() at the start plus simulated time (the daemon's own
+    clock, which stamps its HOLDs before the first image), and every command passes the arm's gate.
+    Which commands are in time depends on this machine, so only the sums are checked."""
+    cfg = cfg_short().replace(camera={"realtime_rate_hz": 10.0})
+    ep = world.make_episode(1, "static", 0, cfg)
+    stamps = []
+
+    def answer(s):
+        stamps.append(s)
+        return command(s, v=(0.01, 0.0))
+
+    link = ScriptedLink(answer)
+    # a watchdog HOLD stamped on the daemon's clock before the first image: on the wall clock it is
+    # not newer than the frames that follow, so it does not block them as "older"
+    b = command(time.time_ns() - 50_000_000, mode="HOLD", reason=1)
+    link.inbox.append(Received("command", time.monotonic(), b, M.decode_command(b)))
+    t0 = time.time_ns()
+    res = run_realtime(ep, cfg, "oracle", link=link)
+    t1 = time.time_ns()
+    assert stamps and all(t0 <= s <= t1 for s in stamps) and stamps == sorted(stamps)
+    g = res["gate"]
+    assert g["accepted"] + sum(g["rejected"].values()) == len(stamps) + 1
+    assert set(r for r, n in g["rejected"].items() if n) <= {"expired"}
+    assert g["accepted"] >= 1 and res["watchdog_holds"] == 1
+    assert (res["arm_final_m"][0] > 0) == (g["accepted"] > 1)
+
+
+def test_the_coasting_what_if_rides_through_perception_holds_after_the_gate():
+    """robot.coast_on_perception_gap_s: a HOLD for a perception gap (here NO_LIQUID) within that time
+    of the last accepted TRACK keeps the TRACK's velocity, until the HOLD's own deadline."""
+    v = 0.02
+
+    def answer(s):  # TRACK up to 0.4 s, then HOLD (invalid feedback: no liquid)
+        return command(s, v=(v, 0.0)) if s < stamp_of(0.45) else command(s, mode="HOLD", reason=3, invalid=1)
+
+    off = cfg_short()
+    ep = world.make_episode(1, "static", 0, off)
+    r_off = run_lockstep(ep, off, "oracle", link=ScriptedLink(answer))
+    on = cfg_short(robot={"coast_on_perception_gap_s": 0.2})
+    r_on = run_lockstep(ep, on, "oracle", link=ScriptedLink(answer))
+    L = off.perception.latency_s + off.robot.latency_s
+    # off: the HOLD of 0.5 s stops the arm at 0.5 + L; on: the HOLDs of 0.5 and 0.6 s (within 0.2 s of
+    # the TRACK of 0.4 s) coast, the one of 0.7 s stops it at 0.7 + L
+    assert r_off["coasted_holds"] == 0 and r_off["arm_final_m"][0] == pytest.approx(v * 0.5, abs=1e-12)
+    assert r_on["coasted_holds"] == 2 and r_on["arm_final_m"][0] == pytest.approx(v * 0.7, abs=1e-12)
+    assert r_on["gate"] == r_off["gate"] and r_on["gate"]["rejected"] == no_rejections()

@@ -90,6 +90,34 @@ def test_a_hold_is_a_zero_command():
     assert a.p[0] == pytest.approx(0.005 + 0.1 * 0.05 + 0.005, abs=1e-12)
 
 
+def test_arm_stops_at_the_commands_deadline_plus_its_latency():
+    # a command arriving at 0 with deadline 0.12 s: executes from 0.05 to 0.12 + 0.05 s, then brakes
+    a = P.arm_advance(P.arm_command(P.Arm(), 0.0, (0.1, 0.0), LIM, until=0.12), 0.0, 1.0, LIM)
+    assert a.v == pytest.approx((0.0, 0.0), abs=1e-15)
+    assert a.p[0] == pytest.approx(0.1 * (0.17 - 0.05), abs=1e-12)  # ramp up and down at the same rate
+    # a deadline past the arm's own timeout: the timeout stops it (0.05 + 0.25 s)
+    b = P.arm_advance(P.arm_command(P.Arm(), 0.0, (0.1, 0.0), LIM, until=5.0), 0.0, 1.0, LIM)
+    assert b.p[0] == pytest.approx(0.1 * 0.25, abs=1e-12)
+
+
+def test_a_command_after_a_timeout_executes():
+    # the first command times out at 0.3 s; the second starts at 0.5 s and runs its own 0.25 s
+    # (it used to be cancelled with the first one's expiry)
+    arm = P.arm_command(P.Arm(), 0.0, (0.1, 0.0), LIM)
+    arm = P.arm_command(arm, 0.45, (0.1, 0.0), LIM)
+    a = P.arm_advance(arm, 0.0, 1.0, LIM)
+    assert a.p[0] == pytest.approx(2 * 0.1 * 0.25, abs=1e-12)
+    stepped = P.arm_advance(P.arm_command(P.arm_advance(P.arm_command(P.Arm(), 0.0, (0.1, 0.0), LIM), 0.0, 0.45, LIM),
+                                          0.45, (0.1, 0.0), LIM), 0.45, 1.0, LIM)
+    assert stepped.p == pytest.approx(a.p, abs=1e-12)
+
+
+def test_commands_executing_at_the_same_instant_the_later_given_wins():
+    arm = P.arm_command(P.Arm(), 0.0, (0.1, 0.0), LIM)
+    arm = P.arm_command(arm, 0.0, (-0.1, 0.0), LIM)
+    assert P.arm_advance(arm, 0.0, 0.2, LIM).v == pytest.approx((-0.1, 0.0))
+
+
 def test_arm_stays_in_its_workspace():
     lim = P.ArmLimits(0.0, 0.15, 1.0, 10.0, 0.05)
     a = P.arm_advance(P.arm_command(P.Arm(), 0.0, (0.1, 0.0), lim), 0.0, 2.0, lim)

@@ -68,6 +68,8 @@ impl NetArgs {
             multicast_scouting: Some(self.multicast_scouting),
             // The always-on check still applies (TLS certificates next to a plain endpoint).
             require: Vec::new(),
+            // Without a file: the daemon's link defaults ([zenoh] lease_ms, ...).
+            link: self.zenoh_config.is_none().then(|| pourit_transport::section::ZenohSection::default().link()),
         }
     }
 
@@ -212,7 +214,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
     let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
     for topic in Topic::ALL.into_iter().filter(|t| live_input(*t, &args.only)) {
         let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
-        let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Control };
+        let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Reliable };
         publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
     }
     let raw_images = match publishers.iter().any(|(t, _)| *t == Topic::Image) && messages.iter().any(|m| m.raw) {

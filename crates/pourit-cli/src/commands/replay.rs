@@ -214,10 +214,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         jobs,
         watchdog: match (&loop_meta, recorded_loop) {
             // A recording replays with the timing its loop ran with.
-            (Some(m), true) => recorded_timing(m).map_err(|source| InputError::LoopMetadata { path: args.session.clone(), source })?,
+            (Some(m), true) => recorded_timing(m, params.control.command_lifetime_ns()).map_err(|source| InputError::LoopMetadata { path: args.session.clone(), source })?,
             _ => None,
         }
-        .unwrap_or_else(|| watchdog.timing(params.control.feedback_timeout_ms)),
+        .unwrap_or_else(|| watchdog.timing(&params.control)),
         accept_input_calibration,
         intake_capacity: 1,
     };

@@ -13,7 +13,7 @@ use pourit_ros2::msg::std_msgs::Header;
 use pourit_ros2::msg::tf2_msgs::TFMessage;
 use pourit_ros2::RosMessage;
 
-use super::section::Ros2Section;
+use super::section::{ImageKind, Ros2Section};
 use crate::inputs::{ImageMsg, Input, InputIssue, RawLayout};
 
 /// What is wrong with a ROS 2 input message (inside [`InputIssue::Ros2`]).
@@ -236,13 +236,31 @@ impl Ros2Inputs {
             RosInput::CameraInfo => {
                 let m: CameraInfo = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
                 let bad = |reason: String| self.issue(role, Ros2Problem::BadCameraInfo(reason));
-                if m.d.iter().any(|d| *d != 0.0) {
-                    return Err(bad(format!("non-zero distortion ({}): pourit needs rectified (pinhole) images", m.distortion_model)));
-                }
                 if m.binning_x > 1 || m.binning_y > 1 || m.roi.width != 0 || m.roi.height != 0 {
-                    return Err(bad("binning or a region of interest: pourit needs the full image's K".into()));
+                    return Err(bad("binning or a region of interest: pourit needs the full image's intrinsics".into()));
                 }
-                let k = Matrix3::from_row_slice(&m.k);
+                let k = match s.images {
+                    ImageKind::Raw => {
+                        if m.d.iter().any(|d| *d != 0.0) {
+                            return Err(bad(format!(
+                                "non-zero distortion ({}) on a raw image: pourit lifts through a pinhole model; rectify the image (image_proc) and set ros2.images = \"rectified\"",
+                                m.distortion_model
+                            )));
+                        }
+                        Matrix3::from_row_slice(&m.k)
+                    }
+                    ImageKind::Rectified => {
+                        // P = [fx' 0 cx' Tx; 0 fy' cy' Ty; 0 0 1 0], row-major
+                        let p = &m.p;
+                        if p[0] <= 0.0 || p[5] <= 0.0 {
+                            return Err(bad("rectified images, but P holds no intrinsics (an uncalibrated camera?)".into()));
+                        }
+                        if p[3] != 0.0 || p[7] != 0.0 || p[11] != 0.0 {
+                            return Err(bad(format!("P's fourth column ({}, {}, {}) is not zero: a stereo pair's second camera, not one camera", p[3], p[7], p[11])));
+                        }
+                        Matrix3::new(p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10])
+                    }
+                };
                 let intrinsics = Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?;
                 Ok(vec![Input::Calibration(intrinsics)])
             }
@@ -446,5 +464,39 @@ mod tests {
         let mut distorted: CameraInfo = pourit_ros2::decode(&info).unwrap();
         distorted.d[0] = 0.1;
         assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&distorted).unwrap()), Ros2Problem::BadCameraInfo(_)));
+    }
+
+    /// A camera driver's CameraInfo for its rectified image: plumb_bob with non-zero D, K of the
+    /// raw image, P the rectified intrinsics. With `images = "rectified"` the intrinsics are P's.
+    #[test]
+    fn a_rectified_image_takes_ps_intrinsics_and_ignores_the_raw_lens() {
+        let section = Ros2Section { images: ImageKind::Rectified, ..Ros2Section::default() };
+        let r = Ros2Inputs::new(&section);
+        let info = CameraInfo {
+            header: Header { stamp: time_from_nanos(0), frame_id: "camera_optical_frame".into() },
+            height: 480,
+            width: 640,
+            distortion_model: "plumb_bob".into(),
+            d: vec![-0.28, 0.07, 0.0002, -0.0001, 0.0],
+            k: [612.0, 0.0, 321.5, 0.0, 611.0, 238.5, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [590.25, 0.0, 318.75, 0.0, 0.0, 589.5, 241.25, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest::default(),
+        };
+        let got = r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap();
+        let [Input::Calibration(k)] = got.as_slice() else { panic!("{got:?}") };
+        assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (590.25, 589.5, 318.75, 241.25, 640, 480));
+        // the same message on a raw image topic: refused, naming the fix
+        let e = Ros2Inputs::default().decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap_err();
+        assert!(e.to_string().contains("ros2.images = \"rectified\""), "{e}");
+        // a stereo pair's right camera (Tx = -fx' * baseline) and an uncalibrated P are refused
+        let mut right = info.clone();
+        right.p[3] = -590.25 * 0.05;
+        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&right).unwrap(), 0).unwrap_err().to_string().contains("stereo"));
+        let mut uncalibrated = info;
+        uncalibrated.p = [0.0; 12];
+        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&uncalibrated).unwrap(), 0).unwrap_err().to_string().contains("no intrinsics"));
     }
 }

@@ -20,6 +20,18 @@ pub enum Reliability {
     BestEffort,
 }
 
+/// What the image topics carry, which decides the camera model taken from CameraInfo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImageKind {
+    /// The driver's raw image (`image_raw`): CameraInfo's K, and its distortion must be zero
+    /// (pourit lifts through a pinhole model).
+    Raw,
+    /// A rectified image (`image_rect`, image_proc's output): CameraInfo's P gives the rectified
+    /// intrinsics (fx', fy', cx', cy'); D and K describe the raw image and are not used.
+    Rectified,
+}
+
 /// `[ros2]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -38,8 +50,11 @@ pub struct Ros2Section {
     pub image_topic: String,
     /// `sensor_msgs/msg/CompressedImage` input (jpeg, png). Empty: not read.
     pub compressed_image_topic: String,
-    /// `sensor_msgs/msg/CameraInfo` input (K, width, height; rectified: zero distortion).
+    /// `sensor_msgs/msg/CameraInfo` input (the intrinsics as `images` says, width, height).
     pub camera_info_topic: String,
+    /// What `image_topic` / `compressed_image_topic` carry: "raw" (CameraInfo's K, zero
+    /// distortion required) or "rectified" (CameraInfo's P). Default "raw".
+    pub images: ImageKind,
     /// `geometry_msgs/msg/PoseStamped` of the source container in `camera_frame`.
     pub source_pose_topic: String,
     /// `geometry_msgs/msg/PoseStamped` of the target container in `camera_frame`.
@@ -86,6 +101,7 @@ impl Default for Ros2Section {
             image_topic: "/camera/image_raw".into(),
             compressed_image_topic: "/camera/image_raw/compressed".into(),
             camera_info_topic: "/camera/camera_info".into(),
+            images: ImageKind::Raw,
             source_pose_topic: "/pourit/source_pose".into(),
             target_pose_topic: "/pourit/target_pose".into(),
             tf_topic: "/tf".into(),
@@ -219,6 +235,7 @@ mod tests {
             assert!(e.starts_with(key), "{text}: {e}");
         }
         assert!(toml::from_str::<Ros2Section>("reliability = \"sometimes\"").is_err());
+        assert!(toml::from_str::<Ros2Section>("images = \"undistorted\"").unwrap_err().to_string().contains("rectified"));
         assert!(toml::from_str::<Ros2Section>("image = \"/x\"").unwrap_err().to_string().contains("image"));
         let off: Ros2Section = toml::from_str("compressed_image_topic = \"\"\nnamespace = \"/cell_2\"\nreliability = \"best_effort\"").unwrap();
         off.validate().unwrap();
