@@ -50,7 +50,18 @@ fn write_sequence(dir: &Path, stamps: &[f64]) {
 fn inputs(path: &Path) -> Vec<Input> {
     let s = read_session(&std::fs::read(path).unwrap());
     assert!(s.read_error.is_none(), "{:?}", s.read_error);
-    s.messages.iter().flat_map(|m| decode_record(m, &Default::default()).unwrap()).collect()
+    let mut cell = pourit_session::ros2::cell::Ros2Cell::default();
+    let mut out: Vec<_> = s
+        .messages
+        .iter()
+        .flat_map(|m| {
+            let r = decode_record(m, &mut cell);
+            assert!(r.issues.is_empty(), "{:?}", r.issues);
+            r.inputs
+        })
+        .collect();
+    out.extend(cell.finish().inputs);
+    out
 }
 
 #[test]

@@ -46,6 +46,10 @@ pub enum IntrinsicsError {
     NonPositiveFocal { fx: f64, fy: f64 },
     #[error("image size must be non-zero, got {width}x{height}")]
     EmptyImage { width: u32, height: u32 },
+    #[error("distortion model {0:?} is not one of plumb_bob, rational_polynomial, equidistant")]
+    UnknownDistortionModel(String),
+    #[error("distortion model {model} takes {expected} coefficients, got {got}")]
+    DistortionCoefficients { model: String, expected: &'static str, got: usize },
 }
 
 /// Result alias of pourit-core.

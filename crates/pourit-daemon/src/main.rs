@@ -31,7 +31,8 @@ use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::loop_metadata;
 use pourit_session::inputs::{decode, InputIssue};
 use pourit_session::outputs::OutputOptions;
-use pourit_session::ros2::inputs::{own_message_from_input, Ros2Inputs, RosInput};
+use pourit_session::ros2::cell::{Released, Ros2Cell};
+use pourit_session::ros2::inputs::{own_message_from_input, RosInput};
 use pourit_session::writer::OutMessage;
 use pourit_shell::channels::Channel;
 use pourit_shell::config::{RobotToml, ZenohOverrides};
@@ -199,8 +200,11 @@ struct ZenohIntake {
     /// `--clock sim`: the simulated clock the `clock` key sets.
     sim_clock: Option<SimClock>,
     clock_key: String,
-    /// `[ros2]`'s input topics (their samples come through [`ZenohIntake::on_ros2_sample`]).
-    ros2: Ros2Inputs,
+    /// `[ros2]`'s input topics and the tf buffer their images wait in (samples come through
+    /// [`ZenohIntake::on_ros2_sample`]).
+    ros2: Mutex<Ros2Cell>,
+    /// The clock the tf wait is measured on (monotonic; the wait is about arrival, not capture).
+    started: std::time::Instant,
 }
 
 impl ZenohIntake {
@@ -259,27 +263,53 @@ impl ZenohIntake {
     }
 
     /// A sample of a `[ros2]` input topic: checked (attachment, type, hash), decoded by the same
-    /// decoder as rosbag2 replay, and kept in the own format for the recorder and the viewer.
+    /// decoder as rosbag2 replay, through the same tf buffer, and kept in the own format for the
+    /// recorder and the viewer.
     fn on_ros2_sample(&self, role: RosInput, r: pourit_transport::Received) {
-        let topic = self.ros2.topic(role).to_string();
+        let mut cell = match self.ros2.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
         if let Err(problem) = ros2_node::check_sample(role, &r) {
+            let topic = cell.inputs().topic(role).to_string();
+            drop(cell);
             self.bad(problem.kind(), &InputIssue::Ros2 { topic, problem });
             return;
+        }
+        let last = *self.last_stamp.lock().unwrap_or_else(|p| p.into_inner());
+        let released = cell.message(role, role.type_name(), &r.payload, last, self.now_ns());
+        drop(cell);
+        self.take_ros2(released);
+    }
+
+    fn now_ns(&self) -> u64 {
+        u64::try_from(self.started.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+
+    /// Releases the images whose tf wait is over although no ROS message came (a silent /tf).
+    fn expire_ros2(&self) {
+        let mut cell = match self.ros2.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
+        if cell.waiting() == 0 {
+            return;
+        }
+        let released = cell.expire(self.now_ns());
+        drop(cell);
+        self.take_ros2(released);
+    }
+
+    fn take_ros2(&self, released: Released) {
+        for issue in &released.issues {
+            self.bad(issue.kind(), issue);
         }
         let mut last_stamp = match self.last_stamp.lock() {
             Ok(g) => g,
             Err(p) => p.into_inner(),
         };
-        let inputs = match self.ros2.decode(role, role.type_name(), &r.payload, *last_stamp) {
-            Ok(i) => i,
-            Err(issue) => {
-                drop(last_stamp);
-                self.bad(issue.kind(), &issue);
-                return;
-            }
-        };
-        let mut arrivals = Vec::with_capacity(inputs.len());
-        for input in inputs {
+        let mut arrivals = Vec::with_capacity(released.inputs.len());
+        for input in released.inputs {
             if let Some(s) = input.stamp_ns() {
                 *last_stamp = (*last_stamp).max(s);
             }
@@ -394,10 +424,24 @@ async fn serve(
             copy_inputs: tap.record.is_some() || tap.viewer.is_some(),
             sim_clock: sim_clock.clone(),
             clock_key: keys.clock(),
-            ros2: Ros2Inputs::new(&cfg.ros2),
+            ros2: Mutex::new(Ros2Cell::new(&cfg.ros2)),
+            started: std::time::Instant::now(),
         })
     };
     let ros2_node = if cfg.ros2.enabled {
+        // Images waiting for transforms go out when their wait is over even if /tf falls silent.
+        {
+            let intake = intake.clone();
+            let stop = stop.clone();
+            let period = std::time::Duration::from_millis((cfg.ros2.tf_wait_ms / 5).clamp(1, 10));
+            tokio::spawn(async move {
+                let mut every = tokio::time::interval(period);
+                while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                    every.tick().await;
+                    intake.expire_ros2();
+                }
+            });
+        }
         let intake = intake.clone();
         let stop = stop.clone();
         let on_sample = Arc::new(move |role, r| {

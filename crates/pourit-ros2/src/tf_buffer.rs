@@ -114,6 +114,20 @@ impl TfBuffer {
         self.nodes.contains_key(f) || self.nodes.values().any(|n| n.parent == f)
     }
 
+    /// The root of a frame's tree (the frame itself when it has no parent).
+    pub fn root_of(&self, frame: &str) -> String {
+        let mut f = strip(frame);
+        while let Some(n) = self.nodes.get(f) {
+            f = n.parent.as_str();
+        }
+        f.to_string()
+    }
+
+    /// Whether the edge from `frame` to its parent is static (`None`: a root or unknown frame).
+    pub fn is_static_edge(&self, frame: &str) -> Option<bool> {
+        self.nodes.get(strip(frame)).map(|n| matches!(n.edge, Edge::Static(_)))
+    }
+
     /// A frame's parent, if it has one.
     pub fn parent(&self, frame: &str) -> Option<&str> {
         self.nodes.get(strip(frame)).map(|n| n.parent.as_str())

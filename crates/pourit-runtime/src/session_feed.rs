@@ -12,7 +12,8 @@
 use pourit_session::inputs::Input;
 use pourit_session::proto::{LoopEvent, LoopEventKind};
 use pourit_session::reader::{decode_record, RawMessage};
-use pourit_session::ros2::inputs::{own_message_from_input, Ros2Inputs};
+use pourit_session::ros2::cell::{Released, Ros2Cell};
+use pourit_session::ros2::inputs::own_message_from_input;
 use pourit_session::topics;
 use pourit_session::writer::OutMessage;
 
@@ -99,16 +100,16 @@ struct Announced {
 #[derive(Debug)]
 pub struct SessionFeed {
     schedule: Schedule,
-    ros2: Ros2Inputs,
+    ros2: Ros2Cell,
     announced: Option<Announced>,
     next_index: Option<u64>,
 }
 
 impl SessionFeed {
     /// `schedule`: [`Schedule::Recorded`] for a recording with loop events (read in file order),
-    /// else [`Schedule::EveryFrame`] (messages in log-time order). `ros2`: the topic mapping of a
-    /// rosbag2 recording's messages (`[ros2]`).
-    pub fn new(schedule: Schedule, ros2: Ros2Inputs) -> Self {
+    /// else [`Schedule::EveryFrame`] (messages in log-time order). `ros2`: a rosbag2 recording's
+    /// topic mapping and tf buffer (`[ros2]`).
+    pub fn new(schedule: Schedule, ros2: Ros2Cell) -> Self {
         Self { schedule, ros2, announced: None, next_index: None }
     }
 
@@ -120,15 +121,30 @@ impl SessionFeed {
                 _ => Ok(()),
             };
         }
-        let decoded = match decode_record(msg, &self.ros2) {
-            Ok(i) => i,
-            Err(issue) => {
-                frame_loop.bad_input(&issue, sink);
-                return Ok(());
-            }
-        };
         let ros = msg.channel.message_encoding == pourit_session::ros2::CDR_ENCODING;
-        for input in decoded {
+        let released = decode_record(msg, &mut self.ros2);
+        self.take(released, msg, ros, frame_loop, sink)
+    }
+
+    /// Feeds what a rosbag2 recording's tf buffer still holds at its end (images waiting for
+    /// transforms that never came: they go out without them, the lookups' errors counted).
+    pub fn finish(&mut self, last_log_time: u64, frame_loop: &mut FrameLoop, sink: &mut dyn Sink) -> Result<(), LoopError> {
+        let released = self.ros2.finish();
+        for issue in &released.issues {
+            frame_loop.bad_input(issue, sink);
+        }
+        for input in released.inputs {
+            let copy = own_message_from_input(&input, last_log_time).map(|(message, schema)| InputCopy { message, schema });
+            frame_loop.arrive(last_log_time, Arrival { input, copy }, sink)?;
+        }
+        Ok(())
+    }
+
+    fn take(&mut self, released: Released, msg: &RawMessage, ros: bool, frame_loop: &mut FrameLoop, sink: &mut dyn Sink) -> Result<(), LoopError> {
+        for issue in &released.issues {
+            frame_loop.bad_input(issue, sink);
+        }
+        for input in released.inputs {
             // ROS 2 inputs are kept in the own format (the output is a pourit session).
             let copy = if ros {
                 own_message_from_input(&input, msg.log_time).map(|(message, schema)| InputCopy { message, schema })

@@ -6,7 +6,7 @@
 
 use foxglove::schemas::{CameraCalibration, CompressedImage, FrameTransform, RawImage};
 use foxglove::Decode;
-use pourit_core::camera::Intrinsics;
+use pourit_core::camera::{Distortion, Intrinsics};
 use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::proto::GroundTruth;
@@ -142,11 +142,9 @@ pub fn decode(topic: Topic, schema: &str, data: &[u8], log_time: u64) -> Result<
             if m.k.len() != 9 {
                 return Err(bad(format!("K has {} values, expected 9", m.k.len())));
             }
-            if m.d.iter().any(|d| *d != 0.0) {
-                return Err(bad("non-zero distortion: pourit needs rectified (pinhole) images".into()));
-            }
+            let distortion = Distortion::from_ros(&m.distortion_model, &m.d).map_err(|e| bad(e.to_string()))?;
             let k = Matrix3::from_row_slice(&m.k);
-            Input::Calibration(Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?)
+            Input::Calibration(Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?.with_distortion(distortion))
         }
         Topic::HandEye => {
             let m = FrameTransform::decode(data).map_err(|e| undecodable(&e))?;

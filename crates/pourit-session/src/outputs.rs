@@ -56,15 +56,18 @@ fn ts(ns: u64) -> Option<foxglove::schemas::Timestamp> {
     topics::timestamp(ns)
 }
 
-/// `foxglove.CameraCalibration` for pinhole intrinsics (no distortion).
+/// `foxglove.CameraCalibration` of intrinsics: K, and the lens as ROS names it (`plumb_bob`
+/// with zero D when there is none).
 pub fn calibration(stamp_ns: u64, k: &Intrinsics) -> CameraCalibration {
+    let (model, d) = k.distortion.to_ros();
+    let (model, d) = if model.is_empty() { ("plumb_bob", vec![0.0; 5]) } else { (model, d) };
     CameraCalibration {
         timestamp: ts(stamp_ns),
         frame_id: CAMERA_FRAME.into(),
         width: k.width,
         height: k.height,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
+        distortion_model: model.into(),
+        d,
         k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],

@@ -4,9 +4,10 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::inputs::{self, Input, InputIssue};
+use crate::inputs::{self, InputIssue};
 use crate::integrity::{decompress, split_records, truncated_chunk_records, ChunkProblem, CorruptChunk, Integrity, SectionCrc};
-use crate::ros2::inputs::{Ros2Inputs, Ros2Problem};
+use crate::ros2::cell::{Released, Ros2Cell};
+use crate::ros2::inputs::Ros2Problem;
 use crate::topics::{SchemaDef, Topic};
 
 /// A channel as read from the file.
@@ -26,21 +27,26 @@ pub struct RawMessage {
 }
 
 /// Decodes a session record that is an input: of the own format (protobuf on a format topic), or
-/// of a rosbag2 recording (CDR on a topic `[ros2]` maps, [`Ros2Inputs`]). Empty: another topic,
-/// such as the outputs of an earlier replay, or a TF message without pourit's frames.
-pub fn decode_record(msg: &RawMessage, ros2: &Ros2Inputs) -> Result<Vec<Input>, InputIssue> {
+/// of a rosbag2 recording (CDR on a topic `[ros2]` maps), which goes through `ros2`'s tf buffer
+/// (images may wait there for transforms; the record's log time is the clock, and
+/// [`Ros2Cell::finish`] releases what still waits at the end). Gives what is ready, in order:
+/// nothing for another topic (the outputs of an earlier replay, say) or a waiting image.
+pub fn decode_record(msg: &RawMessage, ros2: &mut Ros2Cell) -> Released {
     let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or_default();
-    if let Some(role) = ros2.role(&msg.channel.topic) {
+    if let Some(role) = ros2.inputs().role(&msg.channel.topic) {
         if msg.channel.message_encoding != crate::ros2::CDR_ENCODING {
-            return Err(InputIssue::Ros2 { topic: msg.channel.topic.clone(), problem: Ros2Problem::WrongEncoding { got: msg.channel.message_encoding.clone() } });
+            return Released { inputs: Vec::new(), issues: vec![InputIssue::Ros2 { topic: msg.channel.topic.clone(), problem: Ros2Problem::WrongEncoding { got: msg.channel.message_encoding.clone() } }] };
         }
-        return ros2.decode(role, schema, &msg.data, msg.log_time);
+        return ros2.message(role, schema, &msg.data, msg.log_time, msg.log_time);
     }
-    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Ok(Vec::new()) };
+    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Released::default() };
     if msg.channel.message_encoding != "protobuf" {
-        return Err(InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) });
+        return Released { inputs: Vec::new(), issues: vec![InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) }] };
     }
-    Ok(inputs::decode(topic, schema, &msg.data, msg.log_time)?.into_iter().collect())
+    match inputs::decode(topic, schema, &msg.data, msg.log_time) {
+        Ok(i) => Released { inputs: i.into_iter().collect(), issues: Vec::new() },
+        Err(issue) => Released { inputs: Vec::new(), issues: vec![issue] },
+    }
 }
 
 /// What a session file held.

@@ -187,7 +187,17 @@ fn mutated_sessions_never_panic() {
         assert!(i.chunks >= 1 && i.chunks_ok == i.chunks && i.data_section == pourit_session::integrity::SectionCrc::Ok && i.summary_section == pourit_session::integrity::SectionCrc::Ok, "original {k}: {i:?}");
         // The own sessions hold 82 messages, the bag 62 (no oracle masks); all decode.
         assert_eq!(s.messages.len(), if k == 3 { 62 } else { 82 }, "original {k}");
-        assert!(s.messages.iter().all(|m| decode_record(m, &Default::default()).is_ok_and(|i| !i.is_empty())), "original {k}");
+        // every message decodes; the bag's hand-eye (/tf_static) comes out with the first image
+        // after it, so inputs and messages are as many
+        let mut cell = pourit_session::ros2::cell::Ros2Cell::default();
+        let mut inputs = 0;
+        for m in &s.messages {
+            let r = decode_record(m, &mut cell);
+            assert!(r.issues.is_empty(), "original {k}: {:?}", r.issues);
+            inputs += r.inputs.len();
+        }
+        inputs += cell.finish().inputs.len();
+        assert_eq!(inputs, s.messages.len(), "original {k}");
     }
     let (mut errors, mut decoded, mut crc_failures) = (0usize, 0usize, 0usize);
     for case in 0..cases {
@@ -196,7 +206,8 @@ fn mutated_sessions_never_panic() {
         let bytes = mutate(&mut rng, original);
         let result = std::panic::catch_unwind(|| {
             let s = read_session(&bytes);
-            let ok = s.messages.iter().filter(|m| decode_record(m, &Default::default()).is_ok()).count();
+            let mut cell = pourit_session::ros2::cell::Ros2Cell::default();
+            let ok = s.messages.iter().filter(|m| decode_record(m, &mut cell).issues.is_empty()).count();
             (s.read_error.is_some() || s.integrity.is_corrupt(), ok, s)
         });
         match result {

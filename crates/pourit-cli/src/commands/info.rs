@@ -9,7 +9,8 @@ use clap::Args;
 use pourit_session::inputs::Input;
 use pourit_session::reader::{decode_record, SessionReader};
 use pourit_session::integrity::SectionCrc;
-use pourit_session::ros2::inputs::{Ros2Inputs, RosInput};
+use pourit_session::ros2::cell::{Chain, Released, Ros2Cell};
+use pourit_session::ros2::inputs::RosInput;
 use pourit_session::topics;
 use serde_json::json;
 
@@ -31,13 +32,33 @@ pub struct InfoArgs {
     pub no_verify_crc: bool,
 }
 
+/// Counts what the decoder released: valid inputs by kind, issues by kind (with the first of each).
+fn count_released(r: Released, good: &mut BTreeMap<&'static str, usize>, issues: &mut BTreeMap<String, usize>, first_issue: &mut BTreeMap<String, String>) {
+    for input in r.inputs {
+        let k = match input {
+            Input::Image(_) => "images",
+            Input::Calibration(_) => "calibration",
+            Input::HandEye { .. } => "hand_eye",
+            Input::SourcePose { .. } => "source_poses",
+            Input::TargetPose { .. } => "target_poses",
+            Input::GroundTruth(_) => "ground_truth",
+            Input::OracleMask(_) => "oracle_masks",
+        };
+        *good.entry(k).or_default() += 1;
+    }
+    for e in r.issues {
+        *issues.entry(e.kind().into()).or_default() += 1;
+        first_issue.entry(e.kind().into()).or_insert_with(|| e.to_string());
+    }
+}
+
 pub fn run(args: &InfoArgs) -> Result<()> {
     // Streamed: memory does not grow with the file's length.
     let ros2_section = match &args.config {
         Some(p) => crate::files::read_config(p)?.ros2,
         None => Default::default(),
     };
-    let ros2 = Ros2Inputs::new(&ros2_section);
+    let mut ros2 = Ros2Cell::new(&ros2_section);
     let mut s = SessionReader::open(&args.session).map_err(InputError::from)?;
     if args.no_verify_crc {
         s = s.without_crc_checks();
@@ -66,27 +87,9 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         if m.channel.message_encoding == pourit_session::ros2::CDR_ENCODING {
             rosbag = true;
         }
-        match decode_record(m, &ros2) {
-            Ok(inputs) => {
-                for input in inputs {
-                    let k = match input {
-                    Input::Image(_) => "images",
-                    Input::Calibration(_) => "calibration",
-                    Input::HandEye { .. } => "hand_eye",
-                    Input::SourcePose { .. } => "source_poses",
-                    Input::TargetPose { .. } => "target_poses",
-                    Input::GroundTruth(_) => "ground_truth",
-                    Input::OracleMask(_) => "oracle_masks",
-                    };
-                    *good.entry(k).or_default() += 1;
-                }
-            }
-            Err(e) => {
-                *issues.entry(e.kind().into()).or_default() += 1;
-                first_issue.entry(e.kind().into()).or_insert_with(|| e.to_string());
-            }
-        }
+        count_released(decode_record(m, &mut ros2), &mut good, &mut issues, &mut first_issue);
     }
+    count_released(ros2.finish(), &mut good, &mut issues, &mut first_issue);
     let t0 = t0.min(t1);
     let has_config = s.metadata.contains_key("pourit.config");
     let mut missing = Vec::new();
@@ -110,6 +113,16 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         ]
     };
     let name = |k: &str| names.iter().find(|(n, _)| *n == k).map(|(_, t)| t.clone()).unwrap_or_default();
+    // a chain the tree should give: what it says of it (the missing link)
+    let tree = |k: &str| -> String {
+        let chain = match k {
+            "hand_eye" => Chain::HandEye,
+            "source_poses" => Chain::Source,
+            "target_poses" => Chain::Target,
+            _ => return String::new(),
+        };
+        if rosbag { format!("; tf: {}", ros2.describe(chain)) } else { String::new() }
+    };
     for (k, what) in [
         ("images", format!("{} (camera images)", name("images"))),
         ("calibration", format!("{} (intrinsics{})", name("calibration"), if has_config { "; the recorded config has them" } else { "" })),
@@ -118,7 +131,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         ("target_poses", format!("{} (target poses: no landing distance)", name("target_poses"))),
     ] {
         if !good.contains_key(k) {
-            missing.push(what);
+            missing.push(format!("{what}{}", tree(k)));
         }
     }
     let report = json!({
@@ -129,6 +142,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         "start_ns": t0, "end_ns": t1, "duration_s": (t1 - t0) as f64 / 1e9,
         "channels": channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
         "valid_inputs": good,
+        "tf_chains": if rosbag { json!(Chain::ALL.iter().map(|c| { let (a, b) = ros2.frames(*c); (c.name().to_string(), json!({"target_frame": a, "source_frame": b, "tree": ros2.describe(*c)})) }).collect::<BTreeMap<_, _>>()) } else { json!(null) },
         "input_issues": issues,
         "first_issue": first_issue,
         "metadata": s.metadata.iter().map(|(k, v)| (k.clone(), v.keys().cloned().collect::<Vec<_>>())).collect::<BTreeMap<_, _>>(),
@@ -139,7 +153,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         "integrity": {
             "corrupt": s.integrity.is_corrupt(),
             "messages_lost": s.integrity.messages_lost(),
-            "images_lost": s.integrity.lost_on(|t| t == topics::IMAGE || matches!(ros2.role(t), Some(RosInput::Image | RosInput::CompressedImage))),
+            "images_lost": s.integrity.lost_on(|t| t == topics::IMAGE || matches!(ros2.inputs().role(t), Some(RosInput::Image | RosInput::CompressedImage))),
             "unverifiable": s.integrity.has_unverifiable(),
             "problems": s.integrity.problems(),
             "checks": &s.integrity,

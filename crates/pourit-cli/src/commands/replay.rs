@@ -25,6 +25,7 @@ use pourit_session::proto::LoopEvent;
 use pourit_session::reader::SessionReader;
 use pourit_session::topics::{SchemaDef, Topic};
 use pourit_session::ros2::bag::Rosbag2Writer;
+use pourit_session::ros2::cell::Ros2Cell;
 use pourit_session::ros2::inputs::Ros2Inputs;
 use pourit_session::ros2::outputs::Ros2Outputs;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
@@ -300,11 +301,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         })
         .context("starting the output thread")?;
     let mut sink = ReplaySink { tx, request, warned: BTreeMap::new(), bar: bar.as_ref(), last_stamp: 0, copy_events: recorded_loop };
-    let mut feed = SessionFeed::new(loop_cfg.schedule, Ros2Inputs::new(&ros2_section));
+    let mut feed = SessionFeed::new(loop_cfg.schedule, Ros2Cell::new(&ros2_section));
     let mut messages = 0usize;
+    let mut last_log_time = 0u64;
     let mut fed = Ok(());
     while let Some(msg) = session.next() {
         messages += 1;
+        last_log_time = last_log_time.max(msg.log_time);
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
             break;
@@ -328,6 +331,9 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
                 b.set_message(format!("{} frames, {:.2}x real time", s.processed, session_s / wall_s.max(1e-9)));
             }
         }
+    }
+    if fed.is_ok() && !was_interrupted {
+        fed = feed.finish(last_log_time, &mut frame_loop, &mut sink);
     }
     if fed.is_ok() {
         fed = frame_loop.finish(&mut sink);

@@ -4,7 +4,7 @@
 //! capture stamps, exactly like the own format's. Every problem is an
 //! [`InputIssue::Ros2`] naming the ROS topic and what is wrong.
 
-use pourit_core::camera::Intrinsics;
+use pourit_core::camera::{Distortion, Intrinsics};
 use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
 use pourit_ros2::msg::builtin_interfaces::Time;
 use pourit_ros2::msg::geometry_msgs::{Point, Pose, PoseStamped, Quaternion as RosQuaternion, Transform, TransformStamped, Vector3};
@@ -41,6 +41,12 @@ pub enum Ros2Problem {
     BadTransform { stamp_ns: u64 },
     #[error("header stamp {sec} s {nanosec} ns is not a time after 1970")]
     BadStamp { sec: i32, nanosec: u32 },
+    /// A transform the frame at `at_ns` needs could not be looked up (tf2's words).
+    #[error("{chain} at {at_ns} ns: {error}")]
+    Tf { chain: String, at_ns: u64, error: pourit_ros2::tf_buffer::TfError },
+    /// A transform of /tf or /tf_static could not be stored.
+    #[error("{error}")]
+    TfRejected { error: pourit_ros2::tf_buffer::TfError },
 }
 
 impl Ros2Problem {
@@ -58,6 +64,7 @@ impl Ros2Problem {
             Ros2Problem::BadCameraInfo(_) => "ros2_bad_camera_info",
             Ros2Problem::BadTransform { .. } => "ros2_bad_transform",
             Ros2Problem::BadStamp { .. } => "ros2_bad_stamp",
+            Ros2Problem::Tf { error, .. } | Ros2Problem::TfRejected { error } => error.kind(),
         }
     }
 }
@@ -114,6 +121,16 @@ impl RosInput {
     pub fn transient_local(self) -> bool {
         self == RosInput::TfStatic
     }
+}
+
+/// One thing a ROS message gives: an input as it is, a transform for the tf buffer, or a
+/// container pose in a frame other than the camera's (resolved through the tf tree).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Decoded {
+    Input(Input),
+    Transform { parent: String, child: String, stamp_ns: u64, parent_from_child: Isometry3<f64>, is_static: bool },
+    /// A PoseStamped of the source (`role` SourcePose) or target container in `frame`.
+    Pose { role: RosInput, frame: String, stamp_ns: u64, frame_from_container: Isometry3<f64> },
 }
 
 /// Raw image encodings the frame path takes (sensor_msgs/Image `encoding`).
@@ -190,14 +207,14 @@ impl Ros2Inputs {
         RosInput::ALL.into_iter().find(|r| !topic.is_empty() && self.topic(*r) == topic)
     }
 
-    fn issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
+    pub(crate) fn issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
         InputIssue::Ros2 { topic: self.topic(role).to_string(), problem }
     }
 
     /// Decodes one CDR message of `role` (`type_name`: the type its channel or key declares;
     /// `log_time`: the stamp of messages whose header stamp is zero). A TF message gives every
-    /// transform pourit uses (none, when it holds other frames only).
-    pub fn decode(&self, role: RosInput, type_name: &str, data: &[u8], log_time: u64) -> Result<Vec<Input>, InputIssue> {
+    /// transform it holds (for the tf buffer, [`super::cell::Ros2Cell`]).
+    pub fn decode(&self, role: RosInput, type_name: &str, data: &[u8], log_time: u64) -> Result<Vec<Decoded>, InputIssue> {
         if type_name != role.type_name() {
             return Err(self.issue(role, Ros2Problem::WrongType { expected: role.type_name(), got: type_name.to_string() }));
         }
@@ -217,7 +234,7 @@ impl Ros2Inputs {
                     return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "image encoding", got: m.encoding, supported: "rgb8, bgr8, rgba8, bgra8, mono8" }));
                 }
                 let stamp_ns = stamp(&m.header)?;
-                Ok(vec![Input::Image(ImageMsg { stamp_ns, format: m.encoding, data: m.data, raw: Some(RawLayout { width: m.width, height: m.height, step: m.step }) })])
+                Ok(vec![Decoded::Input(Input::Image(ImageMsg { stamp_ns, format: m.encoding, data: m.data, raw: Some(RawLayout { width: m.width, height: m.height, step: m.step }) }))])
             }
             RosInput::CompressedImage => {
                 let m: CompressedImage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
@@ -231,7 +248,7 @@ impl Ros2Inputs {
                     return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "compressed format", got: m.format, supported: "jpeg, png" }));
                 };
                 let stamp_ns = stamp(&m.header)?;
-                Ok(vec![Input::Image(ImageMsg { stamp_ns, format: format.into(), data: m.data, raw: None })])
+                Ok(vec![Decoded::Input(Input::Image(ImageMsg { stamp_ns, format: format.into(), data: m.data, raw: None }))])
             }
             RosInput::CameraInfo => {
                 let m: CameraInfo = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
@@ -239,15 +256,12 @@ impl Ros2Inputs {
                 if m.binning_x > 1 || m.binning_y > 1 || m.roi.width != 0 || m.roi.height != 0 {
                     return Err(bad("binning or a region of interest: pourit needs the full image's intrinsics".into()));
                 }
-                let k = match s.images {
+                let (k, distortion) = match s.images {
                     ImageKind::Raw => {
-                        if m.d.iter().any(|d| *d != 0.0) {
-                            return Err(bad(format!(
-                                "non-zero distortion ({}) on a raw image: pourit lifts through a pinhole model; rectify the image (image_proc) and set ros2.images = \"rectified\"",
-                                m.distortion_model
-                            )));
-                        }
-                        Matrix3::from_row_slice(&m.k)
+                        // The raw image's lens: K and D (R and P describe rectification, which
+                        // pourit does not do: it undistorts the pixels it lifts instead).
+                        let distortion = Distortion::from_ros(&m.distortion_model, &m.d).map_err(|e| bad(e.to_string()))?;
+                        (Matrix3::from_row_slice(&m.k), distortion)
                     }
                     ImageKind::Rectified => {
                         // P = [fx' 0 cx' Tx; 0 fy' cy' Ty; 0 0 1 0], row-major
@@ -258,43 +272,33 @@ impl Ros2Inputs {
                         if p[3] != 0.0 || p[7] != 0.0 || p[11] != 0.0 {
                             return Err(bad(format!("P's fourth column ({}, {}, {}) is not zero: a stereo pair's second camera, not one camera", p[3], p[7], p[11])));
                         }
-                        Matrix3::new(p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10])
+                        (Matrix3::new(p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]), Distortion::None)
                     }
                 };
-                let intrinsics = Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?;
-                Ok(vec![Input::Calibration(intrinsics)])
+                let intrinsics = Intrinsics::from_matrix(&k, m.width, m.height).map_err(|e| bad(e.to_string()))?.with_distortion(distortion);
+                Ok(vec![Decoded::Input(Input::Calibration(intrinsics))])
             }
             RosInput::SourcePose | RosInput::TargetPose => {
                 let m: PoseStamped = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
-                if frame(&m.header.frame_id) != s.camera_frame {
-                    return Err(self.issue(role, Ros2Problem::WrongFrame { got: m.header.frame_id, want: s.camera_frame.clone() }));
-                }
                 let stamp_ns = stamp(&m.header)?;
                 let pose = isometry_from_pose(&m.pose.position, &m.pose.orientation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
-                Ok(vec![if role == RosInput::SourcePose { Input::SourcePose { stamp_ns, camera_from_source: pose } } else { Input::TargetPose { stamp_ns, camera_from_target: pose } }])
+                let in_frame = frame(&m.header.frame_id);
+                if in_frame.is_empty() {
+                    return Err(self.issue(role, Ros2Problem::WrongFrame { got: m.header.frame_id, want: format!("{} or a frame of the tf tree", s.camera_frame) }));
+                }
+                if in_frame != s.camera_frame {
+                    return Ok(vec![Decoded::Pose { role, frame: in_frame.to_string(), stamp_ns, frame_from_container: pose }]);
+                }
+                Ok(vec![Decoded::Input(if role == RosInput::SourcePose { Input::SourcePose { stamp_ns, camera_from_source: pose } } else { Input::TargetPose { stamp_ns, camera_from_target: pose } })])
             }
             RosInput::Tf | RosInput::TfStatic => {
                 let m: TFMessage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
-                let mut out = Vec::new();
+                let mut out = Vec::with_capacity(m.transforms.len());
                 for t in &m.transforms {
-                    let (parent, child) = (frame(&t.header.frame_id), frame(&t.child_frame_id));
-                    let edge = |a: &str, b: &str| parent == a && child == b;
-                    let wanted = edge(&s.base_frame, &s.camera_frame) || edge(&s.camera_frame, &s.base_frame) || edge(&s.camera_frame, &s.source_frame) || edge(&s.camera_frame, &s.target_frame);
-                    if !wanted {
-                        continue;
-                    }
                     let stamp_ns = stamp(&t.header)?;
                     let tr = &t.transform.translation;
                     let p = isometry_from_pose(&Point { x: tr.x, y: tr.y, z: tr.z }, &t.transform.rotation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
-                    out.push(if edge(&s.base_frame, &s.camera_frame) {
-                        Input::HandEye { stamp_ns, base_from_camera: p }
-                    } else if edge(&s.camera_frame, &s.base_frame) {
-                        Input::HandEye { stamp_ns, base_from_camera: p.inverse() }
-                    } else if edge(&s.camera_frame, &s.source_frame) {
-                        Input::SourcePose { stamp_ns, camera_from_source: p }
-                    } else {
-                        Input::TargetPose { stamp_ns, camera_from_target: p }
-                    });
+                    out.push(Decoded::Transform { parent: frame(&t.header.frame_id).to_string(), child: frame(&t.child_frame_id).to_string(), stamp_ns, parent_from_child: p, is_static: role == RosInput::TfStatic });
                 }
                 Ok(out)
             }
@@ -323,8 +327,8 @@ impl Ros2Inputs {
                     header: header(0, &s.camera_frame),
                     height: k.height,
                     width: k.width,
-                    distortion_model: "plumb_bob".into(),
-                    d: vec![0.0; 5],
+                    distortion_model: match k.distortion.to_ros().0 { "" => "plumb_bob".into(), m => m.into() },
+                    d: match k.distortion.to_ros() { ("", _) => vec![0.0; 5], (_, d) => d },
                     k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
                     r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
                     p: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
@@ -400,6 +404,17 @@ mod tests {
             let (role, cdr) = r.message_from_input(&input).unwrap();
             let back = r.decode(role, role.type_name(), &cdr, 0).unwrap();
             assert_eq!(back.len(), 1, "{input:?}");
+            let back: Vec<Input> = back
+                .into_iter()
+                .map(|d| match d {
+                    Decoded::Input(i) => i,
+                    Decoded::Transform { parent, child, stamp_ns, parent_from_child, is_static } => {
+                        assert_eq!((parent.as_str(), child.as_str(), is_static), ("base_link", "camera_optical_frame", true));
+                        Input::HandEye { stamp_ns, base_from_camera: parent_from_child }
+                    }
+                    other => panic!("{other:?}"),
+                })
+                .collect();
             match (&input, &back[0]) {
                 (Input::HandEye { base_from_camera: a, stamp_ns: s }, Input::HandEye { base_from_camera: b, stamp_ns: t })
                 | (Input::SourcePose { camera_from_source: a, stamp_ns: s }, Input::SourcePose { camera_from_source: b, stamp_ns: t })
@@ -413,21 +428,19 @@ mod tests {
     }
 
     #[test]
-    fn tf_gives_the_hand_eye_and_the_poses_by_frame_name_and_ignores_the_rest() {
+    fn tf_gives_every_transform_it_holds_without_the_leading_slash() {
         let r = Ros2Inputs::default();
-        let s = r.section().clone();
         let iso = Isometry3::translation(1.0, 2.0, 3.0);
         let t = |parent: &str, child: &str| TransformStamped {
             header: Header { stamp: time_from_nanos(42), frame_id: parent.into() },
             child_frame_id: child.into(),
             transform: Transform { translation: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, rotation: RosQuaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } },
         };
-        let msg = TFMessage { transforms: vec![t("odom", "base_link"), t(&s.camera_frame, &s.base_frame), t(&format!("/{}", s.camera_frame), &s.source_frame), t(&s.camera_frame, &s.target_frame)] };
+        let msg = TFMessage { transforms: vec![t("odom", "base_link"), t("/camera_optical_frame", "pourit_source")] };
         let got = r.decode(RosInput::Tf, TFMessage::TYPE_NAME, &pourit_ros2::encode(&msg).unwrap(), 0).unwrap();
         assert_eq!(got, vec![
-            Input::HandEye { stamp_ns: 42, base_from_camera: iso.inverse() },
-            Input::SourcePose { stamp_ns: 42, camera_from_source: iso },
-            Input::TargetPose { stamp_ns: 42, camera_from_target: iso },
+            Decoded::Transform { parent: "odom".into(), child: "base_link".into(), stamp_ns: 42, parent_from_child: iso, is_static: false },
+            Decoded::Transform { parent: "camera_optical_frame".into(), child: "pourit_source".into(), stamp_ns: 42, parent_from_child: iso, is_static: false },
         ]);
     }
 
@@ -450,7 +463,7 @@ mod tests {
         assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &pourit_ros2::encode(&yuv).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
         let tiff = CompressedImage { format: "tiff".into(), ..CompressedImage::default() };
         assert!(matches!(problem(RosInput::CompressedImage, CompressedImage::TYPE_NAME, &pourit_ros2::encode(&tiff).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
-        let pose = PoseStamped { header: Header { stamp: time_from_nanos(1), frame_id: "world".into() }, pose: Pose { orientation: RosQuaternion { w: 1.0, ..RosQuaternion::default() }, ..Pose::default() } };
+        let pose = PoseStamped { header: Header { stamp: time_from_nanos(1), frame_id: "".into() }, pose: Pose { orientation: RosQuaternion { w: 1.0, ..RosQuaternion::default() }, ..Pose::default() } };
         assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&pose).unwrap()), Ros2Problem::WrongFrame { .. }));
         let mut zero_q = pose.clone();
         zero_q.header.frame_id = "camera_optical_frame".into();
@@ -461,9 +474,10 @@ mod tests {
         before_1970.header.stamp.sec = -1;
         assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&before_1970).unwrap()), Ros2Problem::BadStamp { .. }));
         let (_, info) = r.message_from_input(&inputs()[2]).unwrap();
-        let mut distorted: CameraInfo = pourit_ros2::decode(&info).unwrap();
-        distorted.d[0] = 0.1;
-        assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&distorted).unwrap()), Ros2Problem::BadCameraInfo(_)));
+        let mut unknown_lens: CameraInfo = pourit_ros2::decode(&info).unwrap();
+        unknown_lens.distortion_model = "kannala_brandt".into();
+        unknown_lens.d[0] = 0.1;
+        assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&unknown_lens).unwrap()), Ros2Problem::BadCameraInfo(_)));
     }
 
     /// A camera driver's CameraInfo for its rectified image: plumb_bob with non-zero D, K of the
@@ -486,11 +500,13 @@ mod tests {
             roi: RegionOfInterest::default(),
         };
         let got = r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap();
-        let [Input::Calibration(k)] = got.as_slice() else { panic!("{got:?}") };
+        let [Decoded::Input(Input::Calibration(k))] = got.as_slice() else { panic!("{got:?}") };
         assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (590.25, 589.5, 318.75, 241.25, 640, 480));
-        // the same message on a raw image topic: refused, naming the fix
-        let e = Ros2Inputs::default().decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap_err();
-        assert!(e.to_string().contains("ros2.images = \"rectified\""), "{e}");
+        // the same message on a raw image topic: K and the lens
+        let got = Ros2Inputs::default().decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap();
+        let [Decoded::Input(Input::Calibration(raw))] = got.as_slice() else { panic!("{got:?}") };
+        assert_eq!((raw.fx, raw.fy, raw.cx, raw.cy), (612.0, 611.0, 321.5, 238.5));
+        assert_eq!(raw.distortion, Distortion::PlumbBob([-0.28, 0.07, 0.0002, -0.0001, 0.0]));
         // a stereo pair's right camera (Tx = -fx' * baseline) and an uncalibrated P are refused
         let mut right = info.clone();
         right.p[3] = -590.25 * 0.05;

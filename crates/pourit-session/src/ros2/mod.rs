@@ -1,9 +1,10 @@
 //! ROS 2 in the session adapter (docs/ros2.md): `[ros2]` ([`section`]), ROS 2 inputs into
-//! pourit's ([`inputs`]), pourit's outputs as ROS 2 messages ([`outputs`]) and rosbag2 MCAP
+//! pourit's ([`inputs`]) through the tf tree ([`cell`]), pourit's outputs as ROS 2 messages ([`outputs`]) and rosbag2 MCAP
 //! recordings ([`bag`]). The messages, their CDR and their type hashes are pourit-ros2's; the
 //! rmw_zenoh transport is the daemon's.
 
 pub mod bag;
+pub mod cell;
 pub mod inputs;
 pub mod outputs;
 pub mod section;

@@ -24,8 +24,9 @@ pub enum Reliability {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ImageKind {
-    /// The driver's raw image (`image_raw`): CameraInfo's K, and its distortion must be zero
-    /// (pourit lifts through a pinhole model).
+    /// The driver's raw image (`image_raw`): CameraInfo's K and its lens (`distortion_model`
+    /// plumb_bob, rational_polynomial or equidistant, and D). The model sees the raw image;
+    /// every lifted pixel is undistorted, every projected point distorted.
     Raw,
     /// A rectified image (`image_rect`, image_proc's output): CameraInfo's P gives the rectified
     /// intrinsics (fx', fy', cx', cy'); D and K describe the raw image and are not used.
@@ -52,27 +53,45 @@ pub struct Ros2Section {
     pub compressed_image_topic: String,
     /// `sensor_msgs/msg/CameraInfo` input (the intrinsics as `images` says, width, height).
     pub camera_info_topic: String,
-    /// What `image_topic` / `compressed_image_topic` carry: "raw" (CameraInfo's K, zero
-    /// distortion required) or "rectified" (CameraInfo's P). Default "raw".
+    /// What `image_topic` / `compressed_image_topic` carry: "raw" (CameraInfo's K and D) or
+    /// "rectified" (CameraInfo's P, no distortion). Default "raw".
     pub images: ImageKind,
-    /// `geometry_msgs/msg/PoseStamped` of the source container in `camera_frame`.
+    /// `geometry_msgs/msg/PoseStamped` of the source container in `camera_frame` or in any frame
+    /// of the tf tree (then carried into `camera_frame` at its stamp).
     pub source_pose_topic: String,
-    /// `geometry_msgs/msg/PoseStamped` of the target container in `camera_frame`.
+    /// `geometry_msgs/msg/PoseStamped` of the target container (as `source_pose_topic`).
     pub target_pose_topic: String,
-    /// `tf2_msgs/msg/TFMessage` (dynamic transforms): the hand-eye and the container poses are
-    /// taken from it when it holds their edge.
+    /// `tf2_msgs/msg/TFMessage`, dynamic transforms (any publishers, many per message): the tf
+    /// buffer the hand-eye and the container chains are looked up in.
     pub tf_topic: String,
-    /// `tf2_msgs/msg/TFMessage` (static transforms): the hand-eye `base_frame -> camera_frame`.
+    /// `tf2_msgs/msg/TFMessage`, static transforms (transient-local): the same buffer, valid at
+    /// any time.
     pub tf_static_topic: String,
 
-    /// The robot's base frame: parent of the hand-eye, frame of every output.
+    /// The robot's base frame: the hand-eye is `base_frame <- camera_frame` in the tf tree (any
+    /// chain), the frame of every output.
     pub base_frame: String,
     /// The camera's optical frame (x right, y down, z forward): the images' and the poses' frame.
     pub camera_frame: String,
-    /// The source container's frame in /tf (child of `camera_frame`).
+    /// The source container's frame in the tf tree (any depth: looked up as `camera_frame <-
+    /// source_frame` at each image's stamp).
     pub source_frame: String,
-    /// The target container's frame in /tf (child of `camera_frame`).
+    /// The target container's frame in the tf tree (looked up as `camera_frame <- target_frame`).
     pub target_frame: String,
+
+    /// How much history the tf buffer keeps per dynamic edge (ms). 100..=600000. Default
+    /// 10000 (tf2's).
+    pub tf_cache_ms: u64,
+    /// How far a lookup may reach past an edge's newest (or before its oldest) sample, using
+    /// that sample as it is (ms). 0..=1000. Default 0 (tf2 allows none).
+    pub tf_max_extrapolation_ms: u64,
+    /// How long an image may wait for a transform its stamp needs that has not arrived yet
+    /// (the arm's driver publishes after the camera), as tf2's message filter waits (ms).
+    /// 0..=1000. Default 50 (a 100 Hz driver's two periods and its latency).
+    pub tf_wait_ms: u64,
+    /// How many images may wait at once; the oldest goes out when one more comes. 1..=100.
+    /// Default 8.
+    pub tf_wait_max_frames: u32,
 
     /// `geometry_msgs/msg/TwistStamped` velocity command (base frame; zero while holding).
     pub cmd_vel_topic: String,
@@ -110,6 +129,10 @@ impl Default for Ros2Section {
             camera_frame: "camera_optical_frame".into(),
             source_frame: "pourit_source".into(),
             target_frame: "pourit_target".into(),
+            tf_cache_ms: 10_000,
+            tf_max_extrapolation_ms: 0,
+            tf_wait_ms: 50,
+            tf_wait_max_frames: 8,
             cmd_vel_topic: "/pourit/cmd_vel".into(),
             landing_point_topic: "/pourit/landing_point".into(),
             lowest_point_topic: "/pourit/lowest_point".into(),
@@ -171,6 +194,11 @@ impl Ros2Section {
         if self.domain_id > 232 {
             return Err(Ros2SectionError { key: "domain_id", reason: format!("{} is above 232 (ROS 2 domains are 0..=232)", self.domain_id) });
         }
+        for (key, v, range) in [("tf_cache_ms", self.tf_cache_ms, 100..=600_000), ("tf_max_extrapolation_ms", self.tf_max_extrapolation_ms, 0..=1000), ("tf_wait_ms", self.tf_wait_ms, 0..=1000), ("tf_wait_max_frames", u64::from(self.tf_wait_max_frames), 1..=100)] {
+            if !range.contains(&v) {
+                return Err(Ros2SectionError { key, reason: format!("{v} is not in {}..={}", range.start(), range.end()) });
+            }
+        }
         if !(1..=1000).contains(&self.depth) {
             return Err(Ros2SectionError { key: "depth", reason: format!("{} is not in 1..=1000", self.depth) });
         }
@@ -220,6 +248,10 @@ mod tests {
         for (text, key) in [
             ("domain_id = 233", "ros2.domain_id"),
             ("depth = 0", "ros2.depth"),
+            ("tf_cache_ms = 50", "ros2.tf_cache_ms"),
+            ("tf_wait_ms = 5000", "ros2.tf_wait_ms"),
+            ("tf_wait_max_frames = 0", "ros2.tf_wait_max_frames"),
+            ("tf_max_extrapolation_ms = 2000", "ros2.tf_max_extrapolation_ms"),
             ("namespace = \"robots\"", "ros2.namespace"),
             ("namespace = \"/a//b\"", "ros2.namespace"),
             ("node_name = \"a/b\"", "ros2.node_name"),
