@@ -166,8 +166,11 @@ def _header(stamp: int) -> dict:
     return {"stamp": {"sec": stamp // 1_000_000_000, "nanosec": stamp % 1_000_000_000}, "frame_id": OPTICAL}
 
 
-def cell_messages(session_mcap: Path, kind: str) -> list[CellMessage]:
-    """Every message of the cell (module docs), in log-time order. ``kind``: "rectified" or "raw"."""
+def cell_messages(session_mcap: Path, kind: str, omit_child: str | None = None, lens_in_info: bool = True) -> list[CellMessage]:
+    """Every message of the cell (module docs), in log-time order. ``kind``: "rectified" or "raw";
+    ``omit_child``: a frame whose transform the cell does not publish (a missing link);
+    ``lens_in_info``: False gives the raw images with a CameraInfo that says D = 0 (a lens not
+    calibrated: what pinhole lifting of the raw images costs)."""
     msgs = ros2_bag.read_session(session_mcap)
     by = lambda topic: [m for m in msgs if m.topic == topic]  # noqa: E731
     (cal,) = by("/camera/calibration")
@@ -226,24 +229,28 @@ def cell_messages(session_mcap: Path, kind: str) -> list[CellMessage]:
             out.append(CellMessage(s + 5 * MS, "/camera/color/image_rect/compressed", "sensor_msgs/msg/CompressedImage", img, QOS_DEFAULT))
         else:
             info = {"header": _header(s), "height": cal.proto.height, "width": cal.proto.width, "distortion_model": "plumb_bob",
-                    "d": np.array(RAW_LENS), "k": np.array(k), "r": np.eye(3).reshape(-1), "p": np.array(p)}
+                    "d": np.array(RAW_LENS if lens_in_info else [0.0] * 5), "k": np.array(k), "r": np.eye(3).reshape(-1), "p": np.array(p)}
             raw = distort_image(ros2_bag.decode_image_rgb(m.proto), k, RAW_LENS)
             h, w, _ = raw.shape
             img = {"header": _header(s), "height": h, "width": w, "encoding": "rgb8", "is_bigendian": 0, "step": 3 * w, "data": raw.reshape(-1)}
             out.append(CellMessage(s + 5 * MS, "/camera/color/image_raw", "sensor_msgs/msg/Image", img, QOS_DEFAULT))
         out.append(CellMessage(s + 5 * MS, "/camera/color/camera_info", "sensor_msgs/msg/CameraInfo", info, QOS_DEFAULT))
+    if omit_child:
+        for c in out:
+            if c.type_name == "tf2_msgs/msg/TFMessage":
+                c.value = {"transforms": [t for t in c.value["transforms"] if t["child_frame_id"] != omit_child]}
     out.sort(key=lambda c: c.log_time)
     return out
 
 
-def write_cell_bag(session_mcap: Path, out_dir: Path, kind: str) -> Path:
+def write_cell_bag(session_mcap: Path, out_dir: Path, kind: str, omit_child: str | None = None, lens_in_info: bool = True) -> Path:
     """The cell as a rosbag2 (MCAP storage) in the new directory ``out_dir``; returns its .mcap."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     typestore = new_typestore()
     conns = {}
     with Writer(Path(out_dir), version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        for c in cell_messages(session_mcap, kind):
+        for c in cell_messages(session_mcap, kind, omit_child, lens_in_info):
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.type_name, typestore=typestore, offered_qos_profiles=[ros2_bag._rosbags_qos(c.qos)])
             writer.write(conns[c.topic], c.log_time, typestore.serialize_cdr(to_msg(typestore, c.type_name, c.value), c.type_name))

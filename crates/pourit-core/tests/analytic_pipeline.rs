@@ -373,3 +373,43 @@ fn a_distractor_beside_the_neck_is_dropped_with_a_track() {
     let plain = tracked_pipeline(cal, true).process(frame(t0, with_blob, pose, target, PoseStatus::Fresh), &NoStopwatch).unwrap();
     assert_eq!((plain.mask.components_kept, plain.mask.components_rejected_by_track), (2, 0));
 }
+
+fn raw_mask_again(lens: &Calibration, stream: &Stream, s_end: f64) -> Mask {
+    rasterise(lens, stream, s_end, 2.5)
+}
+
+/// The same stream seen through a wide-angle lens (plumb_bob, k1 = -0.28): the mask is the raw
+/// image's (every point projected through the lens), the pipeline lifts with the lens, and the
+/// landing point is the one of the ideal camera's frame within 1 mm, for a stream seen crossing
+/// the rim and for one extrapolated by the parabola.
+#[test]
+fn a_lens_gives_the_landing_points_of_the_ideal_camera() {
+    use pourit_core::camera::Distortion;
+    let (cal, pose, stream) = scene();
+    let lens = Calibration { intrinsics: cal.intrinsics.with_distortion(Distortion::PlumbBob([-0.281, 0.0712, 0.00023, -0.00011, -0.0074])), ..cal };
+    for (rim_below, seen_above) in [(0.08, None), (0.12, Some(0.06))] {
+        let z_rim = stream.start.z - rim_below;
+        let s_end = match seen_above {
+            None => stream.s_at_height(z_rim) * 1.25,
+            Some(h) => stream.s_at_height(z_rim + h),
+        };
+        let truth = stream.at(stream.s_at_height(z_rim));
+        let mouth = truth + Vector3::new(0.02, 0.0, 0.0);
+        let ideal_mask = rasterise(&cal, &stream, s_end, 2.5);
+        let raw_mask = rasterise(&lens, &stream, s_end, 2.5);
+        // the lens moves the stream's pixels by more than the tolerance would hide
+        let moved = raw_mask.data.iter().zip(&ideal_mask.data).filter(|(a, b)| a != b).count();
+        let ideal = run(ideal_mask, cal, pose, target_pose(&cal, mouth)).feedback;
+        assert!(moved > 200, "the lens moved only {moved} mask pixels");
+        let raw = run(raw_mask, lens, pose, target_pose(&cal, mouth)).feedback;
+        assert!(ideal.valid && raw.valid, "{:?} {:?}", ideal.invalid_reason, raw.invalid_reason);
+        assert_eq!(ideal.landing_model, raw.landing_model);
+        let (a, b) = (Vector3::from(ideal.landing_point_base.unwrap()), Vector3::from(raw.landing_point_base.unwrap()));
+        assert!((a - b).norm() < 0.001, "rim {rim_below} m below: landing {:.2} mm apart ({:?} vs {:?})", (a - b).norm() * 1e3, a, b);
+        // and without the lens in the calibration, the raw mask lands elsewhere
+        let wrong = run(raw_mask_again(&lens, &stream, s_end), cal, pose, target_pose(&cal, mouth)).feedback;
+        let w = Vector3::from(wrong.landing_point_base.expect("a landing point without the lens too"));
+        eprintln!("rim {rim_below} m below: with the lens {:.3} mm from the ideal camera's landing point, ignoring it {:.2} mm, {moved} mask pixels moved", (a - b).norm() * 1e3, (w - a).norm() * 1e3);
+        assert!((w - a).norm() > 0.002, "ignoring the lens should cost more than 2 mm");
+    }
+}

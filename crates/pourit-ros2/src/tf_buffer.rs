@@ -64,7 +64,8 @@ impl TfError {
 /// A frame's edge to its parent: `parent_from_child`, static or a time series.
 #[derive(Debug, Clone)]
 enum Edge {
-    Static(Isometry3<f64>),
+    /// The transform and the stamp it was published with.
+    Static(Isometry3<f64>, u64),
     Dynamic(VecDeque<(u64, Isometry3<f64>)>),
 }
 
@@ -125,7 +126,7 @@ impl TfBuffer {
 
     /// Whether the edge from `frame` to its parent is static (`None`: a root or unknown frame).
     pub fn is_static_edge(&self, frame: &str) -> Option<bool> {
-        self.nodes.get(strip(frame)).map(|n| matches!(n.edge, Edge::Static(_)))
+        self.nodes.get(strip(frame)).map(|n| matches!(n.edge, Edge::Static(..)))
     }
 
     /// A frame's parent, if it has one.
@@ -151,12 +152,12 @@ impl TfBuffer {
         }
         let reparent = self.nodes.get(child).is_none_or(|n| n.parent != parent);
         if is_static {
-            self.nodes.insert(child.into(), Node { parent: parent.into(), edge: Edge::Static(parent_from_child) });
+            self.nodes.insert(child.into(), Node { parent: parent.into(), edge: Edge::Static(parent_from_child, stamp_ns) });
             return Ok(());
         }
         let cache_ns = self.cfg.cache_ns;
         let node = self.nodes.entry(child.into()).or_insert_with(|| Node { parent: parent.into(), edge: Edge::Dynamic(VecDeque::new()) });
-        if reparent || matches!(node.edge, Edge::Static(_)) {
+        if reparent || matches!(node.edge, Edge::Static(..)) {
             *node = Node { parent: parent.into(), edge: Edge::Dynamic(VecDeque::new()) };
         }
         let Edge::Dynamic(h) = &mut node.edge else { unreachable!("made dynamic above") };
@@ -182,7 +183,7 @@ impl TfBuffer {
     /// `parent_from_child` of one edge at `at_ns`.
     fn edge_at(&self, child: &str, node: &Node, at_ns: u64) -> Result<Isometry3<f64>, TfError> {
         let h = match &node.edge {
-            Edge::Static(p) => return Ok(*p),
+            Edge::Static(p, _) => return Ok(*p),
             Edge::Dynamic(h) => h,
         };
         let (Some(&(first_ns, first)), Some(&(last_ns, last))) = (h.front(), h.back()) else {
@@ -228,7 +229,7 @@ impl TfBuffer {
     fn latest_of(a: &[(&str, &Node)], b: &[(&str, &Node)]) -> Option<u64> {
         a.iter().chain(b).filter_map(|(_, n)| match &n.edge {
             Edge::Dynamic(h) => Some(h.back().map_or(0, |(t, _)| *t)),
-            Edge::Static(_) => None,
+            Edge::Static(..) => None,
         }).min()
     }
 
@@ -255,6 +256,20 @@ impl TfBuffer {
             }
         }
         Err(TfError::NotConnected { target_frame: target.to_string(), source_frame: source.to_string() })
+    }
+
+    /// When every edge between the two frames is static: the newest of their stamps (the time
+    /// of the calibration the chain holds). `None` when an edge is dynamic.
+    pub fn static_stamp(&self, target: &str, source: &str) -> Result<Option<u64>, TfError> {
+        let (up_t, up_s, (nt, ns)) = self.paths(strip(target), strip(source))?;
+        let mut newest = 0;
+        for (_, n) in up_t[..nt].iter().chain(&up_s[..ns]) {
+            match n.edge {
+                Edge::Static(_, t) => newest = newest.max(t),
+                Edge::Dynamic(_) => return Ok(None),
+            }
+        }
+        Ok(Some(newest))
     }
 
     /// `target_from_source` at `at_ns` (None: the latest common time, tf2's time 0).

@@ -249,6 +249,8 @@ pub struct Transport {
 /// A declared publisher.
 pub struct Publisher {
     inner: zenoh::pubsub::Publisher<'static>,
+    /// For timestamps from the session's clock (its HLC when it has one).
+    session: zenoh::Session,
 }
 
 impl Publisher {
@@ -263,7 +265,9 @@ impl Publisher {
 
     /// Blocking put with an attachment (rmw_zenoh's per-sample metadata).
     pub fn put_with_attachment_blocking(&self, payload: Vec<u8>, attachment: Vec<u8>) -> Result<(), TransportError> {
-        self.inner.put(payload).attachment(attachment).wait().map_err(zerr(format!("put on {}", self.inner.key_expr())))
+        // Timestamped, as rmw_zenoh's publishers do: a ROS 2 subscriber's received_timestamp
+        // is the sample's Zenoh timestamp.
+        self.inner.put(payload).attachment(attachment).timestamp(self.session.new_timestamp()).wait().map_err(zerr(format!("put on {}", self.inner.key_expr())))
     }
 
     pub fn key(&self) -> &str {
@@ -332,7 +336,7 @@ impl Transport {
             .express(true)
             .await
             .map_err(zerr(format!("declaring publisher {key}")))?;
-        Ok(Publisher { inner })
+        Ok(Publisher { inner, session: self.session.clone() })
     }
 
     pub async fn subscriber(&self, key_expr: &str) -> Result<Subscriber, TransportError> {
@@ -357,20 +361,35 @@ impl Transport {
 
     /// [`Transport::subscriber_callback`] that also gets, first, the last `max_samples` samples
     /// of every cache-enabled AdvancedPublisher on `key_expr`, including publishers that appear
-    /// later (how ROS 2's rmw_zenoh serves transient-local topics such as `/tf_static` to late
-    /// joiners).
+    /// later (how ROS 2's released rmw_zenoh serves transient-local topics such as `/tf_static`
+    /// to late joiners: its publishers cache under `<key>/@adv/...`), and whatever a queryable on
+    /// the topic key itself answers (how earlier rmw_zenoh builds cached them, a publication cache
+    /// on the topic key). A sample that comes both ways is delivered twice.
     pub async fn subscriber_callback_with_history<F>(&self, key_expr: &str, max_samples: usize, on_sample: F) -> Result<HistorySubscriber, TransportError>
     where
         F: Fn(Received) + Send + Sync + 'static,
     {
         use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
+        let on_sample = std::sync::Arc::new(on_sample);
+        let live = on_sample.clone();
         let inner = self
             .session
             .declare_subscriber(key_expr.to_string())
             .history(HistoryConfig::default().detect_late_publishers().max_samples(max_samples.max(1)))
-            .callback(move |s| on_sample(Received::of(&s)))
+            .callback(move |s| live(Received::of(&s)))
             .await
             .map_err(zerr(format!("declaring subscriber with history {key_expr}")))?;
+        let cached = on_sample.clone();
+        self.session
+            .get(key_expr.to_string())
+            .timeout(Duration::from_secs(5))
+            .callback(move |reply| {
+                if let Ok(s) = reply.result() {
+                    cached(Received::of(s));
+                }
+            })
+            .await
+            .map_err(zerr(format!("querying the cache of {key_expr}")))?;
         Ok(HistorySubscriber { _inner: inner })
     }
 
@@ -510,5 +529,14 @@ mod tests {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
         assert!(gone, "liveliness token still visible after drop");
+        // a latched sample cached on the topic key (a publication cache) reaches a late joiner
+        let _cache = a.json_queryable("latched/tf_static", || "{\"latched\":1}".to_string()).await.unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let tx = std::sync::Mutex::new(tx);
+        let _h = b.subscriber_callback_with_history("latched/*", 1, move |r| {
+            let _ = tx.lock().map(|t| t.send(r));
+        }).await.unwrap();
+        let r = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(5))).await.unwrap().expect("the cached sample");
+        assert_eq!((r.key.as_str(), r.payload.as_slice()), ("latched/tf_static", b"{\"latched\":1}".as_slice()));
     }
 }

@@ -6,7 +6,8 @@
 //! source_frame / target_frame`, looked up at the image's header stamp (static edges at any time,
 //! dynamic ones interpolated). A chain is looked up when both of its frames are in the tree; one
 //! that needs data not arrived yet (extrapolation into the future: the arm's driver publishes
-//! after the camera) holds the image up to `[ros2] tf_wait_ms`, measured on the clock the caller
+//! after the camera) or a link not published yet (frames not connected: a detector's first
+//! transform) holds the image up to `[ros2] tf_wait_ms`, measured on the clock the caller
 //! passes (the daemon's, or a bag's log times), and at most `tf_wait_max_frames` images wait.
 //! Then the image goes out with the transforms that resolved, and each one that did not is an
 //! issue named as tf2 names it. A PoseStamped in a frame other than the camera's waits the same
@@ -177,7 +178,9 @@ impl Ros2Cell {
         while let Some(front) = self.pending.front() {
             let over = all || now_ns.saturating_sub(front.since_ns) >= self.wait_ns || self.pending.len() > self.max_waiting;
             let resolved = self.resolve(&front.item);
-            let waits = resolved.iter().any(|(_, r)| matches!(r, Err(TfError::ExtrapolationFuture { .. })));
+            // as tf2's message filter: wait while a transform may still come (data not arrived
+            // yet, or a link of the chain not published yet)
+            let waits = resolved.iter().any(|(_, r)| matches!(r, Err(TfError::ExtrapolationFuture { .. } | TfError::NotConnected { .. })));
             if waits && !over {
                 break;
             }
@@ -225,7 +228,10 @@ impl Ros2Cell {
                     if chain.starts_with(Chain::HandEye.name()) {
                         if self.last_hand_eye != Some(p) {
                             self.last_hand_eye = Some(p);
-                            out.inputs.push(Input::HandEye { stamp_ns, base_from_camera: p });
+                            // a static chain keeps its calibration's stamp, a dynamic one the image's
+                            let (a, b) = self.frames(Chain::HandEye);
+                            let at = self.tf.static_stamp(a, b).ok().flatten().unwrap_or(stamp_ns);
+                            out.inputs.push(Input::HandEye { stamp_ns: at, base_from_camera: p });
                         }
                     } else if chain.starts_with(Chain::Source.name()) {
                         out.inputs.push(Input::SourcePose { stamp_ns, camera_from_source: p });
@@ -360,7 +366,8 @@ mod tests {
         let camera_from_target = tag * tag_target;
         match r.inputs.as_slice() {
             [Input::HandEye { stamp_ns: a, base_from_camera: h }, Input::SourcePose { stamp_ns: b, camera_from_source: s }, Input::TargetPose { stamp_ns: c, camera_from_target: g }, Input::Image(img)] => {
-                assert_eq!((*a, *b, *c, img.stamp_ns), (stamp, stamp, stamp, stamp));
+                // the static hand-eye keeps its broadcaster's stamp
+                assert_eq!((*a, *b, *c, img.stamp_ns), (T0, stamp, stamp, stamp));
                 assert!(close(h, &base_from_camera));
                 assert!((s.translation.vector - camera_from_source.translation.vector).norm() < 1e-9, "{s} vs {camera_from_source}");
                 assert!(s.rotation.angle_to(&camera_from_source.rotation) < 1e-9);
@@ -396,10 +403,12 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(r.issues[0].kind(), "tf_extrapolation_future");
-        // a missing grasp: not connected, named at once (no wait), and `describe` names the gap
+        // a missing grasp: not connected; the image waits for the link, then goes on with the
+        // error named, and `describe` names the gap
         let mut cell = Ros2Cell::new(&s);
         cell.message(RosInput::TfStatic, TFMessage::TYPE_NAME, &tf(&[("base_link", "camera_color_optical_frame", 0, Isometry3::identity()), ("world", "held_cup", 0, Isometry3::identity())]), T0, T0);
-        let r = cell.message(RosInput::CompressedImage, "sensor_msgs/msg/CompressedImage", &image(&cell, stamp), stamp, stamp);
+        assert!(cell.message(RosInput::CompressedImage, "sensor_msgs/msg/CompressedImage", &image(&cell, stamp), stamp, stamp).inputs.is_empty());
+        let r = cell.expire(stamp + s.tf_wait_ms * MS);
         assert_eq!(r.issues.iter().map(InputIssue::kind).collect::<Vec<_>>(), ["tf_not_connected"]);
         assert!(cell.describe(Chain::Source).contains("rooted at \"world\""), "{}", cell.describe(Chain::Source));
         assert!(cell.describe(Chain::Target).contains("\"target_cup\" never appeared"));
