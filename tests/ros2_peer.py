@@ -494,6 +494,9 @@ class Received:
     keyexpr: str
     payload: bytes
     recv_time_ns: int
+    #: The sample's Zenoh timestamp (ns since the epoch; None when the publisher set none):
+    #: what rmw_zenoh hands rclpy as ``received_timestamp``.
+    zenoh_time_ns: int | None = None
 
 
 class Publisher:
@@ -630,7 +633,11 @@ class Subscription:
                 self.dropped_undecodable += 1
                 self.errors.append(f"{type(e).__name__}: {e}")
             return
-        rec = Received(msg, att, str(sample.key_expr), payload, time.time_ns())
+        ts = sample.timestamp
+        zenoh_ns = None
+        if ts is not None:
+            zenoh_ns = int(ts.get_time().timestamp() * 1e9) if hasattr(ts, "get_time") else None
+        rec = Received(msg, att, str(sample.key_expr), payload, time.time_ns(), zenoh_ns)
         with self._lock:
             self.received += 1
         if self.callback is not None:

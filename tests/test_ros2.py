@@ -186,12 +186,16 @@ def _bad_bag(path: Path) -> dict[str, int]:
         yuv = ts.types["sensor_msgs/msg/Image"](header=img.header, height=2, width=2, encoding="yuv422", is_bigendian=0, step=4,
                                                data=__import__("numpy").zeros(8, dtype="uint8"))
         w.write(conn("/camera/image_raw", "sensor_msgs/msg/Image"), first, bytes(ts.serialize_cdr(yuv, "sensor_msgs/msg/Image")))
+        # A pose in a frame the tf tree does not hold (a PoseStamped in any frame of the tree is
+        # carried into the camera frame; "world" is not in this bag's tree), and one without a frame.
         pose = next(m for _, t, _, m in msgs if t == "/pourit/source_pose")
         other = ts.types["geometry_msgs/msg/PoseStamped"](header=ts.types["std_msgs/msg/Header"](stamp=pose.header.stamp, frame_id="world"), pose=pose.pose)
         w.write(conn("/pourit/source_pose", "geometry_msgs/msg/PoseStamped"), first, bytes(ts.serialize_cdr(other, "geometry_msgs/msg/PoseStamped")))
+        other = ts.types["geometry_msgs/msg/PoseStamped"](header=ts.types["std_msgs/msg/Header"](stamp=pose.header.stamp, frame_id=""), pose=pose.pose)
+        w.write(conn("/pourit/source_pose", "geometry_msgs/msg/PoseStamped"), first, bytes(ts.serialize_cdr(other, "geometry_msgs/msg/PoseStamped")))
         for log_time, topic, t, m in msgs:
             w.write(conn(topic, t), log_time, bytes(ts.serialize_cdr(m, t)))
-    return {"ros2_wrong_type": 1, "ros2_undecodable": 2, "ros2_unsupported_encoding": 1, "ros2_wrong_frame": 1}
+    return {"ros2_wrong_type": 1, "ros2_undecodable": 2, "ros2_unsupported_encoding": 1, "ros2_wrong_frame": 1, "tf_unknown_frame": 1}
 
 
 def test_bad_ros2_messages_in_a_bag_are_counted_named_skips(cli, model, own, tmp_path):
@@ -296,7 +300,9 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
             twist_sub.drain()
             fb_sub.drain()
         # The sample as a ROS camera driver and pose estimator publish it (recorded stamps).
-        counts = ros2_bag.publish_session(peer, SAMPLE / "session.mcap", rate=1.0, topics=ros2_bag.COMPRESSED_TOPICS, wait_for_subscribers=1)
+        # (without the session's own /tf_static: the latched one is the hand-eye of this pass)
+        first_topics = {k: v for k, v in ros2_bag.COMPRESSED_TOPICS.items() if k != "/tf/base_from_camera"}
+        counts = ros2_bag.publish_session(peer, SAMPLE / "session.mcap", rate=1.0, topics=first_topics, wait_for_subscribers=1)
         assert counts["/camera/image_raw/compressed"] == 90
         time.sleep(1.0)
         # Again as a camera driver publishing raw sensor_msgs/Image (rgb8), RAW_SHIFT_NS later.
@@ -401,12 +407,13 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     valid_ros = sum(m.msg.valid for m in ros_fbs)
     assert abs(valid_ros - sum(fb.valid for fb in live)) <= 1 and valid_ros >= 10
     # The latched /tf_static published before the daemon started reached it (its recording keeps
-    # the hand-eye it used, in the own format, with the broadcaster's stamp).
+    # the hand-eye it used, in the own format, with the broadcaster's stamp; the second pass's
+    # /tf_static holds the same transform, so no second hand-eye is recorded).
     from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 
     with open(tmp_path / "live.mcap", "rb") as f:
         stamps = [FrameTransform.FromString(m.data).timestamp.ToNanoseconds() for _, _, m in make_reader(f).iter_messages(topics=["/tf/base_from_camera"])]
-    assert latched_stamp_ns in stamps, stamps
+    assert stamps == [latched_stamp_ns], stamps
     # Record == replay holds for ROS 2 inputs too: the recording keeps them in the own format
     # with the loop's events, and its replay gives the daemon's commands byte for byte, in order.
     from test_daemon import recorded

@@ -19,7 +19,7 @@
 
 use std::collections::VecDeque;
 
-use pourit_core::nalgebra::Isometry3;
+use pourit_core::nalgebra::{Isometry3, UnitQuaternion};
 use pourit_ros2::tf_buffer::{TfBuffer, TfConfig, TfError};
 
 use super::inputs::{Decoded, Ros2Inputs, Ros2Problem, RosInput};
@@ -50,6 +50,21 @@ enum Waiting {
 struct Pending {
     item: Waiting,
     since_ns: u64,
+}
+
+/// A pose as the own format carries it back: its rotation normalised to a fixed point of the
+/// normalisation that decoding applies, so that the recording of what the loop received decodes
+/// to the same bits (record == replay: a composed rotation is unit only to a few ulps).
+fn canonical(p: Isometry3<f64>) -> Isometry3<f64> {
+    let mut q = p.rotation;
+    for _ in 0..4 {
+        let n = UnitQuaternion::from_quaternion(*q.quaternion());
+        if n == q {
+            break;
+        }
+        q = n;
+    }
+    Isometry3::from_parts(p.translation, q)
 }
 
 /// The chains an image needs (module docs).
@@ -217,7 +232,7 @@ impl Ros2Cell {
         let mut ok = Vec::new();
         for (chain, r) in resolved {
             match r {
-                Ok(p) => ok.push((chain, p)),
+                Ok(p) => ok.push((chain, canonical(p))),
                 Err(error) => out.issues.push(self.tf_issue(issue_role, Ros2Problem::Tf { chain, at_ns, error })),
             }
         }
@@ -243,7 +258,7 @@ impl Ros2Cell {
             }
             Waiting::Pose { role, stamp_ns, frame_from_container, .. } => {
                 if let Some((_, camera_from_frame)) = ok.first() {
-                    let c = camera_from_frame * frame_from_container;
+                    let c = canonical(camera_from_frame * frame_from_container);
                     out.inputs.push(if role == RosInput::SourcePose { Input::SourcePose { stamp_ns, camera_from_source: c } } else { Input::TargetPose { stamp_ns, camera_from_target: c } });
                 }
             }
@@ -284,7 +299,7 @@ impl Ros2Cell {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pourit_core::nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use pourit_core::nalgebra::{Translation3, Vector3};
     use pourit_ros2::msg::builtin_interfaces::Time;
     use pourit_ros2::msg::geometry_msgs::{Quaternion as Q, Transform, TransformStamped, Vector3 as V};
     use pourit_ros2::msg::std_msgs::Header;
@@ -413,6 +428,19 @@ mod tests {
         assert!(cell.describe(Chain::Source).contains("rooted at \"world\""), "{}", cell.describe(Chain::Source));
         assert!(cell.describe(Chain::Target).contains("\"target_cup\" never appeared"));
         assert!(cell.describe(Chain::HandEye).contains("base_link -> camera_color_optical_frame (static)"), "{}", cell.describe(Chain::HandEye));
+    }
+
+    /// What the cell hands the loop decodes from the recording to the same bits.
+    #[test]
+    fn released_poses_survive_the_recording_bit_for_bit() {
+        let mut q = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.1, 0.7));
+        for k in 0..200 {
+            q = q * UnitQuaternion::from_scaled_axis(Vector3::new(0.01 * k as f64, 0.02, -0.03));
+            let p = canonical(Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), q));
+            let r = p.rotation.quaternion();
+            let decoded = UnitQuaternion::from_quaternion(pourit_core::nalgebra::Quaternion::new(r.w, r.i, r.j, r.k));
+            assert_eq!(decoded, p.rotation, "after {k} products");
+        }
     }
 
     #[test]
