@@ -531,6 +531,12 @@ mod tests {
         assert!(gone, "liveliness token still visible after drop");
         // a latched sample cached on the topic key (a publication cache) reaches a late joiner
         let _cache = a.json_queryable("latched/tf_static", || "{\"latched\":1}".to_string()).await.unwrap();
+        // (the cache is declared long before the late joiner in a cell: here, until b sees it)
+        for _ in 0..100 {
+            if !b.query("latched/tf_static", Duration::from_millis(200)).await.unwrap().is_empty() {
+                break;
+            }
+        }
         let (tx, rx) = std::sync::mpsc::channel();
         let tx = std::sync::Mutex::new(tx);
         let _h = b.subscriber_callback_with_history("latched/*", 1, move |r| {
