@@ -374,15 +374,22 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     # loaded machine); a feedback neither replay explains fails below
     first_pass = [fb for fb in live if fb.stamp_ns in replay_fb]
     second_pass = [fb for fb in live if fb.stamp_ns not in replay_fb]
-    compared = eligible = 0
+    compared = track_dependent = 0
     for fb in first_pass:
         mine = frame_own_feedback(Feedback, fb.SerializeToString())
-        eligible += mine is not None
-        if mine is not None and replay_fb.get(fb.stamp_ns) is not None:
-            assert mine == replay_fb[fb.stamp_ns], fb.stamp_ns
-            compared += 1
-    # every frame the daemon processed has its replay twin (replay processes all 90)
-    assert compared == eligible and compared >= 10, (compared, eligible)
+        if mine is None:
+            continue
+        if replay_fb[fb.stamp_ns] is None:
+            # observed here, predicted in replay: the tracker gated the observation there (its
+            # track had every frame; a loaded daemon drops frames and tracks fewer), which is the
+            # track's state, not the frame's
+            track_dependent += 1
+            continue
+        assert mine == replay_fb[fb.stamp_ns], fb.stamp_ns
+        compared += 1
+    # every frame both runs observed gives the same feedback (replay processes all 90)
+    print(f"first pass: {compared} frames equal to replay's, {track_dependent} observed live but predicted in replay")
+    assert compared >= 10, (compared, track_dependent)
     # The raw frames give what replay of the same raw frames as a rosbag2 gives.
     raw_bag = ros2_bag.write_rosbag2_from_session(SAMPLE / "session.mcap", tmp_path / "raw_bag")
     r = run(cli, "replay", raw_bag, "--config", SAMPLE / "robot.toml", "--model", model, "--out", tmp_path / "raw.mcap", "--no-images", "--jobs", "1")
@@ -391,18 +398,24 @@ def test_the_daemon_is_a_ros2_node_over_rmw_zenoh(daemon_bin, cli, model, own, t
     with open(tmp_path / "raw.mcap", "rb") as f:
         for _, ch, m in make_reader(f).iter_messages(topics=["/pourit/feedback"]):
             raw_fb[Feedback.FromString(m.data).stamp_ns] = frame_own_feedback(Feedback, m.data)
-    compared_raw = eligible_raw = 0
+    compared_raw = unexplained = 0
     for fb in second_pass:
         if fb.stamp_ns < RAW_SHIFT_NS:
-            continue  # neither pass's: counted as unexplained below
+            unexplained += 1  # neither pass's stamp
+            continue
         fb.stamp_ns -= RAW_SHIFT_NS
         mine = frame_own_feedback(Feedback, fb.SerializeToString())
-        eligible_raw += mine is not None
-        if mine is not None and raw_fb.get(fb.stamp_ns) is not None:
-            assert mine == raw_fb[fb.stamp_ns], fb.stamp_ns
-            compared_raw += 1
+        if mine is None:
+            continue
+        if fb.stamp_ns not in raw_fb:
+            unexplained += 1
+            continue
+        if raw_fb[fb.stamp_ns] is None:
+            continue  # observed live, predicted in replay: the track's state (as above)
+        assert mine == raw_fb[fb.stamp_ns], fb.stamp_ns
+        compared_raw += 1
     # at most the frame in flight at each pass's end unexplained by either replay
-    assert eligible_raw - compared_raw <= 2 and compared_raw >= 10, (compared_raw, eligible_raw)
+    assert unexplained <= 2 and compared_raw >= 10, (compared_raw, unexplained)
     assert abs(len(ros_fbs) - len(live)) <= 1
     valid_ros = sum(m.msg.valid for m in ros_fbs)
     assert abs(valid_ros - sum(fb.valid for fb in live)) <= 1 and valid_ros >= 10
