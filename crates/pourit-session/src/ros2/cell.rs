@@ -67,6 +67,9 @@ fn canonical(p: Isometry3<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(p.translation, q)
 }
 
+/// One lookup of [`Ros2Cell::resolve`].
+type Lookup = (Option<Chain>, String, Result<Isometry3<f64>, TfError>);
+
 /// The chains an image needs (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Chain {
@@ -195,7 +198,7 @@ impl Ros2Cell {
             let resolved = self.resolve(&front.item);
             // as tf2's message filter: wait while a transform may still come (data not arrived
             // yet, or a link of the chain not published yet)
-            let waits = resolved.iter().any(|(_, r)| matches!(r, Err(TfError::ExtrapolationFuture { .. } | TfError::NotConnected { .. })));
+            let waits = resolved.iter().any(|(_, _, r)| matches!(r, Err(TfError::ExtrapolationFuture { .. } | TfError::NotConnected { .. })));
             if waits && !over {
                 break;
             }
@@ -205,53 +208,53 @@ impl Ros2Cell {
         out
     }
 
-    /// The lookups an item needs: (what, result).
-    fn resolve(&self, item: &Waiting) -> Vec<(String, Result<Isometry3<f64>, TfError>)> {
+    /// The lookups an item needs: (the image's chain, or None for a pose's; what was looked up;
+    /// the result).
+    fn resolve(&self, item: &Waiting) -> Vec<Lookup> {
         match item {
             Waiting::Image(img) => Chain::ALL
                 .into_iter()
                 .filter(|c| self.in_tree(*c))
                 .map(|c| {
                     let (a, b) = self.frames(c);
-                    (format!("{} {a} <- {b}", c.name()), self.tf.lookup(a, b, Some(img.stamp_ns)))
+                    (Some(c), format!("{} {a} <- {b}", c.name()), self.tf.lookup(a, b, Some(img.stamp_ns)))
                 })
                 .collect(),
             Waiting::Pose { frame, stamp_ns, .. } => {
                 let camera = &self.inputs.section().camera_frame;
-                vec![(format!("pose {camera} <- {frame}"), self.tf.lookup(camera, frame, Some(*stamp_ns)))]
+                vec![(None, format!("pose {camera} <- {frame}"), self.tf.lookup(camera, frame, Some(*stamp_ns)))]
             }
         }
     }
 
-    fn emit(&mut self, item: Waiting, resolved: Vec<(String, Result<Isometry3<f64>, TfError>)>) -> Released {
+    fn emit(&mut self, item: Waiting, resolved: Vec<Lookup>) -> Released {
         let mut out = Released::default();
         let (at_ns, issue_role) = match &item {
             Waiting::Image(img) => (img.stamp_ns, RosInput::Tf),
             Waiting::Pose { stamp_ns, role, .. } => (*stamp_ns, *role),
         };
         let mut ok = Vec::new();
-        for (chain, r) in resolved {
+        for (chain, what, r) in resolved {
             match r {
                 Ok(p) => ok.push((chain, canonical(p))),
-                Err(error) => out.issues.push(self.tf_issue(issue_role, Ros2Problem::Tf { chain, at_ns, error })),
+                Err(error) => out.issues.push(self.tf_issue(issue_role, Ros2Problem::Tf { chain: what, at_ns, error })),
             }
         }
         match item {
             Waiting::Image(img) => {
                 let stamp_ns = img.stamp_ns;
                 for (chain, p) in ok {
-                    if chain.starts_with(Chain::HandEye.name()) {
-                        if self.last_hand_eye != Some(p) {
+                    match chain {
+                        Some(Chain::HandEye) if self.last_hand_eye != Some(p) => {
                             self.last_hand_eye = Some(p);
                             // a static chain keeps its calibration's stamp, a dynamic one the image's
                             let (a, b) = self.frames(Chain::HandEye);
                             let at = self.tf.static_stamp(a, b).ok().flatten().unwrap_or(stamp_ns);
                             out.inputs.push(Input::HandEye { stamp_ns: at, base_from_camera: p });
                         }
-                    } else if chain.starts_with(Chain::Source.name()) {
-                        out.inputs.push(Input::SourcePose { stamp_ns, camera_from_source: p });
-                    } else {
-                        out.inputs.push(Input::TargetPose { stamp_ns, camera_from_target: p });
+                        Some(Chain::Source) => out.inputs.push(Input::SourcePose { stamp_ns, camera_from_source: p }),
+                        Some(Chain::Target) => out.inputs.push(Input::TargetPose { stamp_ns, camera_from_target: p }),
+                        Some(Chain::HandEye) | None => {}
                     }
                 }
                 out.inputs.push(Input::Image(img));
