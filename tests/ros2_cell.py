@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pourit_sim.messages import quat_from_matrix
 
 import ros2_bag
 from ros2_peer import QOS_DEFAULT, QOS_TF_STATIC, new_typestore, to_msg
@@ -77,22 +78,8 @@ def mat(t, q) -> np.ndarray:
 
 
 def quat(m: np.ndarray) -> list[float]:
-    """The quaternion (x, y, z, w) of a 4x4's rotation (Shepperd's method)."""
-    r = m[:3, :3]
-    tr = np.trace(r)
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2
-        q = [0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2
-        q = [(r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
-    else:
-        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2
-        q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
-    return [float(v) for v in q]
+    """The quaternion (x, y, z, w) of a 4x4's rotation."""
+    return [float(v) for v in quat_from_matrix(m[:3, :3])]
 
 
 def rot(axis, angle: float, t=(0.0, 0.0, 0.0)) -> np.ndarray:

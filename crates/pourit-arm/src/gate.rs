@@ -158,7 +158,7 @@ struct Current {
 
 /// The daemon's liveliness as the gate knows it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Alive {
+enum Liveliness {
     Unknown,
     Alive,
     Lost,
@@ -175,7 +175,7 @@ pub struct GateCounts {
 #[derive(Debug, Clone)]
 pub struct CommandGate {
     cfg: GateConfig,
-    alive: Alive,
+    alive: Liveliness,
     current: Option<Current>,
     newest_stamp_ns: Option<u64>,
     /// Arrival mode: (baseline ns, arm time of its last update).
@@ -187,7 +187,7 @@ pub struct CommandGate {
 
 impl CommandGate {
     pub fn new(cfg: GateConfig) -> Self {
-        Self { cfg, alive: Alive::Unknown, current: None, newest_stamp_ns: None, baseline: None, last_local_deadline_ns: None, counts: GateCounts::default() }
+        Self { cfg, alive: Liveliness::Unknown, current: None, newest_stamp_ns: None, baseline: None, last_local_deadline_ns: None, counts: GateCounts::default() }
     }
 
     pub fn config(&self) -> &GateConfig {
@@ -217,7 +217,7 @@ impl CommandGate {
 
     /// The daemon's liveliness token appeared (`true`) or was withdrawn (`false`) at `now_ns`.
     pub fn daemon(&mut self, alive: bool, _now_ns: i128) {
-        self.alive = if alive { Alive::Alive } else { Alive::Lost };
+        self.alive = if alive { Liveliness::Alive } else { Liveliness::Lost };
         if !alive {
             self.current = None;
         }
@@ -256,7 +256,7 @@ impl CommandGate {
         // arrival mode: every command that passed the checks above updates the baseline
         let local_deadline = self.local_deadline(c, now_ns);
         self.last_local_deadline_ns = Some(local_deadline);
-        if self.alive == Alive::Lost {
+        if self.alive == Liveliness::Lost {
             return Err(Rejection::DaemonLost);
         }
         if local_deadline <= now_ns {
@@ -288,7 +288,7 @@ impl CommandGate {
 
     /// What the arm does at `now_ns` (the arm's clock).
     pub fn poll(&self, now_ns: i128) -> Order {
-        if self.alive == Alive::Lost {
+        if self.alive == Liveliness::Lost {
             return Order::Stop(StopReason::DaemonLost);
         }
         let Some(c) = &self.current else { return Order::Stop(StopReason::NoCommand) };

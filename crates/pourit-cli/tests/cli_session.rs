@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use pourit_session::inputs::Input;
-use pourit_session::reader::{decode_record, read_session};
+use pourit_ros2::cell::decode_record;
+use pourit_session::reader::read_session;
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_pourit-cli"))
@@ -50,7 +51,7 @@ fn write_sequence(dir: &Path, stamps: &[f64]) {
 fn inputs(path: &Path) -> Vec<Input> {
     let s = read_session(&std::fs::read(path).unwrap());
     assert!(s.read_error.is_none(), "{:?}", s.read_error);
-    let mut cell = pourit_session::ros2::cell::Ros2Cell::default();
+    let mut cell = pourit_ros2::cell::Ros2Cell::default();
     let mut out: Vec<_> = s
         .messages
         .iter()

@@ -31,8 +31,8 @@ use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::loop_metadata;
 use pourit_session::inputs::{decode, InputIssue};
 use pourit_session::outputs::OutputOptions;
-use pourit_session::ros2::cell::{Released, Ros2Cell};
-use pourit_session::ros2::inputs::{own_message_from_input, RosInput};
+use pourit_ros2::cell::{Released, Ros2Cell};
+use pourit_ros2::inputs::{own_message_from_input, RosInput};
 use pourit_session::writer::OutMessage;
 use pourit_shell::channels::Channel;
 use pourit_shell::config::{RobotToml, ZenohOverrides};
@@ -271,9 +271,9 @@ impl ZenohIntake {
             Err(p) => p.into_inner(),
         };
         if let Err(problem) = ros2_node::check_sample(role, &r) {
-            let topic = cell.inputs().topic(role).to_string();
+            let issue = problem.on(cell.inputs().topic(role));
             drop(cell);
-            self.bad(problem.kind(), &InputIssue::Ros2 { topic, problem });
+            self.bad(issue.kind(), &issue);
             return;
         }
         let last = *self.last_stamp.lock().unwrap_or_else(|p| p.into_inner());

@@ -2,7 +2,7 @@
 //! liveliness token for the node and for each publisher and subscription (so `ros2 node list`
 //! and `ros2 topic list` on a ROS 2 machine see it), subscriptions to the `[ros2]` input topics
 //! whose samples go through [`check_sample`] to the shared decoder
-//! (`pourit_session::ros2::inputs`), and publishers that put the outputs' CDR with rmw_zenoh's
+//! (`pourit_ros2::inputs`), and publishers that put the outputs' CDR with rmw_zenoh's
 //! 33-byte attachment. The wire rules are pourit-ros2's, the Zenoh session pourit-transport's.
 
 use std::sync::atomic::{AtomicI64, Ordering};
@@ -10,9 +10,9 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use pourit_ros2::rmw_zenoh::{self, Attachment, NodeInfo, Qos, TopicInfo};
-use pourit_session::ros2::inputs::{Ros2Inputs, Ros2Problem, RosInput};
-use pourit_session::ros2::outputs::{Ros2Outputs, RosOutput};
-use pourit_session::ros2::section::{Reliability, Ros2Section};
+use pourit_ros2::inputs::{Ros2Inputs, Ros2Problem, RosInput};
+use pourit_ros2::outputs::{Ros2Outputs, RosOutput};
+use pourit_ros2::section::{Reliability, Ros2Section};
 use pourit_session::writer::OutMessage;
 use pourit_transport::{Alive, CallbackSubscriber, HistorySubscriber, Payload, Publisher, Received, Traffic, Transport, TransportError};
 

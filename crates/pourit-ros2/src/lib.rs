@@ -1,4 +1,6 @@
-//! ROS 2 messages for pourit, as a pure library (no network, files, clock or threads):
+//! ROS 2 for pourit, as a pure library (no network, files, clock or threads). Everything
+//! pourit knows of ROS 2 is here; the daemon's rmw_zenoh node is only the adapter that moves
+//! samples, and pourit-session only writes rosbag2 files.
 //!
 //! - [`msg`]: the message types pourit publishes and reads (serde structs whose fields are the
 //!   ROS 2 Jazzy `.msg` fields, in order), each a [`RosMessage`];
@@ -8,12 +10,21 @@
 //! - [`rmw_zenoh`]: the key expressions, liveliness tokens and attachments of ROS 2's Zenoh
 //!   middleware (`rmw_zenoh_cpp`);
 //! - [`tf_buffer`]: a transform buffer as tf2 keeps one (a tree of frames, bounded history,
-//!   interpolated lookups, tf2's named errors).
+//!   interpolated lookups, tf2's named errors);
+//! - [`section`]: robot.toml's `[ros2]` (topics, frames, node identity, QoS, tf waits);
+//! - [`inputs`]: a robot cell's messages (CDR) into pourit's inputs, and back (for recording);
+//! - [`cell`]: the robot cell: images wait in the tf buffer for the transforms of their frame,
+//!   and [`cell::decode_record`] decodes any session record (own format or rosbag2);
+//! - [`outputs`]: pourit's outputs as ROS 2 messages (cmd_vel, points, feedback, markers).
 
 pub mod cdr_codec;
+pub mod cell;
 pub mod description;
+pub mod inputs;
 pub mod msg;
+pub mod outputs;
 pub mod rmw_zenoh;
+pub mod section;
 pub mod tf_buffer;
 pub mod type_hash;
 

@@ -11,9 +11,10 @@
 
 use pourit_session::inputs::Input;
 use pourit_session::proto::{LoopEvent, LoopEventKind};
-use pourit_session::reader::{decode_record, RawMessage};
-use pourit_session::ros2::cell::{Released, Ros2Cell};
-use pourit_session::ros2::inputs::own_message_from_input;
+use pourit_ros2::cell::decode_record;
+use pourit_session::reader::RawMessage;
+use pourit_ros2::cell::{Released, Ros2Cell};
+use pourit_ros2::inputs::own_message_from_input;
 use pourit_session::topics;
 use pourit_session::writer::OutMessage;
 
@@ -121,7 +122,7 @@ impl SessionFeed {
                 _ => Ok(()),
             };
         }
-        let ros = msg.channel.message_encoding == pourit_session::ros2::CDR_ENCODING;
+        let ros = msg.channel.message_encoding == pourit_session::rosbag2::CDR_ENCODING;
         let released = decode_record(msg, &mut self.ros2);
         self.take(released, msg, ros, frame_loop, sink)
     }

@@ -1,6 +1,6 @@
 //! Decoding and validating input messages from what they are: the topic they came on, their
 //! schema name, their bytes and a fallback stamp (for messages without a header stamp). The same
-//! decoder serves MCAP records ([`crate::reader::decode_record`]) and Zenoh samples. Every
+//! decoder serves MCAP records ([`crate::reader::decode_own_record`]) and Zenoh samples. Every
 //! problem is an [`InputIssue`] that names the topic and what is wrong; the caller counts it and
 //! goes on.
 
@@ -65,9 +65,10 @@ pub enum InputIssue {
     CalibrationTooLarge { width: u32, height: u32, max_pixels: u64 },
     #[error("{topic}: calibration from the network is not used (zenoh.accept_network_calibration = false); robot.toml's is")]
     NetworkCalibrationIgnored { topic: Topic },
-    /// A ROS 2 message (rosbag2 record or rmw_zenoh sample) on its ROS topic.
-    #[error("{topic}: {problem}")]
-    Ros2 { topic: String, problem: crate::ros2::inputs::Ros2Problem },
+    /// A ROS 2 message (rosbag2 record or rmw_zenoh sample) on its ROS topic. The typed problem
+    /// is pourit-ros2's `Ros2Problem`; the frame path counts its kind and logs its description.
+    #[error("{topic}: {reason}")]
+    Ros2 { topic: String, kind: &'static str, reason: String },
 }
 
 impl InputIssue {
@@ -82,8 +83,25 @@ impl InputIssue {
             InputIssue::PoseRejected { reason, .. } => reason.kind(),
             InputIssue::CalibrationTooLarge { .. } => "calibration_too_large",
             InputIssue::NetworkCalibrationIgnored { .. } => "network_calibration_ignored",
-            InputIssue::Ros2 { problem, .. } => problem.kind(),
+            InputIssue::Ros2 { kind, .. } => kind,
         }
+    }
+}
+
+/// How far from 1 the norm of a carried quaternion may be for it to be taken as it is (a rotation
+/// composed or interpolated in f64 is unit to a few ulps).
+pub const UNIT_QUATERNION_TOLERANCE: f64 = 1e-12;
+
+/// The rotation a carried quaternion stands for: taken as it is when it is unit to rounding
+/// ([`UNIT_QUATERNION_TOLERANCE`]), else normalised. Normalising a rotation that is already unit
+/// can move its last bits, and not always to a fixed point, so a recording of what the loop used
+/// would replay a pose an ulp away; taken as it is, the pose decodes to the bits it was recorded
+/// with (record == replay).
+pub fn rotation_from_quaternion(q: Quaternion<f64>) -> UnitQuaternion<f64> {
+    if (q.norm() - 1.0).abs() <= UNIT_QUATERNION_TOLERANCE {
+        UnitQuaternion::new_unchecked(q)
+    } else {
+        UnitQuaternion::from_quaternion(q)
     }
 }
 
@@ -107,7 +125,7 @@ fn transform(topic: Topic, t: &FrameTransform, log_time: u64, want: (&'static st
     if (quat.norm() - 1.0).abs() > 1e-3 {
         return Err(bad());
     }
-    Ok((stamp_ns, Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), UnitQuaternion::from_quaternion(quat))))
+    Ok((stamp_ns, Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), rotation_from_quaternion(quat))))
 }
 
 /// Decodes one input message that came on `topic` with schema `schema` (protobuf encoding);

@@ -13,7 +13,8 @@
 //!   reported and skipped.
 //! * [`folder`]: frame folders (the renderer's sequences, the example frames) for `make-session`.
 //! * [`proto`]: pourit's own `pourit.v1` messages.
-//! * [`ros2`]: `[ros2]`, ROS 2 inputs and outputs (CDR), rosbag2 MCAP recordings.
+//! * [`rosbag2`]: rosbag2 recordings in MCAP storage, as `ros2 bag record` writes them (the ROS 2
+//!   messages themselves, `[ros2]` and their translation are pourit-ros2's).
 
 pub mod folder;
 pub mod inputs;
@@ -21,7 +22,7 @@ pub mod integrity;
 pub mod outputs;
 pub mod proto;
 pub mod reader;
-pub mod ros2;
+pub mod rosbag2;
 pub mod topics;
 pub mod writer;
 

@@ -4,10 +4,8 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::inputs::{self, InputIssue};
+use crate::inputs::{self, Input, InputIssue};
 use crate::integrity::{decompress, split_records, truncated_chunk_records, ChunkProblem, CorruptChunk, Integrity, SectionCrc};
-use crate::ros2::cell::{Released, Ros2Cell};
-use crate::ros2::inputs::Ros2Problem;
 use crate::topics::{SchemaDef, Topic};
 
 /// A channel as read from the file.
@@ -26,27 +24,17 @@ pub struct RawMessage {
     pub data: Vec<u8>,
 }
 
-/// Decodes a session record that is an input: of the own format (protobuf on a format topic), or
-/// of a rosbag2 recording (CDR on a topic `[ros2]` maps), which goes through `ros2`'s tf buffer
-/// (images may wait there for transforms; the record's log time is the clock, and
-/// [`Ros2Cell::finish`] releases what still waits at the end). Gives what is ready, in order:
-/// nothing for another topic (the outputs of an earlier replay, say) or a waiting image.
-pub fn decode_record(msg: &RawMessage, ros2: &mut Ros2Cell) -> Released {
+/// Decodes a session record of the own format that is an input (protobuf on a format topic).
+/// `Ok(None)`: another topic (the outputs of an earlier replay, say). A rosbag2 recording's
+/// records (CDR on the topics `[ros2]` maps) are pourit-ros2's `decode_record`, which calls this
+/// for the rest.
+pub fn decode_own_record(msg: &RawMessage) -> Result<Option<Input>, InputIssue> {
     let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or_default();
-    if let Some(role) = ros2.inputs().role(&msg.channel.topic) {
-        if msg.channel.message_encoding != crate::ros2::CDR_ENCODING {
-            return Released { inputs: Vec::new(), issues: vec![InputIssue::Ros2 { topic: msg.channel.topic.clone(), problem: Ros2Problem::WrongEncoding { got: msg.channel.message_encoding.clone() } }] };
-        }
-        return ros2.message(role, schema, &msg.data, msg.log_time, msg.log_time);
-    }
-    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Released::default() };
+    let Some(topic) = Topic::from_name(&msg.channel.topic).filter(|t| t.is_input()) else { return Ok(None) };
     if msg.channel.message_encoding != "protobuf" {
-        return Released { inputs: Vec::new(), issues: vec![InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) }] };
+        return Err(InputIssue::WrongSchema { topic, expected: topic.schema_name(), got: format!("{schema} ({})", msg.channel.message_encoding) });
     }
-    match inputs::decode(topic, schema, &msg.data, msg.log_time) {
-        Ok(i) => Released { inputs: i.into_iter().collect(), issues: Vec::new() },
-        Err(issue) => Released { inputs: Vec::new(), issues: vec![issue] },
-    }
+    inputs::decode(topic, schema, &msg.data, msg.log_time)
 }
 
 /// What a session file held.
@@ -299,7 +287,7 @@ impl<R: std::io::Read> SessionReader<R> {
 
     /// Whether a channel seen so far carries ROS 2 CDR messages (a rosbag2 recording).
     pub fn has_cdr_channel(&self) -> bool {
-        self.channels.values().any(|c| c.message_encoding == crate::ros2::CDR_ENCODING)
+        self.channels.values().any(|c| c.message_encoding == crate::rosbag2::CDR_ENCODING)
     }
 
     /// Reads records until at least one message is added to the window or the file ends.

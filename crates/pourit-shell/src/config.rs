@@ -1,7 +1,7 @@
 //! The whole robot.toml: core's sections (calibration and the pipeline's parameters) plus each
 //! other owner's: `[model]` (pourit-model), `[zenoh]` and `[topics]` (pourit-transport),
 //! `[viewer]` (pourit-viewer), `[frame_loop]` and `[watchdog]` (pourit-runtime), `[ros2]`
-//! (pourit-session). Every shell
+//! (pourit-ros2). Every shell
 //! loads its configuration through here, so a file is valid for all or for none: each section
 //! is typed and checked by its owner at load, and unknown sections or keys are errors naming
 //! the key.
@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use pourit_core::config::RobotConfig;
 use pourit_model::ModelSection;
 use pourit_runtime::config::{FrameLoopSection, WatchdogSection};
-use pourit_session::ros2::section::Ros2Section;
+use pourit_ros2::section::Ros2Section;
 use pourit_transport::section::{TopicsSection, ZenohSection};
 use pourit_transport::SessionOptions;
 use pourit_viewer::ViewerSection;
@@ -41,7 +41,7 @@ pub enum ConfigError {
     #[error(transparent)]
     Runtime(#[from] pourit_runtime::config::SectionError),
     #[error(transparent)]
-    Ros2(#[from] pourit_session::ros2::section::Ros2SectionError),
+    Ros2(#[from] pourit_ros2::section::Ros2SectionError),
 }
 
 /// The whole robot.toml, every section typed and validated.
@@ -56,7 +56,7 @@ pub struct RobotToml {
     pub viewer: ViewerSection,
     pub frame_loop: FrameLoopSection,
     pub watchdog: WatchdogSection,
-    /// `[ros2]` (pourit-session): ROS 2 topic and frame names, rmw_zenoh node identity and QoS.
+    /// `[ros2]` (pourit-ros2): ROS 2 topic and frame names, rmw_zenoh node identity and QoS.
     pub ros2: Ros2Section,
 }
 

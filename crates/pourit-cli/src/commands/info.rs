@@ -7,10 +7,11 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use pourit_session::inputs::Input;
-use pourit_session::reader::{decode_record, SessionReader};
+use pourit_ros2::cell::decode_record;
+use pourit_session::reader::SessionReader;
 use pourit_session::integrity::SectionCrc;
-use pourit_session::ros2::cell::{Chain, Released, Ros2Cell};
-use pourit_session::ros2::inputs::RosInput;
+use pourit_ros2::cell::{Chain, Released, Ros2Cell};
+use pourit_ros2::inputs::RosInput;
 use pourit_session::topics;
 use serde_json::json;
 
@@ -84,7 +85,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         e.1 += 1;
         e.2 = e.2.min(m.log_time);
         e.3 = e.3.max(m.log_time);
-        if m.channel.message_encoding == pourit_session::ros2::CDR_ENCODING {
+        if m.channel.message_encoding == pourit_session::rosbag2::CDR_ENCODING {
             rosbag = true;
         }
         count_released(decode_record(m, &mut ros2), &mut good, &mut issues, &mut first_issue);

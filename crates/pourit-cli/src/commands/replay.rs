@@ -24,10 +24,10 @@ use pourit_session::outputs::OutputOptions;
 use pourit_session::proto::LoopEvent;
 use pourit_session::reader::SessionReader;
 use pourit_session::topics::{SchemaDef, Topic};
-use pourit_session::ros2::bag::Rosbag2Writer;
-use pourit_session::ros2::cell::Ros2Cell;
-use pourit_session::ros2::inputs::Ros2Inputs;
-use pourit_session::ros2::outputs::Ros2Outputs;
+use pourit_session::rosbag2::Rosbag2Writer;
+use pourit_ros2::cell::Ros2Cell;
+use pourit_ros2::inputs::Ros2Inputs;
+use pourit_ros2::outputs::Ros2Outputs;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
@@ -399,7 +399,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
 /// The reader's CRC findings for the summary: camera images (own or `[ros2]` image topics) in
 /// corrupt chunks are the frames lost.
 fn integrity_summary(i: &pourit_session::integrity::Integrity, ros2: &Ros2Inputs) -> pourit_runtime::stats::IntegritySummary {
-    use pourit_session::ros2::inputs::RosInput;
+    use pourit_ros2::inputs::RosInput;
     let is_image = |t: &str| t == Topic::Image.name() || matches!(ros2.role(t), Some(RosInput::Image | RosInput::CompressedImage));
     pourit_runtime::stats::IntegritySummary {
         crc_verified: i.verified,

@@ -3,14 +3,14 @@
 //! (sensor_msgs/CompressedImage vs foxglove.CompressedImage) and a pose (PoseStamped vs
 //! foxglove.FrameTransform), and translating one frame's outputs to ROS 2 (TwistStamped,
 //! PointStamped x2, pourit_msgs/Feedback; the MarkerArray separately). Run:
-//! `cargo bench -p pourit-session --bench ros2_inputs`.
+//! `cargo bench -p pourit-ros2 --bench ros2_inputs`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pourit_core::nalgebra::Isometry3;
 use pourit_session::inputs::{self, ImageMsg, Input, RawLayout};
 use pourit_session::outputs;
-use pourit_session::ros2::inputs::{Ros2Inputs, RosInput};
-use pourit_session::ros2::outputs::Ros2Outputs;
+use pourit_ros2::inputs::{Ros2Inputs, RosInput};
+use pourit_ros2::outputs::Ros2Outputs;
 use pourit_session::topics::{self, Topic};
 use pourit_session::writer::{encode, OutMessage};
 

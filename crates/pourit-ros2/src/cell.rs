@@ -19,12 +19,14 @@
 
 use std::collections::VecDeque;
 
-use pourit_core::nalgebra::{Isometry3, UnitQuaternion};
-use pourit_ros2::tf_buffer::{TfBuffer, TfConfig, TfError};
+use pourit_core::nalgebra::Isometry3;
+use crate::tf_buffer::{TfBuffer, TfConfig, TfError};
 
-use super::inputs::{Decoded, Ros2Inputs, Ros2Problem, RosInput};
-use super::section::Ros2Section;
-use crate::inputs::{ImageMsg, Input, InputIssue};
+use crate::inputs::{Decoded, Ros2Inputs, Ros2Problem, RosInput};
+use crate::section::Ros2Section;
+use pourit_session::inputs::{rotation_from_quaternion, ImageMsg, Input, InputIssue};
+use pourit_session::reader::{decode_own_record, RawMessage};
+use pourit_session::rosbag2::CDR_ENCODING;
 
 /// What one call gives, in order: inputs for the frame loop, and the problems found.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -52,19 +54,11 @@ struct Pending {
     since_ns: u64,
 }
 
-/// A pose as the own format carries it back: its rotation normalised to a fixed point of the
-/// normalisation that decoding applies, so that the recording of what the loop received decodes
-/// to the same bits (record == replay: a composed rotation is unit only to a few ulps).
+/// A pose as the own format carries it back: its rotation as decoding takes it
+/// ([`rotation_from_quaternion`]: a composed rotation, unit to a few ulps, as it is), so that the
+/// recording of what the loop received decodes to the same bits (record == replay).
 fn canonical(p: Isometry3<f64>) -> Isometry3<f64> {
-    let mut q = p.rotation;
-    for _ in 0..4 {
-        let n = UnitQuaternion::from_quaternion(*q.quaternion());
-        if n == q {
-            break;
-        }
-        q = n;
-    }
-    Isometry3::from_parts(p.translation, q)
+    Isometry3::from_parts(p.translation, rotation_from_quaternion(*p.rotation.quaternion()))
 }
 
 /// One lookup of [`Ros2Cell::resolve`].
@@ -155,7 +149,7 @@ impl Ros2Cell {
     pub fn message(&mut self, role: RosInput, type_name: &str, data: &[u8], log_time: u64, now_ns: u64) -> Released {
         let mut out = Released::default();
         match self.inputs.decode(role, type_name, data, log_time) {
-            Err(issue) => out.issues.push(issue),
+            Err(problem) => out.issues.push(self.issue(role, problem)),
             Ok(decoded) => {
                 for d in decoded {
                     match d {
@@ -163,7 +157,7 @@ impl Ros2Cell {
                         Decoded::Input(other) => out.inputs.push(other),
                         Decoded::Transform { parent, child, stamp_ns, parent_from_child, is_static } => {
                             if let Err(error) = self.tf.set_transform(&parent, &child, stamp_ns, parent_from_child, is_static) {
-                                out.issues.push(self.tf_issue(role, Ros2Problem::TfRejected { error }));
+                                out.issues.push(self.issue(role, Ros2Problem::TfRejected { error }));
                             }
                         }
                         Decoded::Pose { role, frame, stamp_ns, frame_from_container } => {
@@ -187,8 +181,8 @@ impl Ros2Cell {
         self.release(u64::MAX, true)
     }
 
-    fn tf_issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
-        InputIssue::Ros2 { topic: self.inputs.topic(role).to_string(), problem }
+    fn issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
+        problem.on(self.inputs.topic(role))
     }
 
     fn release(&mut self, now_ns: u64, all: bool) -> Released {
@@ -237,7 +231,7 @@ impl Ros2Cell {
         for (chain, what, r) in resolved {
             match r {
                 Ok(p) => ok.push((chain, canonical(p))),
-                Err(error) => out.issues.push(self.tf_issue(issue_role, Ros2Problem::Tf { chain: what, at_ns, error })),
+                Err(error) => out.issues.push(self.issue(issue_role, Ros2Problem::Tf { chain: what, at_ns, error })),
             }
         }
         match item {
@@ -299,15 +293,35 @@ impl Ros2Cell {
     }
 }
 
+/// Decodes a session record that is an input: of the own format (protobuf on a format topic,
+/// [`pourit_session::reader::decode_own_record`]), or of a rosbag2 recording (CDR on a topic
+/// `[ros2]` maps), which goes through the cell's tf buffer (images may wait there for
+/// transforms; the record's log time is the clock, and [`Ros2Cell::finish`] releases what still
+/// waits at the end). Gives what is ready, in order: nothing for another topic (the outputs of an
+/// earlier replay, say) or a waiting image.
+pub fn decode_record(msg: &RawMessage, cell: &mut Ros2Cell) -> Released {
+    if let Some(role) = cell.inputs().role(&msg.channel.topic) {
+        if msg.channel.message_encoding != CDR_ENCODING {
+            return Released { inputs: Vec::new(), issues: vec![Ros2Problem::WrongEncoding { got: msg.channel.message_encoding.clone() }.on(&msg.channel.topic)] };
+        }
+        let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or_default();
+        return cell.message(role, schema, &msg.data, msg.log_time, msg.log_time);
+    }
+    match decode_own_record(msg) {
+        Ok(i) => Released { inputs: i.into_iter().collect(), issues: Vec::new() },
+        Err(issue) => Released { inputs: Vec::new(), issues: vec![issue] },
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pourit_core::nalgebra::{Translation3, Vector3};
-    use pourit_ros2::msg::builtin_interfaces::Time;
-    use pourit_ros2::msg::geometry_msgs::{Quaternion as Q, Transform, TransformStamped, Vector3 as V};
-    use pourit_ros2::msg::std_msgs::Header;
-    use pourit_ros2::msg::tf2_msgs::TFMessage;
-    use pourit_ros2::RosMessage;
+    use pourit_core::nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use crate::msg::builtin_interfaces::Time;
+    use crate::msg::geometry_msgs::{Quaternion as Q, Transform, TransformStamped, Vector3 as V};
+    use crate::msg::std_msgs::Header;
+    use crate::msg::tf2_msgs::TFMessage;
+    use crate::RosMessage;
 
     const MS: u64 = 1_000_000;
     const T0: u64 = 1_767_225_600_000_000_000;
@@ -329,7 +343,7 @@ mod tests {
                 }
             })
             .collect();
-        pourit_ros2::encode(&TFMessage { transforms }).unwrap()
+        crate::encode(&TFMessage { transforms }).unwrap()
     }
 
     fn image(cell: &Ros2Cell, stamp_ns: u64) -> Vec<u8> {
@@ -414,9 +428,10 @@ mod tests {
         let r = cell.expire(stamp + s.tf_wait_ms * MS);
         assert!(matches!(r.inputs.as_slice(), [Input::HandEye { .. }, Input::Image(_)]), "{r:?}");
         match r.issues.as_slice() {
-            [InputIssue::Ros2 { topic, problem: Ros2Problem::Tf { chain, at_ns, error: TfError::ExtrapolationFuture { parent, child, by_ns, .. } } }] => {
-                assert_eq!((topic.as_str(), *at_ns, parent.as_str(), child.as_str(), *by_ns), ("/tf", stamp, "arm_base", "tool0", 100 * MS));
-                assert!(chain.starts_with("source container camera_color_optical_frame <- held_cup"), "{chain}");
+            [InputIssue::Ros2 { topic, kind: "tf_extrapolation_future", reason }] => {
+                assert_eq!(topic, "/tf");
+                let want = format!("requested {stamp} ns, but the latest data of arm_base -> tool0 is at {T0} ns ({} ns after it)", 100 * MS);
+                assert!(reason.starts_with("source container camera_color_optical_frame <- held_cup") && reason.contains(&want), "{reason}");
             }
             other => panic!("{other:?}"),
         }
@@ -436,13 +451,17 @@ mod tests {
     /// What the cell hands the loop decodes from the recording to the same bits.
     #[test]
     fn released_poses_survive_the_recording_bit_for_bit() {
+        // composed rotations (unit to a few ulps, some of them where normalising again moves the
+        // last bits), written to the own format as the recorder does and decoded as replay does
         let mut q = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -1.1, 0.7));
-        for k in 0..200 {
-            q = q * UnitQuaternion::from_scaled_axis(Vector3::new(0.01 * k as f64, 0.02, -0.03));
-            let p = canonical(Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), q));
-            let r = p.rotation.quaternion();
-            let decoded = UnitQuaternion::from_quaternion(pourit_core::nalgebra::Quaternion::new(r.w, r.i, r.j, r.k));
-            assert_eq!(decoded, p.rotation, "after {k} products");
+        for k in 0..2000 {
+            q *= UnitQuaternion::from_scaled_axis(Vector3::new(0.01 * (k % 97) as f64, 0.02, -0.03 * (k % 13) as f64));
+            let p = canonical(Isometry3::from_parts(Translation3::new(0.1, 0.2 + 1e-3 * k as f64, 0.3), q));
+            let input = Input::SourcePose { stamp_ns: 7, camera_from_source: p };
+            let (msg, schema) = crate::inputs::own_message_from_input(&input, 7).unwrap();
+            let schema = schema.map(|s| s.name).unwrap_or_else(|| msg.topic.schema_name().to_string());
+            let back = pourit_session::inputs::decode(msg.topic, &schema, &msg.data, 7).unwrap();
+            assert_eq!(back, Some(input), "after {k} products");
         }
     }
 
@@ -466,7 +485,7 @@ mod tests {
 
     #[test]
     fn a_pose_in_another_frame_of_the_tree_is_carried_into_the_camera_frame() {
-        use pourit_ros2::msg::geometry_msgs::{Point, Pose, PoseStamped};
+        use crate::msg::geometry_msgs::{Point, Pose, PoseStamped};
         let mut cell = Ros2Cell::new(&section());
         let base_from_camera = iso(0.4, -0.1, 0.8, Vector3::new(1.0, 0.2, 0.0), 2.4);
         cell.message(RosInput::TfStatic, TFMessage::TYPE_NAME, &tf(&[("base_link", "camera_color_optical_frame", 0, base_from_camera)]), T0, T0);
@@ -474,7 +493,7 @@ mod tests {
         let q = base_from_target.rotation.quaternion();
         let v = base_from_target.translation.vector;
         let msg = PoseStamped { header: Header { stamp: Time { sec: (T0 / 1_000_000_000) as i32, nanosec: 5 }, frame_id: "base_link".into() }, pose: Pose { position: Point { x: v.x, y: v.y, z: v.z }, orientation: Q { x: q.i, y: q.j, z: q.k, w: q.w } } };
-        let r = cell.message(RosInput::TargetPose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&msg).unwrap(), T0, T0);
+        let r = cell.message(RosInput::TargetPose, PoseStamped::TYPE_NAME, &crate::encode(&msg).unwrap(), T0, T0);
         match r.inputs.as_slice() {
             [Input::TargetPose { stamp_ns, camera_from_target }] => {
                 assert_eq!(*stamp_ns, T0 + 5);

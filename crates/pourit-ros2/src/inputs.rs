@@ -2,21 +2,22 @@
 //! one decoder for rosbag2 recordings (replay, info) and for rmw_zenoh samples (the daemon): the
 //! topic names and frame names come from `[ros2]` ([`Ros2Section`]), the header stamps are the
 //! capture stamps, exactly like the own format's. Every problem is an
-//! [`InputIssue::Ros2`] naming the ROS topic and what is wrong.
+//! typed [`Ros2Problem`]; on its way to the frame path it becomes an [`InputIssue::Ros2`] naming
+//! the ROS topic ([`Ros2Problem::on`]).
 
 use pourit_core::camera::{Distortion, Intrinsics};
-use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
-use pourit_ros2::msg::builtin_interfaces::Time;
-use pourit_ros2::msg::geometry_msgs::{Point, Pose, PoseStamped, Quaternion as RosQuaternion, Transform, TransformStamped, Vector3};
-use pourit_ros2::msg::sensor_msgs::{CameraInfo, CompressedImage, Image, RegionOfInterest};
-use pourit_ros2::msg::std_msgs::Header;
-use pourit_ros2::msg::tf2_msgs::TFMessage;
-use pourit_ros2::RosMessage;
+use pourit_core::nalgebra::{Isometry3, Matrix3, Quaternion, Translation3};
+use crate::msg::builtin_interfaces::Time;
+use crate::msg::geometry_msgs::{Point, Pose, PoseStamped, Quaternion as RosQuaternion, Transform, TransformStamped, Vector3};
+use crate::msg::sensor_msgs::{CameraInfo, CompressedImage, Image, RegionOfInterest};
+use crate::msg::std_msgs::Header;
+use crate::msg::tf2_msgs::TFMessage;
+use crate::RosMessage;
 
-use super::section::{ImageKind, Ros2Section};
-use crate::inputs::{ImageMsg, Input, InputIssue, RawLayout};
+use crate::section::{ImageKind, Ros2Section};
+use pourit_session::inputs::{rotation_from_quaternion, ImageMsg, Input, InputIssue, RawLayout};
 
-/// What is wrong with a ROS 2 input message (inside [`InputIssue::Ros2`]).
+/// What is wrong with a ROS 2 input message.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Ros2Problem {
     #[error("type {got:?}, expected {expected}")]
@@ -43,14 +44,19 @@ pub enum Ros2Problem {
     BadStamp { sec: i32, nanosec: u32 },
     /// A transform the frame at `at_ns` needs could not be looked up (tf2's words).
     #[error("{chain} at {at_ns} ns: {error}")]
-    Tf { chain: String, at_ns: u64, error: pourit_ros2::tf_buffer::TfError },
+    Tf { chain: String, at_ns: u64, error: crate::tf_buffer::TfError },
     /// A transform of /tf or /tf_static could not be stored.
     #[error("{error}")]
-    TfRejected { error: pourit_ros2::tf_buffer::TfError },
+    TfRejected { error: crate::tf_buffer::TfError },
 }
 
 impl Ros2Problem {
-    /// A short kind name for counting (prefixed `ros2_` by [`InputIssue::kind`]).
+    /// The frame path's issue for this problem on the ROS topic `topic`.
+    pub fn on(self, topic: &str) -> InputIssue {
+        InputIssue::Ros2 { topic: topic.to_string(), kind: self.kind(), reason: self.to_string() }
+    }
+
+    /// A short kind name for counting (every kind starts with `ros2_` or `tf_`).
     pub fn kind(&self) -> &'static str {
         match self {
             Ros2Problem::WrongType { .. } => "ros2_wrong_type",
@@ -171,7 +177,7 @@ pub fn isometry_from_pose(p: &Point, q: &RosQuaternion) -> Option<Isometry3<f64>
     if (quat.norm() - 1.0).abs() > 1e-3 {
         return None;
     }
-    Some(Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), UnitQuaternion::from_quaternion(quat)))
+    Some(Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), rotation_from_quaternion(quat)))
 }
 
 impl Ros2Inputs {
@@ -207,37 +213,33 @@ impl Ros2Inputs {
         RosInput::ALL.into_iter().find(|r| !topic.is_empty() && self.topic(*r) == topic)
     }
 
-    pub(crate) fn issue(&self, role: RosInput, problem: Ros2Problem) -> InputIssue {
-        InputIssue::Ros2 { topic: self.topic(role).to_string(), problem }
-    }
-
     /// Decodes one CDR message of `role` (`type_name`: the type its channel or key declares;
     /// `log_time`: the stamp of messages whose header stamp is zero). A TF message gives every
-    /// transform it holds (for the tf buffer, [`super::cell::Ros2Cell`]).
-    pub fn decode(&self, role: RosInput, type_name: &str, data: &[u8], log_time: u64) -> Result<Vec<Decoded>, InputIssue> {
+    /// transform it holds (for the tf buffer, [`crate::cell::Ros2Cell`]).
+    pub fn decode(&self, role: RosInput, type_name: &str, data: &[u8], log_time: u64) -> Result<Vec<Decoded>, Ros2Problem> {
         if type_name != role.type_name() {
-            return Err(self.issue(role, Ros2Problem::WrongType { expected: role.type_name(), got: type_name.to_string() }));
+            return Err(Ros2Problem::WrongType { expected: role.type_name(), got: type_name.to_string() });
         }
-        let undecodable = |e: &dyn std::fmt::Display| self.issue(role, Ros2Problem::Undecodable { log_time, reason: e.to_string() });
-        let stamp = |h: &Header| -> Result<u64, InputIssue> {
+        let undecodable = |e: &dyn std::fmt::Display| Ros2Problem::Undecodable { log_time, reason: e.to_string() };
+        let stamp = |h: &Header| -> Result<u64, Ros2Problem> {
             match nanos_from_time(&h.stamp) {
                 Some(0) => Ok(log_time),
                 Some(ns) => Ok(ns),
-                None => Err(self.issue(role, Ros2Problem::BadStamp { sec: h.stamp.sec, nanosec: h.stamp.nanosec })),
+                None => Err(Ros2Problem::BadStamp { sec: h.stamp.sec, nanosec: h.stamp.nanosec }),
             }
         };
         let s = &self.section;
         match role {
             RosInput::Image => {
-                let m: Image = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let m: Image = crate::decode(data).map_err(|e| undecodable(&e))?;
                 if !IMAGE_ENCODINGS.contains(&m.encoding.as_str()) {
-                    return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "image encoding", got: m.encoding, supported: "rgb8, bgr8, rgba8, bgra8, mono8" }));
+                    return Err(Ros2Problem::UnsupportedEncoding { what: "image encoding", got: m.encoding, supported: "rgb8, bgr8, rgba8, bgra8, mono8" });
                 }
                 let stamp_ns = stamp(&m.header)?;
                 Ok(vec![Decoded::Input(Input::Image(ImageMsg { stamp_ns, format: m.encoding, data: m.data, raw: Some(RawLayout { width: m.width, height: m.height, step: m.step }) }))])
             }
             RosInput::CompressedImage => {
-                let m: CompressedImage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let m: CompressedImage = crate::decode(data).map_err(|e| undecodable(&e))?;
                 // image_transport writes "jpeg", "png" or "<encoding>; jpeg compressed <encoding>".
                 let f = m.format.to_ascii_lowercase();
                 let format = if f.contains("jpeg") || f.contains("jpg") {
@@ -245,14 +247,14 @@ impl Ros2Inputs {
                 } else if f.contains("png") {
                     "png"
                 } else {
-                    return Err(self.issue(role, Ros2Problem::UnsupportedEncoding { what: "compressed format", got: m.format, supported: "jpeg, png" }));
+                    return Err(Ros2Problem::UnsupportedEncoding { what: "compressed format", got: m.format, supported: "jpeg, png" });
                 };
                 let stamp_ns = stamp(&m.header)?;
                 Ok(vec![Decoded::Input(Input::Image(ImageMsg { stamp_ns, format: format.into(), data: m.data, raw: None }))])
             }
             RosInput::CameraInfo => {
-                let m: CameraInfo = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
-                let bad = |reason: String| self.issue(role, Ros2Problem::BadCameraInfo(reason));
+                let m: CameraInfo = crate::decode(data).map_err(|e| undecodable(&e))?;
+                let bad = |reason: String| Ros2Problem::BadCameraInfo(reason);
                 if m.binning_x > 1 || m.binning_y > 1 || m.roi.width != 0 || m.roi.height != 0 {
                     return Err(bad("binning or a region of interest: pourit needs the full image's intrinsics".into()));
                 }
@@ -279,12 +281,12 @@ impl Ros2Inputs {
                 Ok(vec![Decoded::Input(Input::Calibration(intrinsics))])
             }
             RosInput::SourcePose | RosInput::TargetPose => {
-                let m: PoseStamped = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let m: PoseStamped = crate::decode(data).map_err(|e| undecodable(&e))?;
                 let stamp_ns = stamp(&m.header)?;
-                let pose = isometry_from_pose(&m.pose.position, &m.pose.orientation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
+                let pose = isometry_from_pose(&m.pose.position, &m.pose.orientation).ok_or(Ros2Problem::BadTransform { stamp_ns })?;
                 let in_frame = frame(&m.header.frame_id);
                 if in_frame.is_empty() {
-                    return Err(self.issue(role, Ros2Problem::WrongFrame { got: m.header.frame_id, want: format!("{} or a frame of the tf tree", s.camera_frame) }));
+                    return Err(Ros2Problem::WrongFrame { got: m.header.frame_id, want: format!("{} or a frame of the tf tree", s.camera_frame) });
                 }
                 if in_frame != s.camera_frame {
                     return Ok(vec![Decoded::Pose { role, frame: in_frame.to_string(), stamp_ns, frame_from_container: pose }]);
@@ -292,12 +294,12 @@ impl Ros2Inputs {
                 Ok(vec![Decoded::Input(if role == RosInput::SourcePose { Input::SourcePose { stamp_ns, camera_from_source: pose } } else { Input::TargetPose { stamp_ns, camera_from_target: pose } })])
             }
             RosInput::Tf | RosInput::TfStatic => {
-                let m: TFMessage = pourit_ros2::decode(data).map_err(|e| undecodable(&e))?;
+                let m: TFMessage = crate::decode(data).map_err(|e| undecodable(&e))?;
                 let mut out = Vec::with_capacity(m.transforms.len());
                 for t in &m.transforms {
                     let stamp_ns = stamp(&t.header)?;
                     let tr = &t.transform.translation;
-                    let p = isometry_from_pose(&Point { x: tr.x, y: tr.y, z: tr.z }, &t.transform.rotation).ok_or_else(|| self.issue(role, Ros2Problem::BadTransform { stamp_ns }))?;
+                    let p = isometry_from_pose(&Point { x: tr.x, y: tr.y, z: tr.z }, &t.transform.rotation).ok_or(Ros2Problem::BadTransform { stamp_ns })?;
                     out.push(Decoded::Transform { parent: frame(&t.header.frame_id).to_string(), child: frame(&t.child_frame_id).to_string(), stamp_ns, parent_from_child: p, is_static: role == RosInput::TfStatic });
                 }
                 Ok(out)
@@ -318,12 +320,12 @@ impl Ros2Inputs {
         };
         let (role, bytes) = match input {
             Input::Image(img) => match img.raw {
-                Some(l) => (RosInput::Image, pourit_ros2::encode(&Image { header: header(img.stamp_ns, &s.camera_frame), height: l.height, width: l.width, encoding: img.format.clone(), is_bigendian: 0, step: l.step, data: img.data.clone() })),
-                None => (RosInput::CompressedImage, pourit_ros2::encode(&CompressedImage { header: header(img.stamp_ns, &s.camera_frame), format: img.format.clone(), data: img.data.clone() })),
+                Some(l) => (RosInput::Image, crate::encode(&Image { header: header(img.stamp_ns, &s.camera_frame), height: l.height, width: l.width, encoding: img.format.clone(), is_bigendian: 0, step: l.step, data: img.data.clone() })),
+                None => (RosInput::CompressedImage, crate::encode(&CompressedImage { header: header(img.stamp_ns, &s.camera_frame), format: img.format.clone(), data: img.data.clone() })),
             },
             Input::Calibration(k) => (
                 RosInput::CameraInfo,
-                pourit_ros2::encode(&CameraInfo {
+                crate::encode(&CameraInfo {
                     header: header(0, &s.camera_frame),
                     height: k.height,
                     width: k.width,
@@ -340,12 +342,12 @@ impl Ros2Inputs {
             Input::HandEye { stamp_ns, base_from_camera } => {
                 let (p, q) = pose(base_from_camera);
                 let t = TransformStamped { header: header(*stamp_ns, &s.base_frame), child_frame_id: s.camera_frame.clone(), transform: Transform { translation: Vector3 { x: p.x, y: p.y, z: p.z }, rotation: q } };
-                (RosInput::TfStatic, pourit_ros2::encode(&TFMessage { transforms: vec![t] }))
+                (RosInput::TfStatic, crate::encode(&TFMessage { transforms: vec![t] }))
             }
             Input::SourcePose { stamp_ns, camera_from_source: c } | Input::TargetPose { stamp_ns, camera_from_target: c } => {
                 let (position, orientation) = pose(c);
                 let role = if matches!(input, Input::SourcePose { .. }) { RosInput::SourcePose } else { RosInput::TargetPose };
-                (role, pourit_ros2::encode(&PoseStamped { header: header(*stamp_ns, &s.camera_frame), pose: Pose { position, orientation } }))
+                (role, crate::encode(&PoseStamped { header: header(*stamp_ns, &s.camera_frame), pose: Pose { position, orientation } }))
             }
             Input::GroundTruth(_) | Input::OracleMask(_) => return None,
         };
@@ -359,10 +361,10 @@ impl Ros2Inputs {
 /// An input decoded from ROS 2 in pourit's own format, as recordings and replay outputs keep
 /// their inputs: the message on its format topic, and its schema when it is not the topic's own
 /// (a raw image). `None` for inputs that come only in the own format (ground truth, oracle masks).
-pub fn own_message_from_input(input: &Input, log_time: u64) -> Option<(crate::writer::OutMessage, Option<crate::topics::SchemaDef>)> {
-    use crate::outputs::{calibration, compressed_image, frame_transform};
-    use crate::topics::{self as t, Topic};
-    use crate::writer::{encode, OutMessage};
+pub fn own_message_from_input(input: &Input, log_time: u64) -> Option<(pourit_session::writer::OutMessage, Option<pourit_session::topics::SchemaDef>)> {
+    use pourit_session::outputs::{calibration, compressed_image, frame_transform};
+    use pourit_session::topics::{self as t, Topic};
+    use pourit_session::writer::{encode, OutMessage};
     let (topic, data, schema) = match input {
         Input::Image(img) => match img.raw {
             Some(l) => {
@@ -437,7 +439,7 @@ mod tests {
             transform: Transform { translation: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, rotation: RosQuaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } },
         };
         let msg = TFMessage { transforms: vec![t("odom", "base_link"), t("/camera_optical_frame", "pourit_source")] };
-        let got = r.decode(RosInput::Tf, TFMessage::TYPE_NAME, &pourit_ros2::encode(&msg).unwrap(), 0).unwrap();
+        let got = r.decode(RosInput::Tf, TFMessage::TYPE_NAME, &crate::encode(&msg).unwrap(), 0).unwrap();
         assert_eq!(got, vec![
             Decoded::Transform { parent: "odom".into(), child: "base_link".into(), stamp_ns: 42, parent_from_child: iso, is_static: false },
             Decoded::Transform { parent: "camera_optical_frame".into(), child: "pourit_source".into(), stamp_ns: 42, parent_from_child: iso, is_static: false },
@@ -448,10 +450,7 @@ mod tests {
     fn bad_messages_are_named_problems() {
         let r = Ros2Inputs::default();
         let problem = |role: RosInput, ty: &str, data: &[u8]| match r.decode(role, ty, data, 0) {
-            Err(InputIssue::Ros2 { topic, problem }) => {
-                assert_eq!(topic, r.topic(role));
-                problem
-            }
+            Err(problem) => problem,
             other => panic!("{other:?}"),
         };
         assert!(matches!(problem(RosInput::Image, "std_msgs/msg/String", &[0, 1, 0, 0]), Ros2Problem::WrongType { .. }));
@@ -460,24 +459,24 @@ mod tests {
             assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &img[..cut]), Ros2Problem::Undecodable { .. }), "cut at {cut}");
         }
         let yuv = Image { encoding: "yuv422".into(), ..Image::default() };
-        assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &pourit_ros2::encode(&yuv).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
+        assert!(matches!(problem(RosInput::Image, Image::TYPE_NAME, &crate::encode(&yuv).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
         let tiff = CompressedImage { format: "tiff".into(), ..CompressedImage::default() };
-        assert!(matches!(problem(RosInput::CompressedImage, CompressedImage::TYPE_NAME, &pourit_ros2::encode(&tiff).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
+        assert!(matches!(problem(RosInput::CompressedImage, CompressedImage::TYPE_NAME, &crate::encode(&tiff).unwrap()), Ros2Problem::UnsupportedEncoding { .. }));
         let pose = PoseStamped { header: Header { stamp: time_from_nanos(1), frame_id: "".into() }, pose: Pose { orientation: RosQuaternion { w: 1.0, ..RosQuaternion::default() }, ..Pose::default() } };
-        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&pose).unwrap()), Ros2Problem::WrongFrame { .. }));
+        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &crate::encode(&pose).unwrap()), Ros2Problem::WrongFrame { .. }));
         let mut zero_q = pose.clone();
         zero_q.header.frame_id = "camera_optical_frame".into();
         zero_q.pose.orientation.w = 0.0;
-        assert!(matches!(problem(RosInput::TargetPose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&zero_q).unwrap()), Ros2Problem::BadTransform { .. }));
+        assert!(matches!(problem(RosInput::TargetPose, PoseStamped::TYPE_NAME, &crate::encode(&zero_q).unwrap()), Ros2Problem::BadTransform { .. }));
         let mut before_1970 = pose.clone();
         before_1970.header.frame_id = "camera_optical_frame".into();
         before_1970.header.stamp.sec = -1;
-        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &pourit_ros2::encode(&before_1970).unwrap()), Ros2Problem::BadStamp { .. }));
+        assert!(matches!(problem(RosInput::SourcePose, PoseStamped::TYPE_NAME, &crate::encode(&before_1970).unwrap()), Ros2Problem::BadStamp { .. }));
         let (_, info) = r.message_from_input(&inputs()[2]).unwrap();
-        let mut unknown_lens: CameraInfo = pourit_ros2::decode(&info).unwrap();
+        let mut unknown_lens: CameraInfo = crate::decode(&info).unwrap();
         unknown_lens.distortion_model = "kannala_brandt".into();
         unknown_lens.d[0] = 0.1;
-        assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&unknown_lens).unwrap()), Ros2Problem::BadCameraInfo(_)));
+        assert!(matches!(problem(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &crate::encode(&unknown_lens).unwrap()), Ros2Problem::BadCameraInfo(_)));
     }
 
     /// A camera driver's CameraInfo for its rectified image: plumb_bob with non-zero D, K of the
@@ -499,20 +498,20 @@ mod tests {
             binning_y: 0,
             roi: RegionOfInterest::default(),
         };
-        let got = r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap();
+        let got = r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &crate::encode(&info).unwrap(), 0).unwrap();
         let [Decoded::Input(Input::Calibration(k))] = got.as_slice() else { panic!("{got:?}") };
         assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (590.25, 589.5, 318.75, 241.25, 640, 480));
         // the same message on a raw image topic: K and the lens
-        let got = Ros2Inputs::default().decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&info).unwrap(), 0).unwrap();
+        let got = Ros2Inputs::default().decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &crate::encode(&info).unwrap(), 0).unwrap();
         let [Decoded::Input(Input::Calibration(raw))] = got.as_slice() else { panic!("{got:?}") };
         assert_eq!((raw.fx, raw.fy, raw.cx, raw.cy), (612.0, 611.0, 321.5, 238.5));
         assert_eq!(raw.distortion, Distortion::PlumbBob([-0.28, 0.07, 0.0002, -0.0001, 0.0]));
         // a stereo pair's right camera (Tx = -fx' * baseline) and an uncalibrated P are refused
         let mut right = info.clone();
         right.p[3] = -590.25 * 0.05;
-        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&right).unwrap(), 0).unwrap_err().to_string().contains("stereo"));
+        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &crate::encode(&right).unwrap(), 0).unwrap_err().to_string().contains("stereo"));
         let mut uncalibrated = info;
         uncalibrated.p = [0.0; 12];
-        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &pourit_ros2::encode(&uncalibrated).unwrap(), 0).unwrap_err().to_string().contains("no intrinsics"));
+        assert!(r.decode(RosInput::CameraInfo, CameraInfo::TYPE_NAME, &crate::encode(&uncalibrated).unwrap(), 0).unwrap_err().to_string().contains("no intrinsics"));
     }
 }

@@ -6,18 +6,18 @@
 
 use foxglove::schemas::{line_primitive, SceneUpdate};
 use foxglove::Decode;
-use pourit_ros2::msg::builtin_interfaces::Duration;
-use pourit_ros2::msg::geometry_msgs::{Point, PointStamped, Pose, Quaternion, Twist, TwistStamped, Vector3};
-use pourit_ros2::msg::pourit_msgs::Feedback as RosFeedback;
-use pourit_ros2::msg::std_msgs::{ColorRGBA, Header};
-use pourit_ros2::msg::visualization_msgs::{Marker, MarkerArray};
-use pourit_ros2::RosMessage;
+use crate::msg::builtin_interfaces::Duration;
+use crate::msg::geometry_msgs::{Point, PointStamped, Pose, Quaternion, Twist, TwistStamped, Vector3};
+use crate::msg::pourit_msgs::Feedback as RosFeedback;
+use crate::msg::std_msgs::{ColorRGBA, Header};
+use crate::msg::visualization_msgs::{Marker, MarkerArray};
+use crate::RosMessage;
 
-use super::inputs::time_from_nanos;
-use super::section::Ros2Section;
-use crate::proto;
-use crate::topics::{self, Topic};
-use crate::writer::OutMessage;
+use crate::inputs::time_from_nanos;
+use crate::section::Ros2Section;
+use pourit_session::proto;
+use pourit_session::topics::{self, Topic};
+use pourit_session::writer::OutMessage;
 
 /// The ROS 2 outputs, each on its `[ros2]` topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -194,26 +194,26 @@ impl Ros2Outputs {
     pub fn translate(&self, m: &OutMessage) -> Result<Vec<RosMessageOut>, TranslateError> {
         let err = |e: &dyn std::fmt::Display| TranslateError { topic: m.topic, log_time: m.log_time, reason: e.to_string() };
         let base = &self.section.base_frame;
-        let mut out: Vec<(RosOutput, Result<Vec<u8>, pourit_ros2::CdrError>)> = Vec::new();
+        let mut out: Vec<(RosOutput, Result<Vec<u8>, crate::CdrError>)> = Vec::new();
         match m.topic {
             Topic::Command => {
                 let c: proto::Command = prost::Message::decode(m.data.as_slice()).map_err(|e| err(&e))?;
-                out.push((RosOutput::CmdVel, pourit_ros2::encode(&twist_from_command(&c, base))));
+                out.push((RosOutput::CmdVel, crate::encode(&twist_from_command(&c, base))));
             }
             Topic::Feedback => {
                 let f: proto::Feedback = prost::Message::decode(m.data.as_slice()).map_err(|e| err(&e))?;
                 let header = Header { stamp: time_from_nanos(f.stamp_ns), frame_id: base.clone() };
                 if let Some(p) = f.landing_point_base {
-                    out.push((RosOutput::LandingPoint, pourit_ros2::encode(&PointStamped { header: header.clone(), point: point(Some(p)) })));
+                    out.push((RosOutput::LandingPoint, crate::encode(&PointStamped { header: header.clone(), point: point(Some(p)) })));
                 }
                 if let Some(p) = f.lowest_point_base {
-                    out.push((RosOutput::LowestPoint, pourit_ros2::encode(&PointStamped { header: header.clone(), point: point(Some(p)) })));
+                    out.push((RosOutput::LowestPoint, crate::encode(&PointStamped { header: header.clone(), point: point(Some(p)) })));
                 }
-                out.push((RosOutput::Feedback, pourit_ros2::encode(&ros_feedback_from_own(&f, base))));
+                out.push((RosOutput::Feedback, crate::encode(&ros_feedback_from_own(&f, base))));
             }
             Topic::Scene => {
                 let scene = SceneUpdate::decode(m.data.as_slice()).map_err(|e| err(&e))?;
-                out.push((RosOutput::Markers, pourit_ros2::encode(&self.markers_from_scene(&scene, m.log_time))));
+                out.push((RosOutput::Markers, crate::encode(&self.markers_from_scene(&scene, m.log_time))));
             }
             _ => {}
         }

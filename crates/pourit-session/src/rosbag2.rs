@@ -2,7 +2,7 @@
 //! bag folder with `metadata.yaml` and `<folder name>_0.mcap` (profile `ros2`, schemas encoded
 //! `ros2msg`, messages `cdr`, each channel's `offered_qos_profiles`, the `rosbag2` metadata
 //! record). Reading needs nothing of this: [`crate::reader::SessionReader`] reads any MCAP, and
-//! [`crate::reader::decode_record`] maps the ROS topics through `[ros2]`.
+//! pourit-ros2's `decode_record` maps the ROS topics through `[ros2]`.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -10,6 +10,11 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use crate::SessionError;
+
+/// A rosbag2 MCAP channel's message encoding.
+pub const CDR_ENCODING: &str = "cdr";
+/// A rosbag2 MCAP schema's encoding (the .msg text of the type and its dependencies).
+pub const ROS2MSG_ENCODING: &str = "ros2msg";
 
 /// The rosbag2 metadata version written.
 pub const ROSBAG2_VERSION: u32 = 9;
@@ -87,13 +92,13 @@ impl Rosbag2Writer {
                 let schema = match self.schemas.get(type_name) {
                     Some(id) => *id,
                     None => {
-                        let id = self.inner.add_schema(type_name, super::ROS2MSG_ENCODING, definition.as_bytes())?;
+                        let id = self.inner.add_schema(type_name, ROS2MSG_ENCODING, definition.as_bytes())?;
                         self.schemas.insert(type_name.to_string(), id);
                         id
                     }
                 };
                 let qos = qos_yaml(true, transient_local, if transient_local { 1 } else { 10 }, 0);
-                let channel = self.inner.add_channel(schema, topic, super::CDR_ENCODING, &[("offered_qos_profiles".to_string(), qos.clone())].into())?;
+                let channel = self.inner.add_channel(schema, topic, CDR_ENCODING, &[("offered_qos_profiles".to_string(), qos.clone())].into())?;
                 self.topics.insert(topic.to_string(), BagTopic { channel, type_name: type_name.to_string(), type_hash: type_hash.to_string(), qos, count: 1 });
                 channel
             }
