@@ -5,6 +5,12 @@ port, its own robot id, a fresh daemon per episode). Every finished episode is a
 ``<out>/episodes.jsonl`` at once, keyed by (kind, scenario, perception, noise level, index) and the
 configuration's hash, so an interrupted run resumes where it stopped. The tables are computed
 from that file: ``<out>/bench.json`` and ``<out>/bench.md``, plus ``<out>/noise_sweep.png``.
+
+The onset benchmark (``pourit-sim onset``, docs/sim.md 'Onset benchmark') runs its tasks the same
+way: ``onset`` episodes (the trickle drawn from ``onset.aim_fraction``, run to t0 + window) and
+``dry`` pours (the same motion with an empty container, run to the end); ``onset_tables`` writes
+``<out>/onset.json`` and ``<out>/onset.md``, stratified by the flow rate and by the stream's width
+in pixels at t0 + 0.2 s.
 """
 
 from __future__ import annotations
@@ -20,11 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import world
-from .config import SimConfig, config_from_dict
+from . import onset, world
+from .config import OnsetConfig, SimConfig, config_from_dict
 
 PAPER = {"static": 93.3, "linear": 73.3, "random": 60.0}  # PourIt! Table 4, 15 real-robot attempts each
 GOAL = {"static": 97.0, "linear": 93.0, "random": 85.0}
+#: The onset goal (the issue's): over the pours of at least min_flow_ml_s at t0 + 0.2 s, latency
+#: median and p90 at most these, and no miss.
+ONSET_GOAL = {"min_flow_ml_s": 1.0, "latency_median_ms": 100.0, "latency_p90_ms": 250.0}
 
 
 @dataclass(frozen=True)
@@ -84,7 +93,7 @@ def perception_of(name: str) -> tuple[str, dict]:
 
 @dataclass(frozen=True)
 class Task:
-    kind: str  # "bench" | "sweep"
+    kind: str  # "bench" | "sweep" | "onset" (run to t0 + onset.window_s) | "dry" (an empty container)
     scenario: str
     perception: str
     index: int
@@ -100,7 +109,11 @@ class Task:
     @property
     def cost(self) -> float:
         """Relative wall time (for ordering: expensive first)."""
-        return {"model": 10.0, "oracle": 2.0, "open-loop": 0.3}[perception_of(self.perception)[0]] * (3.0 if self.mode == "realtime" else 1.0)
+        per_episode = {"model": 10.0, "oracle": 2.0, "open-loop": 0.3}[perception_of(self.perception)[0]]
+        return per_episode * (3.0 if self.mode == "realtime" else 1.0) * (ONSET_RUN_SHARE if self.kind == "onset" else 1.0)
+
+
+ONSET_RUN_SHARE = 0.3  # an onset episode runs to t0 + 1.6 s, about 2.1 s of the pour's 7.3 s (ordering only)
 
 
 # -- worker side
@@ -129,11 +142,13 @@ def _run_task(args) -> dict:
         cfg = cfg.replace(**changes)
     t0 = time.monotonic()
     try:
-        ep = world.make_episode(task.seed, task.scenario, task.index, cfg)
+        ep = world.make_episode(task.seed, task.scenario, task.index, cfg, onset=task.kind == "onset", dry=task.kind == "dry")
+        until = onset.run_until(ep, cfg) if task.kind == "onset" else None
         rec = None
         if record_dir:
-            rec = Path(record_dir) / f"{task.scenario}-{task.perception}-{task.mode}-{task.index:03d}.mcap"
-        res = rig.run(ep, perception, mode=task.mode, record=rec, cfg=cfg)
+            prefix = f"{task.kind}-{task.seed}-" if task.kind in ("onset", "dry") else ""
+            rec = Path(record_dir) / f"{prefix}{task.scenario}-{task.perception}-{task.mode}-{task.index:03d}.mcap"
+        res = rig.run(ep, perception, mode=task.mode, record=rec, cfg=cfg, until_s=until)
     except Exception as e:  # one broken episode is reported, not fatal
         res = {"error": f"{type(e).__name__}: {e}", "success": False}
     res["key"] = task.key
@@ -182,10 +197,21 @@ def run_tasks(tasks: list[Task], cfg: SimConfig, out: Path, workers: int, record
                 if "error" in res:
                     bar.write(f"episode {res['key']} failed: {res['error']}")
                 else:
-                    bar.set_postfix_str(f"{res['task']['scenario']}/{res['task']['perception']}: "
-                                        f"{'ok' if res['success'] else 'spill'} {res['spill_fraction'] * 100:.2f}%")
+                    bar.set_postfix_str(progress_note(res))
     bar.close()
     return [results[t.key] for t in tasks if t.key in results]
+
+
+def progress_note(res: dict) -> str:
+    """The progress bar's note on a finished episode."""
+    t, o = res["task"], res.get("onset") or {}
+    head = f"{t['scenario']}/{t['perception']}"
+    if t["kind"] == "onset":
+        seen = "miss" if o.get("latency_s") is None else f"{_fmt(1000 * o['latency_s'], 0)} ms"
+        return f"{head} onset {seen} at {_fmt(o.get('flow_ml_s_at_t0_plus_0_2'), 1)} ml/s"
+    if t["kind"] == "dry":
+        return f"{head} dry: {o.get('false_onset_frames')} false onset frames"
+    return f"{head}: {'ok' if res['success'] else 'spill'} {res['spill_fraction'] * 100:.2f}%"
 
 
 # -- statistics
@@ -232,7 +258,26 @@ def summarize(results: list[dict]) -> dict:
         "unhealthy_or_stale_holds": sum(v for r in ok for kk, v in r["hold_reasons"].items()
                                         if kk.endswith(("STALE_POSE", "UNHEALTHY_POSE", "NO_SOURCE_POSE"))),
         "wall_s_median": _q([r["wall_s"] for r in ok], 0.5),
+        "onset": onset_stats([r["onset"] for r in ok if (r.get("onset") or {}).get("t0_s") is not None]),
     }
+
+
+def onset_stats(onsets: list[dict]) -> dict:
+    """Latency and volume before detection (median / p90, over the detected pours) and misses of
+    episodes' ``onset`` dicts (of pours: t0 not None)."""
+    det = [o for o in onsets if not o["missed"]]
+    lat = [1000 * o["latency_s"] for o in det]
+    vol = [o["poured_before_det_ml"] for o in det]
+    return {"episodes": len(onsets), "misses": len(onsets) - len(det),
+            "latency_median_ms": _q(lat, 0.5), "latency_p90_ms": _q(lat, 0.9),
+            "poured_before_det_median_ml": _q(vol, 0.5), "poured_before_det_p90_ml": _q(vol, 0.9)}
+
+
+def _onset_cell(o: dict) -> str:
+    """'median / p90 ms, misses / n' of ``onset_stats``."""
+    if not o["episodes"]:
+        return "—"
+    return f"{_fmt(o['latency_median_ms'], 0)} / {_fmt(o['latency_p90_ms'], 0)}, {o['misses']}/{o['episodes']}"
 
 
 def _fmt(x, nd=1, unit=""):
@@ -263,8 +308,8 @@ def tables(results: list[dict], scenarios, perceptions, levels, meta: dict) -> t
             cells.append(f"{_fmt(s['success_pct'])} [{_fmt(s['success_ci95_pct'][0], 0)}-{_fmt(s['success_ci95_pct'][1], 0)}] (n={s['episodes']})" if s["episodes"] else "—")
         md.append(f"| {sc} | {PAPER[sc]} | >= {GOAL[sc]:g} | " + " | ".join(cells) + " |")
     md += ["", "Brackets: 95 % Wilson interval.", "", "## Details, lockstep", "",
-           "| scenario | perception | spill median / p90 (%) | spilled median (ml) | poured median (ml) | final landing error median / p90 (mm) | flow-weighted landing error median (mm) | first valid command after onset median / p90 (s) | episodes without one | perceived-landing error median (mm) | missed commands |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| scenario | perception | spill median / p90 (%) | spilled median (ml) | poured median (ml) | final landing error median / p90 (mm) | flow-weighted landing error median (mm) | first valid command after onset median / p90 (s) | episodes without one | perceived-landing error median (mm) | missed commands | onset latency median / p90 (ms), misses |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for sc in scenarios:
         for p in perceptions:
             s = out["bench"][sc][p]
@@ -275,7 +320,8 @@ def tables(results: list[dict], scenarios, perceptions, levels, meta: dict) -> t
                       f"{_fmt(s['final_landing_error_median_mm'])} / {_fmt(s['final_landing_error_p90_mm'])} | "
                       f"{_fmt(s['mean_landing_error_median_mm'])} | {_fmt(s['time_to_first_valid_command_median_s'], 2)} / "
                       f"{_fmt(s['time_to_first_valid_command_p90_s'], 2)} | {s['no_valid_command'] if p != 'open-loop' else '—'} | "
-                      f"{_fmt(s['perceived_landing_error_median_mm'])} | {s['missed_commands'] if p != 'open-loop' else '—'} |")
+                      f"{_fmt(s['perceived_landing_error_median_mm'])} | {s['missed_commands'] if p != 'open-loop' else '—'} | "
+                      f"{_onset_cell(s['onset']) if p != 'open-loop' else '—'} |")
     rt = [(k, v) for k, v in by.items() if k[0] == "bench" and k[1] == "realtime"]
     if rt:
         md += ["", f"## Real-time mode (camera {meta.get('realtime_rate_hz', 0):g} Hz on the wall clock, latest command wins)", "",
@@ -312,6 +358,97 @@ def tables(results: list[dict], scenarios, perceptions, levels, meta: dict) -> t
             out["sweep"].append(row)
             md.append(f"| {lv.label} | {_fmt(a_s, 2)} / {_fmt(a_t, 2)} | " + " | ".join(cells) + f" | {holds} |")
     return out, "\n".join(md) + "\n"
+
+
+# -- the onset benchmark
+def cpu_model() -> str:
+    """The CPU's name ("model name" of /proc/cpuinfo; the platform's processor elsewhere)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def bins(edges) -> list[tuple]:
+    """(low or None, high or None, label) of the bins between ``edges``: < e0, e0-e1, ..., >= eN."""
+    out = [(None, edges[0], f"< {edges[0]:g}")]
+    out += [(a, b, f"{a:g}-{b:g}") for a, b in zip(edges, edges[1:])]
+    return out + [(edges[-1], None, f">= {edges[-1]:g}")]
+
+
+def _in(x: float, low, high) -> bool:
+    return (low is None or x >= low) and (high is None or x < high)
+
+
+def onset_tables(results: list[dict], ocfg: OnsetConfig, meta: dict) -> tuple[dict, str]:
+    """The onset benchmark's summary and markdown from the ``onset`` and ``dry`` tasks' results:
+    latency, volume before detection and misses by flow rate and by stream width at t0 + 0.2 s, the
+    goal row, and false onsets per minute of no-liquid video."""
+    ok = [r for r in results if "error" not in r]
+    pours = [r["onset"] for r in ok if r["task"]["kind"] == "onset" and r["onset"]["t0_s"] is not None]
+    dry = [r["onset"] for r in ok if r["task"]["kind"] == "dry"]
+    flow_key, width_key = "flow_ml_s_at_t0_plus_0_2", "stream_width_px_at_t0_plus_0_2"
+    probe = f"t0 + {onset.PROBE_DELAY_S:g} s"
+    g = ONSET_GOAL
+    goal_rows = [o for o in pours if o[flow_key] >= g["min_flow_ml_s"]]
+    goal = onset_stats(goal_rows)
+    goal_met = bool(goal["episodes"] and goal["misses"] == 0 and goal["latency_median_ms"] <= g["latency_median_ms"]
+                    and goal["latency_p90_ms"] <= g["latency_p90_ms"])
+    summary = {"meta": meta, "goal": {**g, "met": goal_met, **goal}, "by_flow_ml_s": [], "by_width_px": [],
+               "all": onset_stats(pours), "false_onsets": {}}
+    head = "| latency median / p90 (ms) | volume before detection median / p90 (ml) | misses |"
+
+    def row(label: str, rows: list[dict]) -> tuple[dict, str]:
+        st = onset_stats(rows)
+        return {"bin": label, **st}, (f"| {label} | {_fmt(st['latency_median_ms'], 0)} / {_fmt(st['latency_p90_ms'], 0)} | "
+                                      f"{_fmt(st['poured_before_det_median_ml'], 2)} / {_fmt(st['poured_before_det_p90_ml'], 2)} | "
+                                      f"{st['misses']} / {st['episodes']} |")
+
+    md = ["# pourit-sim onset benchmark", "", f"`{meta['command']}`", "",
+          f"seeds {', '.join(str(x) for x in meta['seeds'])}; CPU {meta['cpu_model']} ({meta['cpu_count']} cores); "
+          f"{meta['episodes']} onset episodes per scenario and seed ({', '.join(meta['scenarios'])}), "
+          f"{meta['dry_episodes']} dry pours per seed; perception {meta['perception']}, camera {meta['rate_hz']:g} Hz "
+          f"lockstep, closed loop with the daemon's defaults; wall time {meta['wall_s'] / 60:.1f} min on "
+          f"{meta['workers']} workers.", "",
+          f"Latency = t_det - t0: t0 the first frame with liquid leaving the lip, t_det the first frame of a run of "
+          f"{onset.DETECTION_RUN_FRAMES} consecutive frames of valid, observed feedback (not PREDICTED) landing within "
+          f"{onset.MATCH_MOUTH_RADII:g} mouth radius of the true landing point; a miss: none within "
+          f"{ocfg.window_s:g} s. Medians and p90 over the detected pours; the volume is the one poured before t_det.", "",
+          f"## By flow rate at {probe} (ml/s)", "", f"| flow (ml/s) {head}", "|---|---|---|---|"]
+    for low, high, label in bins(ocfg.flow_bins_ml_s):
+        d, line = row(label, [o for o in pours if _in(o[flow_key], low, high)])
+        summary["by_flow_ml_s"].append(d)
+        md.append(line)
+    md.append(row(f"**all >= {g['min_flow_ml_s']:g} (goal)**", goal_rows)[1])
+    md.append(row("all", pours)[1])
+    verdict = ("met" if goal_met else "not met") if goal["episodes"] else f"not measured (no pour of at least {g['min_flow_ml_s']:g} ml/s)"
+    md += ["", f"Goal over the pours of at least {g['min_flow_ml_s']:g} ml/s: latency median <= {g['latency_median_ms']:g} ms, "
+               f"p90 <= {g['latency_p90_ms']:g} ms, no miss: **{verdict}**.", "",
+           f"## By stream width at {probe} (pixels: lip diameter x fx / depth)", "", f"| width (px) {head}", "|---|---|---|---|"]
+    for low, high, label in bins(ocfg.width_bins_px):
+        d, line = row(label, [o for o in pours if _in(o[width_key], low, high)])
+        summary["by_width_px"].append(d)
+        md.append(line)
+    md.append(row("all", pours)[1])
+    md += ["", "## False onsets (valid, observed feedback while no liquid leaves the lip)", "",
+           "| no-liquid video | episodes | minutes | false-onset frames | per minute |", "|---|---|---|---|---|"]
+    for label, key, rows in (("before t0 (approach, pre-pour tilt)", "pre_pour", pours), ("dry pours", "dry", dry),
+                             ("total", "total", pours + dry)):
+        minutes = sum(o["no_liquid_s"] for o in rows) / 60.0
+        frames = sum(o["false_onset_frames"] for o in rows)
+        per_min = frames / minutes if minutes > 0 else None
+        summary["false_onsets"][key] = {"episodes": len(rows), "minutes": minutes, "frames": frames, "per_minute": per_min}
+        md.append(f"| {label} | {len(rows)} | {minutes:.2f} | {frames} | {_fmt(per_min, 2)} |")
+    errors = len(results) - len(ok)
+    if errors:
+        md += ["", f"{errors} episode(s) failed and are not in the tables (onset.json has their errors)."]
+    return summary, "\n".join(md) + "\n"
 
 
 def plot_sweep(sweep: list[dict], path: Path):

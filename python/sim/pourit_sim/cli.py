@@ -3,6 +3,7 @@
     pourit-sim config                                   # the default configuration (TOML, documented)
     pourit-sim episode --scenario static --perception model [--record ep.mcap] [--mode realtime]
     pourit-sim bench --episodes 30 --scenarios static,linear,random --perception model,oracle,open-loop
+    pourit-sim onset --seeds 1 --episodes 20 --scenarios static,linear,random --dry-episodes 6 --out out/sim-onset
     pourit-sim robustness --out out/sim-robustness      # daemon killed mid-pour; pose stream gap
     pourit-sim timing                                   # how long a frame takes here
 
@@ -128,6 +129,57 @@ def cmd_bench(a) -> int:
     return 0
 
 
+def _seeds(text: str) -> list[int]:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items or not all(x.lstrip("-").isdigit() for x in items):
+        raise ConfigError(f"--seeds: {text!r} must be a comma-separated list of integers")
+    return [int(x) for x in items]
+
+
+def cmd_onset(a) -> int:
+    """The onset benchmark: --episodes onset episodes per scenario and seed (run to t0 + onset.window_s
+    + onset.tail_s) and --dry-episodes dry pours per seed (full length, the scenarios in turn), closed
+    loop through the daemon; writes <out>/onset.json and <out>/onset.md."""
+    from . import world
+    from .bench import VARIANTS, Task, cpu_model, onset_tables, run_tasks
+    from .episode import PERCEPTIONS
+
+    cfg = load_config(a.config)
+    seeds = _seeds(a.seeds)
+    scen = _list(a.scenarios, world.SCENARIOS, "scenarios")
+    closed_loop = tuple(p for p in PERCEPTIONS if p != "open-loop") + tuple(VARIANTS)
+    perception = _list(a.perception, closed_loop, "perception")
+    if len(perception) != 1:
+        raise ConfigError(f"--perception: one perception mode, got {perception}")
+    if a.episodes < 0 or a.dry_episodes < 0 or a.episodes + a.dry_episodes == 0:
+        raise ConfigError(f"--episodes / --dry-episodes: must be >= 0 and not both 0, got {a.episodes} / {a.dry_episodes}")
+    if a.workers < 1:
+        raise ConfigError(f"--workers: must be >= 1, got {a.workers}")
+    p = perception[0]
+    tasks = [Task("onset", sc, p, i, seed) for seed in seeds for sc in scen for i in range(a.episodes)]
+    tasks += [Task("dry", scen[j % len(scen)], p, j // len(scen), seed) for seed in seeds for j in range(a.dry_episodes)]
+    out = Path(a.out)
+    t0 = time.monotonic()
+    results = run_tasks(tasks, cfg, out, a.workers, Path(a.record_dir) if a.record_dir else None, progress=not a.no_progress)
+    wall = time.monotonic() - t0
+    meta = {"command": "pourit-sim " + " ".join(shlex.quote(x) for x in sys.argv[1:]), "seeds": seeds,
+            "scenarios": scen, "perception": p, "episodes": a.episodes, "dry_episodes": a.dry_episodes,
+            "rate_hz": cfg.camera.rate_hz, "workers": a.workers, "wall_s": wall, "cpu_model": cpu_model(),
+            "cpu_count": os.cpu_count(), "config": cfg.as_dict()}
+    summary, md = onset_tables(results, cfg.onset, meta)
+    episodes = [{"key": r["key"], "task": r["task"], "episode": r.get("episode"), "onset": r.get("onset"),
+                 "error": r.get("error"), "frames": r.get("frames"), "until_s": r.get("until_s"),
+                 "latency_median_s": r.get("latency_median_s"), "wall_s": r.get("wall_s"), "task_wall_s": r.get("task_wall_s")}
+                for r in results]
+    (out / "onset.json").write_text(json.dumps({**summary, "episodes": episodes}, indent=1, sort_keys=True) + "\n")
+    (out / "onset.md").write_text(md)
+    print(md)
+    errors = [r for r in results if "error" in r]
+    if errors:
+        print(f"{len(errors)} episode(s) failed, e.g. {errors[0]['key']}: {errors[0]['error']}", file=sys.stderr)
+    return 0
+
+
 def cmd_timing(a) -> int:
     """Wall time of one frame at the daemon camera's resolution: the renderer's render_frame, the
     per-episode FrameRenderer, the mask alone, PNG encoding, and the physics of one period."""
@@ -229,6 +281,20 @@ def main(argv=None) -> int:
     b.add_argument("--resume-wall", action="store_true", help="add the previous run's wall time (a resumed run)")
     b.add_argument("--no-progress", action="store_true")
     b.set_defaults(fn=cmd_bench)
+
+    o = sub.add_parser("onset", help="onset latency by flow rate and stream width; false onsets (docs/sim.md)")
+    o.add_argument("--config", help="simulator configuration TOML (any subset of `pourit-sim config`)")
+    o.add_argument("--seeds", default="1", help="episode seeds, comma-separated")
+    o.add_argument("--episodes", type=int, default=20, help="onset episodes per scenario and seed")
+    o.add_argument("--scenarios", default="static,linear,random")
+    o.add_argument("--dry-episodes", type=int, default=6, help="dry pours (an empty source container) per seed, "
+                   "full length, the scenarios in turn")
+    o.add_argument("--perception", default="model", help="model | oracle | model-untracked | oracle-untracked")
+    o.add_argument("--workers", type=int, default=2, help="parallel rigs (one simulator + daemon each)")
+    o.add_argument("--out", default=str(REPO / "out/sim-onset"), help="results folder (resumable)")
+    o.add_argument("--record-dir", help="record every episode as MCAP here")
+    o.add_argument("--no-progress", action="store_true")
+    o.set_defaults(fn=cmd_onset)
 
     t = sub.add_parser("timing", help="wall time of one rendered frame (the budget of docs/sim.md)")
     common(t)

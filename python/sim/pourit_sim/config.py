@@ -28,7 +28,8 @@ class ConfigError(ValueError):
 
 def _f(default, doc: str, check: str = "", choices: tuple = ()):
     """A config field: ``doc`` is its documentation (unit first), ``check`` one of '>0', '>=0',
-    '(0,1)', '[0,1]', '[0,1)', 'range>0', 'range>=0', 'int>0', 'int>=0', 'nonempty'."""
+    '(0,1)', '[0,1]', '[0,1)', 'range>0', 'range>=0', 'int>0', 'int>=0', 'nonempty', 'bins>0' (a non-empty,
+    strictly increasing list of numbers > 0: the edges between bins)."""
     kw = {"metadata": {"doc": doc, "check": check, "choices": choices}}
     if isinstance(default, (list, tuple)):
         return field(default_factory=lambda d=tuple(default): d, **kw)
@@ -204,6 +205,26 @@ class DaemonConfig:
 
 
 @dataclass(frozen=True)
+class OnsetConfig:
+    """The onset benchmark (`pourit-sim onset`, docs/sim.md 'Onset benchmark'): how soon the daemon sees a pour start."""
+
+    window_s: float = _f(1.5, "detection window (s): a pour whose first detection comes later than this after the "
+                         "first liquid leaves the lip (t0) is a miss", ">0")
+    tail_s: float = _f(0.1, "an onset episode runs up to t0 + window_s + this (simulated s), not to the end of its "
+                       "pour, so that a run of observed frames starting at the window's end is still confirmed", ">=0")
+    aim_fraction: tuple = _f((0.02, 0.6), "onset episodes only: the pour profile's aim_fraction (the trickle's flow "
+                             "fraction) is drawn log-uniformly from this range per episode (from the episode's own "
+                             "seeded generator), which spreads the flow at t0 + 0.2 s from below 1 to 8 ml/s and more; "
+                             "closed-loop episodes keep pour.aim_fraction (unitless, in (0, 1))", "range>0")
+    flow_bins_ml_s: tuple = _f((1.0, 2.0, 4.0, 8.0), "edges of the flow-rate bins of the onset tables, flow at "
+                               "t0 + 0.2 s (ml/s): [1, 2, 4, 8] gives < 1, 1-2, 2-4, 4-8, >= 8", "bins>0")
+    width_bins_px: tuple = _f((5.0, 6.0, 7.0), "edges of the stream-width bins of the onset tables: the lip "
+                              "diameter w0 at t0 + 0.2 s in the image, w0 fx / depth of the lip (pixels); [5, 6, 7] "
+                              "gives < 5, 5-6, 6-7, >= 7 (the 120 onset episodes of seed 1 span 4.2-12.1 px, median 6.5)",
+                              "bins>0")
+
+
+@dataclass(frozen=True)
 class SimConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
@@ -217,6 +238,7 @@ class SimConfig:
     success: SuccessConfig = field(default_factory=SuccessConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    onset: OnsetConfig = field(default_factory=OnsetConfig)
 
     def __post_init__(self):
         validate(self)
@@ -273,6 +295,13 @@ def _check(key: str, value, check: str, choices: tuple):
         if not (isinstance(value, (tuple, list)) and len(value) > 0 and all(isinstance(x, str) for x in value)):
             bad("must be a non-empty list of strings")
         return
+    if check == "bins>0":
+        if not (isinstance(value, (tuple, list)) and len(value) > 0
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)):
+            bad("must be a non-empty list of finite numbers")
+        if value[0] <= 0 or any(b <= a for a, b in zip(value, value[1:])):
+            bad("must be > 0 and strictly increasing")
+        return
     if check.startswith("int"):
         if not isinstance(value, int) or isinstance(value, bool):
             bad("must be an integer")
@@ -314,6 +343,9 @@ def validate(cfg: SimConfig) -> None:
             if s not in SHAPES[cfg.scene.split]:
                 raise ConfigError(f"sim config `scene.{key}`: {s!r} is not a shape of the renderer's "
                                   f"{cfg.scene.split!r} split {SHAPES[cfg.scene.split]}")
+    if cfg.onset.aim_fraction[1] >= 1:
+        raise ConfigError(f"sim config `onset.aim_fraction`: must be < 1 (a flow fraction below full flow), "
+                          f"got {list(cfg.onset.aim_fraction)}")
     if cfg.control.kp == 0 and cfg.control.ki == 0:  # both set to 0
         raise ConfigError("sim config `control.kp`: kp and ki must not both be 0, got 0")
 

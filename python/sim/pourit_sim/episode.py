@@ -23,6 +23,11 @@ only an accepted command reaches ``world.command``, and its velocity stops at it
 the arm's latency (or earlier, at the arm's ``robot.command_timeout_s``). The result's ``gate``
 counts the decisions.
 
+Onset (lockstep only): every frame's feedback, truth and poured volume is kept as an
+``onset.OnsetFrame``; the result's ``onset`` is ``onset.onset_summary`` of them (t0, the detection,
+its latency, the volume poured before it, the stream at t0 + 0.2 s, false onsets before t0). An
+onset episode runs only up to ``until_s`` (``onset.run_until``: t0 + onset.window_s + onset.tail_s).
+
 Perception: ``model`` (the daemon runs the shipped model on the images), ``oracle`` (the daemon
 takes the renderer's ground-truth mask from camera/mask; run it with --oracle-mask), ``open-loop``
 (no daemon: the arm never moves; the baseline).
@@ -42,10 +47,11 @@ from pourit_arm.gate import CommandGate, GateConfig, Move
 from pourit_arm.wire import WireError, decode_command
 
 from . import messages as M
-from . import world
+from . import onset, world
 from .config import SimConfig
 from .noise import PoseNoise, add_metric, container_points
 from .render import FrameRenderer, render_mask
+from .world import n_frames
 
 PERCEPTIONS = ("model", "oracle", "open-loop")
 PERCEPTION_GAPS = ("NO_LIQUID", "EMPTY_MASK", "NO_STREAM")  # invalid-feedback reasons a coasting arm rides through
@@ -165,6 +171,7 @@ class Tally:
         self.valid_pouring = 0
         self.predicted_pouring = 0
         self.pouring_frames = 0
+        self.onset_frames: list[onset.OnsetFrame] = []
 
     def command(self, msg: dict, t: float):
         mode = msg.get("mode", "UNSPECIFIED")
@@ -184,10 +191,14 @@ class Tally:
             self.flow_err[0] += tr.flow.q * tr.landing_error * period
             self.flow_err[1] += tr.flow.q * period
         a, b = self.ep.profile.full_flow_interval
-        if a <= tr.t <= b and tr.landing_error is not None:
+        if a <= tr.t <= b and tr.flow.pouring and tr.landing_error is not None:
             self.final_error = tr.landing_error
 
-    def feedback(self, fb: dict | None, tr: world.Truth):
+    def feedback(self, fb: dict | None, tr: world.Truth, state: world.State | None = None):
+        """A frame's feedback (None: none received) and truth; with the ``state`` at its capture (lockstep)
+        the frame is also an onset record."""
+        if state is not None:
+            self.onset_frames.append(onset.frame_record(fb, tr, state))
         if not tr.flow.pouring:
             return
         self.pouring_frames += 1
@@ -201,8 +212,8 @@ class Tally:
         ep, cfg = self.ep, self.cfg
         poured = state.poured_m3
         spill_frac = state.spilled_m3 / poured if poured > 0 else 0.0
-        onset = ep.profile.times[1]
-        ttfc = None if self.first_track_t is None else self.first_track_t - onset
+        pour_start_s = ep.profile.times[1]
+        ttfc = None if self.first_track_t is None else self.first_track_t - pour_start_s
         est = np.array(self.landing_est_err) if self.landing_est_err else None
         return {
             "episode": ep.summary(), "perception": perception, "mode": mode,
@@ -220,6 +231,8 @@ class Tally:
             "add_target_m": float(np.mean(self.add["target"])) if self.add["target"] else None,
             "dropped_poses": dict(self.dropped_poses),
             "arm_final_m": [float(x) for x in state.arm.p],
+            "onset": onset.onset_summary(self.onset_frames, cfg.onset.window_s, cfg.camera.rate_hz,
+                                         lambda t, arm_xy: onset.stream_probe(ep, t, arm_xy)) if self.onset_frames else None,
             "wall_s": wall_s, **extra,
         }
 
@@ -288,14 +301,11 @@ def _state_record(tr: world.Truth, s: world.State) -> dict:
             "poured_ml": s.poured_m3 * 1e6, "spilled_ml": s.spilled_m3 * 1e6}
 
 
-def n_frames(ep: world.Episode, rate: float) -> int:
-    return int(math.floor(ep.duration * rate + 1e-9)) + 1
-
-
 def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, daemon=None, recorder=None,
-                 events: Events | None = None, on_frame=None) -> dict:
+                 events: Events | None = None, on_frame=None, until_s: float | None = None) -> dict:
     """One lockstep episode; ``link`` (ZenohLink or a test double) and ``daemon`` (DaemonProcess,
-    for the robustness events) are None in open loop."""
+    for the robustness events) are None in open loop. ``until_s``: run only the frames captured up
+    to this simulated time (s; None: the whole episode); the volumes are then those up to it."""
     if perception not in PERCEPTIONS:
         raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
     if perception != "open-loop" and link is None:
@@ -329,7 +339,11 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
             return cfg.perception.latency_s
         return max(0.0, r.wall_s - sent_wall)
 
-    for k in range(n_frames(ep, rate)):
+    frames = n_frames(ep, rate)
+    if until_s is not None:
+        frames = min(frames, int(math.floor(until_s * rate + 1e-9)) + 1)
+    end = ep.duration if until_s is None else min(ep.duration, until_s)
+    for k in range(frames):
         t = k * period
         state = world.advance(ep, state, t)
         tr = world.observe(ep, state)
@@ -415,7 +429,7 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
                     gap_frames[key].append({"t_s": t, "mode": cmd.msg["mode"], "hold_reason": cmd.msg["hold_reason"],
                                             "invalid_feedback_reason": cmd.msg["invalid_feedback_reason"],
                                             "arm_speed_m_s": float(np.linalg.norm(state.arm.v))})
-        tally.feedback(fb.msg if fb else None, tr)
+        tally.feedback(fb.msg if fb else None, tr, state)
         row = {"k": k, "t_s": t, "pouring": tr.flow.pouring, "landing_error_m": tr.landing_error,
                "mode": cmd.msg["mode"] if cmd else None, "valid": fb.msg.get("valid") if fb else None}
         tally.frames.append(row)
@@ -423,8 +437,8 @@ def run_lockstep(ep: world.Episode, cfg: SimConfig, perception: str, link=None, 
             recorder.add_state(stamp, _state_record(tr, state))
         if on_frame is not None:
             on_frame(k, tr, state, cmd.msg if cmd else None)
-    state = world.advance(ep, state, max(state.t, ep.duration))
-    extra = {"rate_hz": rate, "coasted_holds": coasted, "clock": cfg.daemon.clock if perception != "open-loop" else None,
+    state = world.advance(ep, state, max(state.t, end))
+    extra = {"rate_hz": rate, "until_s": until_s, "coasted_holds": coasted, "clock": cfg.daemon.clock if perception != "open-loop" else None,
              "watchdog_holds_executed": watchdog_executed, "gate": arm.counters(),
              "latency_median_s": float(np.median(latencies)) if latencies else None,
              "latency_p90_s": float(np.quantile(latencies, 0.9)) if latencies else None}

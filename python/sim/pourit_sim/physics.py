@@ -189,6 +189,11 @@ class PourProfile:
         return self.times[-1]
 
     @property
+    def aim_fraction(self) -> float:
+        """The flow fraction the trickle reaches (the third keyframe)."""
+        return (self.tilts[2] - self.tilt_pour) / (self.tilt_max - self.tilt_pour)
+
+    @property
     def full_flow_interval(self) -> tuple:
         """(start, end) of the full-flow hold (s)."""
         return self.times[3], self.times[4]

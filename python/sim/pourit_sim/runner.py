@@ -33,9 +33,14 @@ class Rig:
         self.link.close()
 
     def run(self, ep: world.Episode, perception: str, mode: str = "lockstep", record: Path | None = None,
-            events: Events | None = None, cfg: SimConfig | None = None, daemon_record: Path | None = None) -> dict:
+            events: Events | None = None, cfg: SimConfig | None = None, daemon_record: Path | None = None,
+            until_s: float | None = None) -> dict:
+        """One episode with a fresh daemon; ``until_s`` (lockstep only): run the frames up to this
+        simulated time (s) only."""
         cfg = cfg or self.cfg
-        name = f"{ep.scenario}-{ep.seed}-{ep.index}-{perception}"
+        if until_s is not None and mode != "lockstep":
+            raise ValueError(f"until_s is for lockstep episodes, got mode {mode!r}")
+        name = f"{ep.scenario}-{ep.seed}-{ep.index}-{perception}" + ("-dry" if ep.dry else "")
         toml_text = episode_robot_toml(ep, cfg)
         toml_path = self.workdir / f"{name}.toml"
         toml_path.write_text(toml_text)
@@ -57,7 +62,7 @@ class Rig:
             else:
                 startup = 0.0
             if mode == "lockstep":
-                res = run_lockstep(ep, cfg, perception, self.link if daemon else None, daemon, rec, events)
+                res = run_lockstep(ep, cfg, perception, self.link if daemon else None, daemon, rec, events, until_s=until_s)
             elif mode == "realtime":
                 res = run_realtime(ep, cfg, perception, self.link if daemon else None, rec)
             else:

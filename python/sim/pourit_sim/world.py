@@ -8,6 +8,11 @@ table, wall, containers, light, appearance). The simulator then places the sourc
 mouth centre if the arm never moved, and replaces the renderer's fixed pour by the pour profile
 and the arm of ``physics``: the arm rotates the container about its pouring lip (as a person and
 the renderer's sequence mode do) and translates it horizontally by the commanded velocity.
+
+Two variants for the onset benchmark (docs/sim.md, 'Onset benchmark'): an *onset* episode draws its
+pour profile's trickle (``aim_fraction``) from ``onset.aim_fraction``, and a *dry* episode is the
+same motion with an empty source container: no liquid ever leaves the lip (the flow is never
+pouring, the renderer draws no stream, the volumes stay 0).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ class Episode:
     drop: float  # lip height above the mouth (m)
     limits: physics.ArmLimits
     dt: float
+    dry: bool = False  # an empty source container: the same motion, no liquid
 
     @property
     def duration(self) -> float:
@@ -75,6 +81,7 @@ class Episode:
                 "tilt_pour_deg": math.degrees(self.profile.tilt_pour), "tilt_max_deg": math.degrees(self.profile.tilt_max),
                 "v0_full_m_s": self.v0_full, "w0_full_m": self.w0_full, "drop_m": self.drop,
                 "offset_m": [float(x) for x in self.offset], "offset_norm_m": float(np.linalg.norm(self.offset)),
+                "aim_fraction": self.profile.aim_fraction, "dry": self.dry,
                 "target_motion": self.motion.kind,
                 "target_velocity_m_s": [float(x) for x in self.motion.velocity] if self.motion.kind == "linear" else None,
                 "duration_s": self.duration}
@@ -126,11 +133,25 @@ class SceneError(RuntimeError):
     pass
 
 
-def make_episode(seed: int, scenario: str, index: int, cfg: SimConfig) -> Episode:
-    """The episode ``index`` of ``scenario`` for ``seed``: the same arguments give the same world."""
+ONSET_AIM_STREAM = 103  # the last seed word of an onset episode's aim_fraction generator
+
+
+def onset_aim_fraction(seed: int, scenario: str, index: int, cfg: SimConfig) -> float:
+    """The trickle's flow fraction of onset episode ``index``: log-uniform in ``onset.aim_fraction``,
+    from a generator of the episode's own seed (the scene stays the closed-loop episode's)."""
+    lo, hi = cfg.onset.aim_fraction
+    rng = np.random.default_rng([int(seed), SCENARIO_ID[scenario], int(index), ONSET_AIM_STREAM])
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def make_episode(seed: int, scenario: str, index: int, cfg: SimConfig, onset: bool = False, dry: bool = False) -> Episode:
+    """The episode ``index`` of ``scenario`` for ``seed``: the same arguments give the same world.
+    ``onset``: the pour profile's aim_fraction is ``onset_aim_fraction`` (else ``pour.aim_fraction``);
+    ``dry``: the source container is empty. Neither changes the scene, the offset or the motion."""
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
     sc, pc = cfg.scene, cfg.pour
+    aim_fraction = onset_aim_fraction(seed, scenario, index, cfg) if onset else pc.aim_fraction
     rng = np.random.default_rng([int(seed), SCENARIO_ID[scenario], int(index), 101])
     for _attempt in range(sc.max_attempts):
         style = sample_style(rng, sc.split)
@@ -161,7 +182,7 @@ def make_episode(seed: int, scenario: str, index: int, cfg: SimConfig) -> Episod
         lip_world0 = lip_world0 + np.array([*(mouth_xy + offset - ref[:2]), 0.0])
         base.source_t_base = lip_world0 - R_max @ lip_obj
         profile = physics.PourProfile.build(tilt_pour, tilt_max, math.radians(pc.start_below_deg), pc.approach_s, pc.aim_s,
-                                            pc.aim_fraction, pc.ramp_s, pc.hold_s, pc.return_s, pc.settle_s)
+                                            aim_fraction, pc.ramp_s, pc.hold_s, pc.return_s, pc.settle_s)
         if scenario == "static":
             motion = physics.TargetMotion("static")
         elif scenario == "linear":
@@ -172,7 +193,7 @@ def make_episode(seed: int, scenario: str, index: int, cfg: SimConfig) -> Episod
         ep = Episode(seed=int(seed), scenario=scenario, index=int(index), base=base, style=style, profile=profile,
                      v0_full=base.v0, w0_full=base.w0, v0_floor=pc.v0_floor_m_s, lip_obj=lip_obj, lip_world0=lip_world0,
                      target_xy0=base.target_xy.copy(), motion=motion, offset=offset, drop=drop, limits=_arm_limits(cfg),
-                     dt=cfg.physics.dt_s)
+                     dt=cfg.physics.dt_s, dry=dry)
         if _episode_in_view(ep, sc.view_margin_px):
             return ep
     raise SceneError(f"no scene in view after scene.max_attempts = {sc.max_attempts} draws (seed {seed}, "
@@ -216,6 +237,11 @@ def _base_from_source(ep: Episode, tilt: float, arm_p: np.ndarray) -> np.ndarray
     return make_T(R, lip - R @ ep.lip_obj)
 
 
+def n_frames(ep: Episode, rate: float) -> int:
+    """Frames of a lockstep run of the whole episode at ``rate`` (Hz): k / rate for k = 0 .. n - 1."""
+    return int(math.floor(ep.duration * rate + 1e-9)) + 1
+
+
 def initial_state(ep: Episode) -> State:
     s = State(t=0.0, arm=physics.Arm())
     tr = observe(ep, s)
@@ -223,10 +249,13 @@ def initial_state(ep: Episode) -> State:
 
 
 def observe(ep: Episode, state: State) -> Truth:
-    """The true world at ``state.t``."""
+    """The true world at ``state.t`` (a dry episode's flow is never pouring; its landing is where
+    the stream would land)."""
     t = state.t
     tilt = ep.profile.tilt(t)
     fl = physics.flow(tilt, ep.profile.tilt_pour, ep.profile.tilt_max, ep.v0_full, ep.w0_full, ep.v0_floor)
+    if ep.dry:
+        fl = replace(fl, pouring=False, q=0.0)
     T_src = _base_from_source(ep, tilt, np.asarray(state.arm.p))
     target_xy = ep.target_xy0 + ep.motion.offset(t)
     b = ep.base
