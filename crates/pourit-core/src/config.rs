@@ -13,6 +13,7 @@ use crate::feedback::{FeedbackParams, TargetParams};
 use crate::frames::{isometry_from_matrix, Calibration, RowMajor4, DEFAULT_ORTHONORMAL_TOLERANCE};
 use crate::lift::LiftParams;
 use crate::mask::MaskParams;
+use crate::onset::OnsetParams;
 use crate::stream::StreamParams;
 use crate::sync::PoseHealthParams;
 use crate::track::TrackingParams;
@@ -93,6 +94,7 @@ pub struct StageParams {
     pub pose_health: PoseHealthParams,
     pub limits: LimitsParams,
     pub tracking: TrackingParams,
+    pub onset: OnsetParams,
 }
 
 /// The pipeline's sections of `robot.toml` (calibration and stage parameters). The file's other
@@ -125,6 +127,8 @@ pub struct RobotConfig {
     pub limits: LimitsParams,
     #[serde(default)]
     pub tracking: TrackingParams,
+    #[serde(default)]
+    pub onset: OnsetParams,
 }
 
 pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
@@ -227,13 +231,28 @@ impl StageParams {
         positive("pose_health.max_mean_rotation_deg", h.max_mean_rotation_deg)?;
         positive("pose_health.max_mean_translation_m", h.max_mean_translation_m)?;
         self.tracking.validate()?;
+        let o = &self.onset;
+        let a = finite("onset.pour_angle_deg", o.pour_angle_deg)?;
+        if !(0.0..=180.0).contains(&a) {
+            return Err(bad("onset.pour_angle_deg", format!("must be in [0, 180], got {a}")));
+        }
+        let p = finite("onset.min_probability", o.min_probability)?;
+        if !(0.0..=1.0).contains(&p) {
+            return Err(bad("onset.min_probability", format!("must be in [0, 1], got {p}")));
+        }
+        positive("onset.neck_max_distance_px", o.neck_max_distance_px)?;
+        if o.evidence_frames == 0 {
+            return Err(bad("onset.evidence_frames", "must be >= 1"));
+        }
+        positive("onset.evidence_max_shift_px", o.evidence_max_shift_px)?;
+        positive("onset.max_reach_m", o.max_reach_m)?;
         Ok(())
     }
 }
 
 impl RobotConfig {
     /// The top-level sections [`RobotConfig`] reads.
-    pub const SECTIONS: [&'static str; 13] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits", "tracking"];
+    pub const SECTIONS: [&'static str; 14] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits", "tracking", "onset"];
 
     /// Parses and validates robot.toml text that holds core's sections only.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -268,6 +287,7 @@ impl RobotConfig {
             pose_health: self.pose_health,
             limits: self.limits,
             tracking: self.tracking,
+            onset: self.onset,
         }
     }
 
@@ -386,6 +406,12 @@ base_from_camera = [
             ("[tracking]\naccel_sigma_m_s2 = -1.0", "tracking.accel_sigma_m_s2"),
             ("[tracking]\ninitial_velocity_sigma_m_s = inf", "tracking.initial_velocity_sigma_m_s"),
             ("[tracking]\nmax_gated = 0", "tracking.max_gated"),
+            ("[onset]\npour_angle_deg = 181.0", "onset.pour_angle_deg"),
+            ("[onset]\nmin_probability = 1.5", "onset.min_probability"),
+            ("[onset]\nneck_max_distance_px = 0.0", "onset.neck_max_distance_px"),
+            ("[onset]\nevidence_frames = 0", "onset.evidence_frames"),
+            ("[onset]\nevidence_max_shift_px = -1.0", "onset.evidence_max_shift_px"),
+            ("[onset]\nmax_reach_m = 0.0", "onset.max_reach_m"),
         ];
         for (extra, key) in cases {
             let e = err_for(extra);

@@ -14,6 +14,7 @@ pub mod feedback;
 pub mod frames;
 pub mod lift;
 pub mod mask;
+pub mod onset;
 pub mod overlay;
 pub mod pipeline;
 pub mod preprocess;

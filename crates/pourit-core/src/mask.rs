@@ -74,6 +74,17 @@ impl Mask {
         out
     }
 
+    /// The mean (u, v) of the set pixels; `None` when empty.
+    pub fn centroid(&self) -> Option<[f64; 2]> {
+        let px = self.pixels();
+        if px.is_empty() {
+            return None;
+        }
+        let n = px.len() as f64;
+        let (su, sv) = px.iter().fold((0.0, 0.0), |(a, b), [u, v]| (a + f64::from(*u), b + f64::from(*v)));
+        Some([su / n, sv / n])
+    }
+
     /// Inclusive bounding box `(u_min, v_min, u_max, v_max)` of the set pixels; `None` when empty.
     pub fn bounding_box(&self) -> Option<(u32, u32, u32, u32)> {
         let w = self.width as usize;

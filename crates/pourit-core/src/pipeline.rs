@@ -13,6 +13,7 @@ use crate::feedback::{self, Feedback, InvalidReason, LandingModel};
 use crate::frames::{Calibration, ContainerPoses};
 use crate::lift::{lift_all, LiftedSet, StreamPlane};
 use crate::mask::{filter_components_guided, passes_gate, EmptyReason, Mask, MaskResult, PredictedStream};
+use crate::onset::{source_tilt_rad, OnsetDecision, OnsetEvidence};
 use crate::skeleton::Thinner;
 use crate::stream::{polyline, Polyline2};
 use crate::track::{Measurement, StreamTracker, TrackEstimate, TrackState};
@@ -126,6 +127,8 @@ pub struct Pipeline {
     /// The stream tracker (`None` with `tracking.enabled = false`).
     tracker: Option<StreamTracker>,
     controller: Controller,
+    /// The onset stage's run of armed frames (onset.rs).
+    onset: OnsetEvidence,
 }
 
 impl Pipeline {
@@ -134,7 +137,7 @@ impl Pipeline {
         params.validate()?;
         calibration.intrinsics.validate()?;
         let tracker = if params.tracking.enabled { Some(StreamTracker::new(params.tracking)?) } else { None };
-        Ok(Self { calibration, params, thinner: Thinner::default(), tracker, controller: Controller::new(params.control) })
+        Ok(Self { calibration, params, thinner: Thinner::default(), tracker, controller: Controller::new(params.control), onset: OnsetEvidence::default() })
     }
 
     pub fn calibration(&self) -> &Calibration {
@@ -185,6 +188,11 @@ impl Pipeline {
         // The track's prediction for this frame, before the tracker sees the frame: it guides the
         // component choice (mask.rs).
         let predicted = self.predicted_stream(input.stamp_ns, neck);
+        // The onset stage (onset.rs): tilted past the pour angle, the stream not established yet.
+        let tilt = input.poses.as_ref().map(|p| source_tilt_rad(&self.calibration.base_from_camera, &p.camera_from_source, self.params.onset.source_up_axis));
+        let mut onset = self.onset.decide(&self.params.onset, tilt);
+        // whether the frame passed [mask]'s own classifier gate (an oracle's mask always does)
+        let mut strict = true;
 
         // CAM -> mask.
         let (probability, image_cam, mask) = match input.perception {
@@ -192,12 +200,17 @@ impl Pipeline {
                 // The image-sized CAM is only built for pictures (FrameOutput::image_cam): the
                 // mask is computed where the CAM can reach the threshold.
                 let prob = out.probability();
-                let raw = if passes_gate(out.logit, &self.params.mask) { Some(mask_at_least(&out, w, h, self.params.mask.sigma as f32)?) } else { None };
+                let mp = match onset {
+                    OnsetDecision::Armed => self.params.onset.armed_mask_params(&self.params.mask),
+                    OnsetDecision::Idle | OnsetDecision::BelowPourAngle => self.params.mask,
+                };
+                let raw = if passes_gate(out.logit, &mp) { Some(mask_at_least(&out, w, h, mp.sigma as f32)?) } else { None };
                 lap(&mut timings.cam_ns);
                 let m = match raw {
-                    Some(raw) => filter_components_guided(&raw, neck, predicted.as_ref(), &self.params.mask),
+                    Some(raw) => filter_components_guided(&raw, neck, predicted.as_ref(), &mp),
                     None => MaskResult::classifier_negative(w, h),
                 };
+                strict = passes_gate(out.logit, &self.params.mask);
                 (prob, Some(out), m)
             }
             Perception::Mask { mask, filter } => {
@@ -210,6 +223,7 @@ impl Pipeline {
                 let m = if filter {
                     filter_components_guided(&mask, neck, predicted.as_ref(), &self.params.mask)
                 } else {
+                    onset = OnsetDecision::Idle;
                     let n = mask.count();
                     MaskResult {
                         raw_pixels: n,
@@ -259,6 +273,22 @@ impl Pipeline {
 
         if let Some(pl) = plane {
             feedback = self.feedback(input.stamp_ns, probability, &mask, &mask_points, &polyline_points, &path_points, &pl, input.poses.as_ref());
+        }
+        if onset == OnsetDecision::Armed {
+            // an armed frame's relaxed mask counts after enough evidence: it lands near the lip, as
+            // a trickle does, in a run of agreeing frames; what passes `[mask]`'s gate always counts
+            let lip = input.poses.as_ref().map(|p| self.calibration.base_from_camera * p.camera_from_source * Point3::from(self.params.source.neck_point_m));
+            let near_lip = |f: &Feedback| match (f.valid, f.landing_point_base, lip) {
+                (true, Some(l), Some(lip)) => (l[0] - lip.x).hypot(l[1] - lip.y) <= self.params.onset.max_reach_m,
+                _ => false,
+            };
+            let evidence = mask.mask.centroid().filter(|_| strict || near_lip(&feedback));
+            if !self.onset.observe(&self.params.onset, evidence, strict) && !strict && feedback.valid {
+                feedback = invalid(InvalidReason::NoLiquid);
+            }
+        }
+        if onset == OnsetDecision::BelowPourAngle && self.params.onset.no_liquid_below_pour_angle && feedback.valid {
+            feedback = invalid(InvalidReason::NoLiquid);
         }
         if let Some(tracker) = self.tracker.as_mut() {
             // A frame without a target pose cannot be steered on, whatever perception saw.

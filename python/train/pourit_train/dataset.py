@@ -77,13 +77,13 @@ DEFAULT_COUNTS = {"seen": {"train": 2000, "val": 150, "test": 300}, "unseen": {"
 
 def _render_dataset_frame(a) -> list:
     """Render and write one planned dataset frame (and its twin). -> [(name, label, is_twin)]."""
-    out, domain, split, seed, idx, pair, K, width, height, save_train_masks, distractor_prob = a
+    out, domain, split, seed, idx, pair, K, width, height, save_train_masks, distractor_prob, trickle_prob = a
     split_id = {"seen": 1, "unseen": 2}[domain]
     img_dir = os.path.join(out, domain, "JPEGImages", split)
     ann_dir = os.path.join(out, domain, "Annotations", split)
     meta_dir = os.path.join(out, domain, "Meta", split)
     name = f"{idx:06d}_rgb"
-    p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height)
+    p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height, trickle_prob=trickle_prob)
     dis = sample_distractors(keyed_rng(seed, split_id, idx, 19), width, height, distractor_prob)
     rgb, mask, geo = render_frame(p, style, fx_rng, distractors=dis, twin=pair)
     rec = frame_record(p, style, geo, kind, mask)
@@ -111,6 +111,7 @@ def _render_dataset_frame(a) -> list:
 
 def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480, height=480, progress=True,
                    save_train_masks: bool = True, pair_splits=("train",), distractor_prob: float = DISTRACTOR_PROB,
+                   trickle_prob: float = 0.0,
                    workers: int = 1):
     """Write the dataset in the PourIt! layout:
     out/{seen,unseen}/JPEGImages/{split}/NNNNNN_rgb.png, Annotations/{val,test}/NNNNNN_rgb.png,
@@ -123,6 +124,8 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
     negative twin (the next name; same scene, poses, lighting, distractors and camera noise, the
     stream left out; its scene json has ``twin_of``), so that the labels differ by the liquid only.
     Distractors (cables, specular lines, reflections) appear in ``distractor_prob`` of the scenes.
+    ``trickle_prob`` of the pours are trickles (``scene.sample_params``, kind "trickle"): the pour's
+    first second, each with its liquid-free twin in the paired splits.
     ``workers`` > 1 renders frames in parallel processes; the files are the same for any count.
     """
     counts = counts or DEFAULT_COUNTS
@@ -131,7 +134,7 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
     except Exception:  # pragma: no cover
         tqdm = None
     summary = {"render_version": RENDER_VERSION, "seed": seed, "counts": counts, "domains": {},
-               "paired_splits": list(pair_splits), "distractor_prob": distractor_prob}
+               "paired_splits": list(pair_splits), "distractor_prob": distractor_prob, "trickle_prob": trickle_prob}
     for domain in ("seen", "unseen"):
         labels = {}
         idx = 0
@@ -149,12 +152,12 @@ def render_dataset(out: str, seed: int = 1, counts=None, K=DEFAULT_K, width=480,
             jobs = []
             written = 0
             while written < n:
-                p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height)
-                pair = split in pair_splits and written + 1 < n and kind == "pour"
+                p, style, fx_rng, kind = sample_frame(seed, domain, idx, K=K, width=width, height=height, trickle_prob=trickle_prob)
+                pair = split in pair_splits and written + 1 < n and kind in ("pour", "trickle")
                 jobs.append((idx, pair))
                 idx += 2 if pair else 1
                 written += 2 if pair else 1
-            args = [(out, domain, split, seed, j, pair, K, width, height, save_train_masks, distractor_prob)
+            args = [(out, domain, split, seed, j, pair, K, width, height, save_train_masks, distractor_prob, trickle_prob)
                     for j, pair in jobs]
             if workers > 1 and len(args) > 1:
                 import multiprocessing as mp

@@ -58,6 +58,8 @@ def main(argv=None):
     ap.add_argument("--no-pairs", action="store_true", help="no negative twins in the training split")
     ap.add_argument("--distractor-prob", type=float, default=DISTRACTOR_PROB,
                     help="fraction of scenes with distractors (cables, specular lines, reflections)")
+    ap.add_argument("--trickle-prob", type=float, default=0.0,
+                    help="share of the pours rendered as trickles (a pour's first second: thin, slow, just past the threshold)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if a.backgrounds:
@@ -75,7 +77,7 @@ def main(argv=None):
     counts = _parse_counts(a.counts) if a.counts else {
         d: {s: int(round(v * a.scale)) for s, v in c.items()} for d, c in DEFAULT_COUNTS.items()}
     summ = render_dataset(a.out, a.seed, counts, K, a.width, a.height, progress=not a.no_progress,
-                          pair_splits=() if a.no_pairs else ("train",), distractor_prob=a.distractor_prob,
+                          pair_splits=() if a.no_pairs else ("train",), distractor_prob=a.distractor_prob, trickle_prob=a.trickle_prob,
                           workers=a.workers)
     print(json.dumps(summ["domains"]))
     return 0

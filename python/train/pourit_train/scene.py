@@ -176,8 +176,17 @@ def jitter_hand_eye(rng, T=DEFAULT_BASE_FROM_CAMERA, rot_deg=(6.0, 4.0, 2.0), tr
     return make_T(R, t)
 
 
+# A trickle (kind "trickle"): the tilt just past the pour threshold, a slow exit and a thin lip
+# stream, as the simulator's pour onsets are (python/sim: tilt_pour 45-60 deg, v0 from its 0.05 m/s
+# floor, w0 half its full-flow width).
+TRICKLE_TILT_DEG = (40.0, 70.0)
+TRICKLE_V0_M_S = (0.04, 0.15)
+TRICKLE_W0_M = (0.0025, 0.007)
+
+
 def sample_params(rng, style, kind: str, K=DEFAULT_K, width=480, height=480) -> SceneParams:
-    """kind: 'pour', 'no_pour' (tilted, nothing flows), 'upright', 'out_of_view' (pours, not seen)."""
+    """kind: 'pour', 'trickle' (a pour's first second: a thin, slow stream at a tilt just past the
+    pour threshold), 'no_pour' (tilted, nothing flows), 'upright', 'out_of_view' (pours, not seen)."""
     base_from_camera = jitter_hand_eye(rng)
     table_z = rng.uniform(0.70, 0.76)
     tgt = sample_container(rng, style["target_shape"], "target")
@@ -188,6 +197,8 @@ def sample_params(rng, style, kind: str, K=DEFAULT_K, width=480, height=480) -> 
     pour_dir = np.array([math.sin(yaw), side * math.cos(yaw), 0.0])  # ~ perpendicular to the view
     if kind == "upright":
         tilt = math.radians(rng.uniform(0, 40))
+    elif kind == "trickle":
+        tilt = math.radians(rng.uniform(*TRICKLE_TILT_DEG))
     else:
         tilt = math.radians(rng.uniform(60, 125))
     p = SceneParams(
@@ -195,11 +206,13 @@ def sample_params(rng, style, kind: str, K=DEFAULT_K, width=480, height=480) -> 
         table_front_x=rng.uniform(0.6, 0.7), wall_x=rng.uniform(-0.35, 0.0), target=tgt, target_xy=target_xy,
         source=src, pour_dir=pour_dir, tilt=tilt, roll=math.radians(rng.uniform(-4, 4)),
         z_sign=1.0 if rng.random() < 0.5 else -1.0, source_t_base=np.zeros(3),
-        pouring=kind in ("pour", "out_of_view"), v0=rng.uniform(0.12, 0.6), w0=rng.uniform(0.006, 0.013),
+        pouring=kind in ("pour", "trickle", "out_of_view"), v0=rng.uniform(0.12, 0.6), w0=rng.uniform(0.006, 0.013),
         wobble_amp=rng.uniform(0.0, 0.0015), wobble_freq=rng.uniform(80, 250), wobble_phase=rng.uniform(0, 6.3),
         arm_dir=normalize([-1.0, rng.uniform(-0.4, 0.4), rng.uniform(0.6, 1.4)]),
         light_cam=normalize([rng.uniform(-1, 1), rng.uniform(-1.2, -0.2), rng.uniform(-1.0, -0.2)]),
     )
+    if kind == "trickle":
+        p.v0, p.w0 = rng.uniform(*TRICKLE_V0_M_S), rng.uniform(*TRICKLE_W0_M)
     miss = rng.random() < 0.25
     r_off = tgt.mouth_radius * (rng.uniform(1.2, 2.5) if miss else rng.uniform(0, 0.6))
     a_off = rng.uniform(0, 2 * np.pi)
@@ -232,14 +245,19 @@ def in_view(p: SceneParams, pt_base, margin=10) -> bool:
     return bool(margin <= uv[0] < p.width - margin and margin <= uv[1] < p.height - margin and c[0, 2] > 0.1)
 
 
-def sample_frame(seed: int, split: str, index: int, kind: str | None = None, K=DEFAULT_K, width=480, height=480):
-    """Deterministic (params, style, effects rng, kind) for frame ``index`` of ``split``."""
+def sample_frame(seed: int, split: str, index: int, kind: str | None = None, K=DEFAULT_K, width=480, height=480,
+                 trickle_prob: float = 0.0):
+    """Deterministic (params, style, effects rng, kind) for frame ``index`` of ``split``. A drawn
+    'pour' becomes a 'trickle' with probability ``trickle_prob`` (0: the datasets of before, frame
+    for frame)."""
     split_id = {"seen": 1, "unseen": 2}[split]
     rng = keyed_rng(seed, split_id, index, 7)
     style = sample_style(rng, split)
     if kind is None:
         r = rng.random()
         kind = "pour" if r < 0.5 else ("no_pour" if r < 0.75 else ("upright" if r < 0.85 else "out_of_view"))
+        if kind == "pour" and trickle_prob > 0 and rng.random() < trickle_prob:
+            kind = "trickle"
     for attempt in range(50):
         p = sample_params(rng, style, kind, K, width, height)
         if kind == "out_of_view":
@@ -255,7 +273,7 @@ def sample_frame(seed: int, split: str, index: int, kind: str | None = None, K=D
             continue
         if not (in_view(p, p.source_t_base, 20) and in_view(p, [*p.target_xy, p.table_z + p.target.height], 20)):
             continue
-        if kind == "pour":
+        if kind in ("pour", "trickle"):
             geo = scene_geometry(p)
             uv = project(p.K, geo["stream_cam"])
             inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
