@@ -44,6 +44,7 @@ def main(argv=None):
     ap.add_argument("--camK", default=None, help="3x3 intrinsics txt (default: the real frames' K)")
     ap.add_argument("--sequence", action="store_true", help="render one pour over time instead of a dataset")
     ap.add_argument("--rate", type=float, default=30.0, help="sequence frame rate (Hz)")
+    ap.add_argument("--dry", action="store_true", help="with --sequence: the same motion with an empty container (no liquid)")
     ap.add_argument("--duration", type=float, default=8.0, help="sequence duration (s)")
     ap.add_argument("--target-motion", default="static", choices=["static", "linear", "random"])
     ap.add_argument("--split", default="seen", choices=["seen", "unseen"], help="sequence appearance vocabulary")
@@ -71,7 +72,7 @@ def main(argv=None):
     K = np.loadtxt(a.camK) if a.camK else DEFAULT_K
     if a.sequence:
         seq = render_sequence(a.out, a.seed, a.duration, a.rate, a.target_motion, a.split, K, a.width, a.height,
-                              progress=not a.no_progress)
+                              progress=not a.no_progress, dry=a.dry)
         print(json.dumps({k: seq[k] for k in ("frames", "rate_hz", "target_motion")}))
         return 0
     counts = _parse_counts(a.counts) if a.counts else {

@@ -86,9 +86,11 @@ def sequence_plan(seed: int = 1, duration: float = 8.0, target_motion: str = "st
 
 
 def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float = 30.0, target_motion: str = "static",
-                    split: str = "seen", K=DEFAULT_K, width=480, height=480, progress=True):
+                    split: str = "seen", K=DEFAULT_K, width=480, height=480, progress=True, dry: bool = False):
     """A pour over time: the container tilts up about its lip (pouring starts past a threshold
     angle), holds, tilts back down; the target is static, moves linearly, or moves randomly (smooth random walk).
+    ``dry``: the same motion with an empty container (no frame has liquid: the negatives a
+    detector must not fire on).
     Writes out/frames/NNNNNN_{rgb,mask}.png, per-frame camK/Tobj2cam/Tcam2base txt and
     NNNNNN_scene.json (with "timestamp" in seconds), and out/sequence.json."""
     assert target_motion in ("static", "linear", "random")
@@ -108,6 +110,8 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
     for i in it:
         ts = i / rate
         p, tilt = sequence_frame_params(plan, ts)
+        if dry:
+            p.pouring = False
         fx_rng = keyed_rng(seed, 3, i, 13)
         rgb, mask, geo = render_frame(p, style, fx_rng)
         kind = "pour" if p.pouring else ("no_pour" if tilt > math.radians(40) else "upright")
@@ -121,7 +125,7 @@ def render_sequence(out: str, seed: int = 1, duration: float = 8.0, rate: float 
         stamps.append(ts)
         labels.append(rec["label"])
     seq = {"render_version": RENDER_VERSION, "seed": seed, "rate_hz": rate, "duration_s": duration,
-           "frames": n, "target_motion": target_motion, "split": split, "timestamps": stamps, "labels": labels,
+           "frames": n, "target_motion": target_motion, "split": split, "dry": dry, "timestamps": stamps, "labels": labels,
            "tilt_max_deg": math.degrees(tilt_max), "tilt_pour_deg": math.degrees(tilt_pour),
            "style": {k: style[k] for k in ("source_shape", "target_shape", "liquid", "wall", "table")}}
     with open(os.path.join(out, "sequence.json"), "w") as f:

@@ -152,3 +152,38 @@ def test_distractors_do_not_change_the_label():
     rgb1, m1, _ = render_frame(p, style, np.random.default_rng(0), distractors=dis)
     assert not m1.any() and not m0.any()
     assert np.abs(rgb0.astype(int) - rgb1.astype(int)).sum(-1).max() > 30  # they are drawn
+
+
+def test_trickles_are_thin_slow_pours_just_past_the_threshold_and_off_by_default():
+    import math
+
+    from pourit_train.scene import TRICKLE_TILT_DEG, TRICKLE_V0_M_S, TRICKLE_W0_M
+
+    # trickle_prob = 0 draws the frames of before, frame for frame
+    for i in range(20):
+        a, _, _, ka = sample_frame(1, "seen", i)
+        b, _, _, kb = sample_frame(1, "seen", i, trickle_prob=0.0)
+        assert ka == kb and a.tilt == b.tilt and a.v0 == b.v0 and a.w0 == b.w0
+    kinds = [sample_frame(1, "seen", i, trickle_prob=1.0)[3] for i in range(40)]
+    assert "trickle" in kinds and "pour" not in kinds  # every drawn pour became a trickle
+    for i in range(6):
+        p, style, fx, kind = sample_frame(3, "seen", 900 + i, kind="trickle")
+        assert kind == "trickle" and p.pouring
+        assert TRICKLE_TILT_DEG[0] <= math.degrees(p.tilt) <= TRICKLE_TILT_DEG[1]
+        assert TRICKLE_V0_M_S[0] <= p.v0 <= TRICKLE_V0_M_S[1] and TRICKLE_W0_M[0] <= p.w0 <= TRICKLE_W0_M[1]
+        rgb, mask, geo = render_frame(p, style, fx)
+        # a thin stream: a few pixels wide over its length (area / visible length)
+        n = int((mask > 0).sum())
+        rows = int((mask > 0).any(axis=1).sum())
+        assert n > 0 and rows > 0 and n / rows < 8, (n, rows)
+
+
+def test_a_dry_sequence_is_the_same_motion_without_liquid(tmp_path):
+    # mid-pour (the hold): the wet sequence pours, the dry one has the same container pose and no liquid
+    wet = render_sequence(str(tmp_path / "wet"), seed=2, duration=1.0, rate=4.0, progress=False)
+    dry = render_sequence(str(tmp_path / "dry"), seed=2, duration=1.0, rate=4.0, progress=False, dry=True)
+    assert any(wet["labels"]) and not any(dry["labels"]) and dry["dry"]
+    for i in range(4):
+        a = read_matrix_txt(str(tmp_path / "wet" / "frames" / f"{i:06d}_Tobj2cam.txt"))
+        b = read_matrix_txt(str(tmp_path / "dry" / "frames" / f"{i:06d}_Tobj2cam.txt"))
+        assert np.array_equal(a, b)
