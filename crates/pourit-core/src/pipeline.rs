@@ -214,6 +214,8 @@ impl Pipeline {
                 (prob, Some(out), m)
             }
             Perception::Mask { mask, filter } => {
+                // a ready mask (an oracle's) is not the classifier's: the onset stage stays out
+                onset = OnsetDecision::Idle;
                 if mask.width != w || mask.height != h {
                     return Err(crate::error::Error::Shape {
                         what: "mask",
@@ -223,7 +225,6 @@ impl Pipeline {
                 let m = if filter {
                     filter_components_guided(&mask, neck, predicted.as_ref(), &self.params.mask)
                 } else {
-                    onset = OnsetDecision::Idle;
                     let n = mask.count();
                     MaskResult {
                         raw_pixels: n,

@@ -413,3 +413,93 @@ fn a_lens_gives_the_landing_points_of_the_ideal_camera() {
         assert!((w - a).norm() > 0.002, "ignoring the lens should cost more than 2 mm");
     }
 }
+
+/// The CAM a model would give for `mask` (1 on the mask, 0 elsewhere, at the image's size) with
+/// classifier logit `logit`.
+fn cam_frame(stamp_ns: u64, mask: &Mask, logit: f32, pose: Isometry3<f64>, target: Isometry3<f64>) -> FrameInput {
+    use pourit_core::cam::{Cam, CamGeometry, CamOutput};
+    let values = mask.data.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect();
+    let cam = Cam::new(mask.width as usize, mask.height as usize, values).unwrap();
+    FrameInput {
+        stamp_ns,
+        perception: Perception::Cam(CamOutput { cam, logit, geometry: CamGeometry::full(mask.width, mask.height) }),
+        poses: Some(ContainerPoses { camera_from_source: pose, camera_from_target: Some(target) }),
+        pose_status: PoseStatus::Fresh,
+    }
+}
+
+fn onset_pipeline(cal: Calibration, onset: pourit_core::onset::OnsetParams) -> Pipeline {
+    let mut params = StageParams::default();
+    params.source.neck_point_m = [0.0, 0.10, 0.0];
+    params.onset = onset;
+    Pipeline::new(cal, params).unwrap()
+}
+
+/// A trickle: it leaves the neck with almost no speed and falls nearly straight down (2.2 cm of
+/// horizontal travel over a 10 cm drop); the classifier's probability on it is 0.05.
+fn trickle() -> (Calibration, Isometry3<f64>, Stream, Vector3<f64>, Mask) {
+    let (cal, pose, s) = scene();
+    let stream = Stream { a: 200.0, b: 0.0, ..s };
+    let truth = stream.at(stream.s_at_height(stream.start.z - 0.10));
+    let mask = rasterise(&cal, &stream, stream.s_at_height(stream.start.z - 0.10) * 1.1, 1.5);
+    (cal, pose, stream, truth, mask)
+}
+
+#[test]
+fn a_trickle_the_classifier_doubts_counts_from_its_second_frame_at_its_landing_point() {
+    use pourit_core::feedback::InvalidReason;
+    use pourit_core::onset::{source_tilt_rad, OnsetParams};
+    let (cal, pose, _, truth, mask) = trickle();
+    // the scene's bottle lies on its side (tilt ~95 deg): armed
+    assert!(source_tilt_rad(&cal.base_from_camera, &pose, pourit_core::lift::Axis::Y).to_degrees() > 40.0);
+    let target = target_pose(&cal, truth + Vector3::new(0.01, 0.0, 0.0));
+    let logit = -3.0; // p = 0.047, under [mask]'s 0.5
+    let mut pipe = onset_pipeline(cal, OnsetParams::default());
+    let first = pipe.process(cam_frame(1_000_000_000, &mask, logit, pose, target), &NoStopwatch).unwrap();
+    assert_eq!(first.feedback.invalid_reason, Some(InvalidReason::NoLiquid), "one frame is not evidence yet");
+    let second = pipe.process(cam_frame(1_033_333_333, &mask, logit, pose, target), &NoStopwatch).unwrap();
+    assert!(second.feedback.valid, "{:?}", second.feedback.invalid_reason);
+    let got = Vector3::from(second.feedback.landing_point_base.unwrap());
+    assert!((got - truth).norm() < 0.004, "landing {got:?}, truth {truth:?}");
+    assert_eq!(second.command.mode, pourit_core::control::CommandMode::Track);
+    // without the onset stage the same frames have no liquid
+    let mut off = onset_pipeline(cal, OnsetParams { enabled: false, ..OnsetParams::default() });
+    for k in 0..3 {
+        let out = off.process(cam_frame(1_000_000_000 + k * 33_333_333, &mask, logit, pose, target), &NoStopwatch).unwrap();
+        assert_eq!(out.feedback.invalid_reason, Some(InvalidReason::NoLiquid));
+    }
+}
+
+#[test]
+fn a_blob_that_lands_far_from_the_lip_is_no_onset() {
+    use pourit_core::feedback::InvalidReason;
+    use pourit_core::onset::OnsetParams;
+    // the full-speed stream of the scene (it lands 10 cm from the lip): as a relaxed mask it is
+    // not a trickle, so no frame counts; through [mask]'s own gate it does at once
+    let (cal, pose, stream) = scene();
+    let z = stream.start.z - 0.10;
+    let truth = stream.at(stream.s_at_height(z));
+    let mask = rasterise(&cal, &stream, stream.s_at_height(z) * 1.1, 2.0);
+    let target = target_pose(&cal, truth);
+    let mut pipe = onset_pipeline(cal, OnsetParams::default());
+    for k in 0..4 {
+        let out = pipe.process(cam_frame(1_000_000_000 + k * 33_333_333, &mask, -3.0, pose, target), &NoStopwatch).unwrap();
+        assert_eq!(out.feedback.invalid_reason, Some(InvalidReason::NoLiquid), "frame {k}");
+    }
+    let out = pipe.process(cam_frame(2_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
+    assert!(out.feedback.valid && ((Vector3::from(out.feedback.landing_point_base.unwrap()) - truth).norm() < 0.004));
+}
+
+#[test]
+fn no_liquid_under_the_pour_angle() {
+    use pourit_core::feedback::InvalidReason;
+    use pourit_core::onset::OnsetParams;
+    let (cal, pose, _, truth, mask) = trickle();
+    let target = target_pose(&cal, truth);
+    // a pour angle above the bottle's tilt: the frame is under it, whatever the classifier says
+    let above = OnsetParams { pour_angle_deg: 120.0, ..OnsetParams::default() };
+    let out = onset_pipeline(cal, above).process(cam_frame(1_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
+    assert_eq!(out.feedback.invalid_reason, Some(InvalidReason::NoLiquid));
+    let out = onset_pipeline(cal, OnsetParams { no_liquid_below_pour_angle: false, ..above }).process(cam_frame(1_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
+    assert!(out.feedback.valid, "{:?}", out.feedback.invalid_reason);
+}
