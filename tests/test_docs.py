@@ -82,3 +82,32 @@ def test_every_name_the_pipeline_walk_uses_exists():
             assert any(n.startswith(must) for n in found), must
         missing = {n: why for n in found if (why := resolve(n))}
         assert missing == {}, f"{doc} names items that do not exist: {missing}"
+
+
+def test_the_crate_picture_is_the_dependency_graph():
+    """docs/README.md's list of each crate's project dependencies equals cargo's (normal
+    dependencies), and every crate depends only on crates of a lower layer of its picture."""
+    import json
+    import subprocess
+
+    text = (REPO / "docs/README.md").read_text()
+    block = text.split("<!-- crate-deps -->")[1].split("<!-- /crate-deps -->")[0]
+    doc = {}
+    for line in block.strip().splitlines():
+        name, deps = line.lstrip("- ").split(":", 1)
+        doc[name.strip()] = set() if deps.strip() == "(none)" else {d.strip() for d in deps.split(",")}
+    meta = json.loads(subprocess.run(["cargo", "metadata", "--no-deps", "--format-version", "1", "--offline"], cwd=REPO,
+                                     capture_output=True, text=True, check=True).stdout)
+    cargo = {p["name"]: {d["name"] for d in p["dependencies"] if d["name"].startswith("pourit-") and d["kind"] is None}
+             for p in meta["packages"]}
+    assert doc == cargo
+    layer = {}
+    for line in text.split("```")[1].splitlines():
+        if line.startswith("layer "):
+            n = int(line.split()[1])
+            for word in line.split()[2:]:
+                if word.startswith("pourit-"):
+                    layer[word] = n
+    assert set(layer) == set(cargo)
+    for crate, deps in cargo.items():
+        assert all(layer[d] < layer[crate] for d in deps), (crate, deps)
