@@ -77,10 +77,6 @@ fn qos(section: &Ros2Section, transient_local: bool) -> Qos {
     Qos { reliable: section.reliability == Reliability::Reliable, transient_local, depth: if transient_local { 1 } else { section.depth } }
 }
 
-/// Wall-clock ns since the epoch: the attachment's source time, as rmw_zenoh writes it.
-fn wall_ns() -> i64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
-}
 
 impl Ros2Node {
     /// Declares the node on `transport`: `on_sample` gets every sample of a `[ros2]` input topic.
@@ -136,7 +132,7 @@ impl Ros2Node {
             Ok(msgs) => msgs,
             Err(e) => return vec![e.to_string()],
         };
-        let now = wall_ns();
+        let now = i64::try_from(pourit_runtime::clock::wall_ns()).unwrap_or(i64::MAX);
         let mut problems = Vec::new();
         for r in msgs {
             if let Some((_, p)) = self.publishers.iter().find(|(k, _)| *k == r.kind) {

@@ -19,23 +19,12 @@ import io
 import numpy as np
 from PIL import Image, ImageFilter
 
-from pourit_train.liquid import liquid_at_pixels
+from pourit_train.liquid import liquid_at_pixels, sample_bilinear
 
 
 def _float_at(u8: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The float image ``u8 / 255`` at the pixels (y, x)."""
     return u8[y, x] / 255.0
-
-
-def _sample_bilinear(u8: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``liquid._sample_bilinear`` of the float image ``u8 / 255``."""
-    H, W = u8.shape[:2]
-    x = np.clip(x, 0, W - 1.001)
-    y = np.clip(y, 0, H - 1.001)
-    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    return (_float_at(u8, y0, x0) * (1 - fx) * (1 - fy) + _float_at(u8, y0, x0 + 1) * fx * (1 - fy)
-            + _float_at(u8, y0 + 1, x0) * (1 - fx) * fy + _float_at(u8, y0 + 1, x0 + 1) * fx * fy)
 
 
 def liquid_pixels(u8: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndarray, liquid: str, rng, light2d):
@@ -45,7 +34,7 @@ def liquid_pixels(u8: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndar
     if len(ys) == 0:
         return None
     return ys, xs, liquid_at_pixels(_float_at(u8, ys, xs), ys, xs, cov, off, rpx, liquid, rng, light2d,
-                                    lambda x, y: _sample_bilinear(u8, x, y))
+                                    lambda x, y: sample_bilinear(u8, x, y, at=lambda yy, xx: _float_at(u8, yy, xx)))
 
 
 def camera_effects_u8(u8: np.ndarray, liquid, fx_rng: np.random.Generator) -> np.ndarray:

@@ -19,15 +19,20 @@ LIQUIDS = {
 }
 
 
-def _sample_bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``img`` at the points (x, y) (pixels, clamped to the image), bilinearly interpolated."""
+def sample_bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray, at=None) -> np.ndarray:
+    """``img`` at the points (x, y) (pixels, clamped to the image), bilinearly interpolated;
+    ``at(y, x)`` reads the pixels (default ``img[y, x]``; the simulator reads a uint8 picture as
+    the float image ``u8 / 255`` it stands for)."""
+    if at is None:
+        def at(yy, xx):
+            return img[yy, xx]
     H, W = img.shape[:2]
     x = np.clip(x, 0, W - 1.001)
     y = np.clip(y, 0, H - 1.001)
     x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    return (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
-            + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+    return (at(y0, x0) * (1 - fx) * (1 - fy) + at(y0, x0 + 1) * fx * (1 - fy)
+            + at(y0 + 1, x0) * (1 - fx) * fy + at(y0 + 1, x0 + 1) * fx * fy)
 
 
 def composite_liquid(img: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.ndarray, liquid: str, rng, light2d):
@@ -40,7 +45,7 @@ def composite_liquid(img: np.ndarray, cov: np.ndarray, off: np.ndarray, rpx: np.
         return img
     out = img.copy()
     out[ys, xs] = liquid_at_pixels(img[ys, xs], ys, xs, cov, off, rpx, liquid, rng, light2d,
-                                   lambda x, y: _sample_bilinear(img, x, y))
+                                   lambda x, y: sample_bilinear(img, x, y))
     return out
 
 
