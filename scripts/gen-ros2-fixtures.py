@@ -14,7 +14,7 @@ With --check DIR: DIR holds what the Rust side wrote (the `ros2_encode` example:
 values.json of the Rust structs); every message is deserialised with rosbags' deserialize_cdr and
 compared with both value sets. Exit status 1 on any difference.
 
-Run with /work/main/.venv/bin/python (rosbags 0.11.9).
+Run with the project virtualenv: .venv/bin/python scripts/gen-ros2-fixtures.py (rosbags 0.11.9).
 """
 
 import argparse
