@@ -246,6 +246,10 @@ impl StageParams {
         }
         positive("onset.evidence_max_shift_px", o.evidence_max_shift_px)?;
         positive("onset.max_reach_m", o.max_reach_m)?;
+        let d = finite("onset.disarm_tilt_drop_deg", o.disarm_tilt_drop_deg)?;
+        if !(0.0..=180.0).contains(&d) {
+            return Err(bad("onset.disarm_tilt_drop_deg", format!("must be in [0, 180], got {d}")));
+        }
         Ok(())
     }
 }
@@ -412,6 +416,7 @@ base_from_camera = [
             ("[onset]\nevidence_frames = 0", "onset.evidence_frames"),
             ("[onset]\nevidence_max_shift_px = -1.0", "onset.evidence_max_shift_px"),
             ("[onset]\nmax_reach_m = 0.0", "onset.max_reach_m"),
+            ("[onset]\ndisarm_tilt_drop_deg = -1.0", "onset.disarm_tilt_drop_deg"),
         ];
         for (extra, key) in cases {
             let e = err_for(extra);

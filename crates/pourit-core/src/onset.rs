@@ -9,7 +9,9 @@
 //! against blobs on the container or the table); otherwise the frame's feedback is NO_LIQUID.
 //! The stream tracker and the controller take the frames as any other. A frame that passes
 //! `[mask]`'s own gate establishes the stream and ends the onset until the container goes back
-//! under the pour angle; then, and while upright, the `[mask]` values hold. Under the pour angle
+//! under the pour angle; then, and while upright, the `[mask]` values hold. A container coming
+//! back down from its peak tilt by `disarm_tilt_drop_deg` without a stream (a dry pour) is not
+//! armed either. Under the pour angle
 //! no liquid can leave the container: with `no_liquid_below_pour_angle` such a frame's feedback is
 //! NO_LIQUID whatever the classifier says.
 //!
@@ -47,6 +49,10 @@ pub struct OnsetParams {
     /// point may lie: a trickle leaves the lip at a few cm/s and lands close below it; a blob
     /// on the container or the table lifts to a landing far from it.
     pub max_reach_m: f64,
+    /// The onset is over once the tilt has come down this far (degrees) from its largest value
+    /// since the container tilted past the pour angle: a pour starts while the container tilts
+    /// up, and one that comes back down without having poured is empty.
+    pub disarm_tilt_drop_deg: f64,
     /// No liquid while the source is tilted less than `pour_angle_deg` (the angle is then the
     /// smallest tilt at which the cell's containers pour): the frame's feedback is NO_LIQUID.
     pub no_liquid_below_pour_angle: bool,
@@ -54,7 +60,7 @@ pub struct OnsetParams {
 
 impl Default for OnsetParams {
     fn default() -> Self {
-        Self { enabled: true, source_up_axis: Axis::Y, pour_angle_deg: 40.0, min_probability: 0.0, neck_max_distance_px: 200.0, evidence_frames: 2, evidence_max_shift_px: 20.0, max_reach_m: 0.03, no_liquid_below_pour_angle: true }
+        Self { enabled: true, source_up_axis: Axis::Y, pour_angle_deg: 40.0, min_probability: 0.0, neck_max_distance_px: 200.0, evidence_frames: 2, evidence_max_shift_px: 20.0, max_reach_m: 0.03, disarm_tilt_drop_deg: 5.0, no_liquid_below_pour_angle: true }
     }
 }
 
@@ -97,6 +103,8 @@ pub struct OnsetEvidence {
     run: u32,
     /// The centroid (px) of the last armed frame's mask.
     last_centroid: Option<[f64; 2]>,
+    /// The largest tilt (rad) since the container last tilted past the pour angle.
+    peak_tilt_rad: Option<f64>,
 }
 
 impl OnsetEvidence {
@@ -106,8 +114,19 @@ impl OnsetEvidence {
         let tilted = tilt_rad.is_some_and(|t| t >= params.pour_angle_deg.to_radians());
         if !tilted {
             self.established = false;
+            self.peak_tilt_rad = None;
         }
-        if params.enabled && tilted && !self.established {
+        // a pour starts while the container tilts up: one coming back down from its peak without
+        // having poured is empty (or done)
+        let rising = match (tilt_rad, tilted) {
+            (Some(t), true) => {
+                let peak = self.peak_tilt_rad.map_or(t, |p| p.max(t));
+                self.peak_tilt_rad = Some(peak);
+                t >= peak - params.disarm_tilt_drop_deg.to_radians()
+            }
+            _ => false,
+        };
+        if params.enabled && tilted && rising && !self.established {
             return OnsetDecision::Armed;
         }
         self.run = 0;
@@ -174,7 +193,7 @@ mod tests {
         let at = |d: f64| Some(d.to_radians());
         assert_eq!(e.decide(&p, at(39.9)), OnsetDecision::BelowPourAngle);
         assert_eq!(e.decide(&p, None), OnsetDecision::Idle);
-        assert_eq!(e.decide(&OnsetParams { enabled: false, ..p }, at(60.0)), OnsetDecision::Idle);
+        assert_eq!(OnsetEvidence::default().decide(&OnsetParams { enabled: false, ..p }, at(60.0)), OnsetDecision::Idle);
         assert_eq!(e.decide(&p, at(40.0)), OnsetDecision::Armed);
         // two agreeing masks in a row are needed; a jump, an empty mask or an idle frame restarts
         assert!(!e.observe(&p, Some([100.0, 100.0]), false));
@@ -192,5 +211,22 @@ mod tests {
         assert_eq!(e.decide(&p, at(80.0)), OnsetDecision::Idle);
         assert_eq!(e.decide(&p, at(30.0)), OnsetDecision::BelowPourAngle);
         assert_eq!(e.decide(&p, at(45.0)), OnsetDecision::Armed);
+    }
+
+    #[test]
+    fn coming_back_down_without_a_stream_ends_the_onset() {
+        let p = OnsetParams::default();
+        let mut e = OnsetEvidence::default();
+        let at = |d: f64| Some(d.to_radians());
+        // up to 100 deg and back down: armed while rising or within 5 deg of the peak
+        for d in [45.0, 60.0, 80.0, 100.0, 96.0] {
+            assert_eq!(e.decide(&p, at(d)), OnsetDecision::Armed, "{d}");
+        }
+        for d in [94.0, 70.0, 50.0, 55.0] {
+            assert_eq!(e.decide(&p, at(d)), OnsetDecision::Idle, "{d}");
+        }
+        // under the pour angle, then up again: a new pour phase
+        assert_eq!(e.decide(&p, at(35.0)), OnsetDecision::BelowPourAngle);
+        assert_eq!(e.decide(&p, at(42.0)), OnsetDecision::Armed);
     }
 }
