@@ -477,7 +477,10 @@ mod tests {
 
     #[test]
     fn pairs_by_capture_time_and_holds_on_stale_or_missing_poses() {
-        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        // the classifier's negative frame is NO_LIQUID (the onset stage, which would relax the
+        // gate for the tilted source, is pourit-core's to test)
+        let params = StageParams { onset: pourit_core::onset::OnsetParams { enabled: false, ..Default::default() }, ..StageParams::default() };
+        let mut p = FrameProcessor::new(params, Some(calibration()), OutputOptions::default());
         let mut n = NoLiquid(0);
         // No source pose at all.
         let out = p.process_image(&image_at(0), &mut n, &NoStopwatch).unwrap();

@@ -131,7 +131,10 @@ fn config(schedule: Schedule, jobs: usize) -> LoopConfig {
 }
 
 fn start(schedule: Schedule, jobs: usize, delay: Duration, clock: Monotonic) -> FrameLoop {
-    let processor = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::live());
+    // every frame a classifier negative, NO_LIQUID (the onset stage, which relaxes the gate while
+    // the source is tilted, is pourit-core's to test)
+    let params = StageParams { onset: pourit_core::onset::OnsetParams { enabled: false, ..Default::default() }, ..StageParams::default() };
+    let processor = FrameProcessor::new(params, Some(calibration()), OutputOptions::live());
     let perceivers: Vec<Option<Box<dyn Perceiver>>> = (0..jobs).map(|_| Some(Box::new(NoLiquid { delay }) as Box<dyn Perceiver>)).collect();
     FrameLoop::start(config(schedule, jobs), processor, perceivers, Arc::new(clock)).unwrap()
 }
