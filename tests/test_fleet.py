@@ -381,7 +381,10 @@ def test_every_robot_processes_its_frames_through_the_router(fleet, episode):
 
 def test_the_supervisor_receives_every_robots_feedback_and_status(fleet):
     t0, t1 = fleet["phase1"]
-    per = {r: sum(1 for t, k in fleet["feedback"] if k == r and t0 <= t <= t1) for r in ROBOTS}
+    # a frame processed just before the closing status snapshot has its feedback on the way: it
+    # may arrive after t1 on a loaded machine (seen: 114 of 115 under two busy loops), so the
+    # count runs a second past the snapshot (more feedback only helps the >=)
+    per = {r: sum(1 for t, k in fleet["feedback"] if k == r and t0 <= t <= t1 + 1.0) for r in ROBOTS}
     for r in ROBOTS:
         assert per[r] >= processed(fleet["status"], r), (per, r)
     assert set(fleet["wildcard_status"]) == set(ROBOTS), fleet["wildcard_status"].keys()

@@ -200,17 +200,22 @@ impl Pipeline {
                 // The image-sized CAM is only built for pictures (FrameOutput::image_cam): the
                 // mask is computed where the CAM can reach the threshold.
                 let prob = out.probability();
-                let mp = match onset {
-                    OnsetDecision::Armed => self.params.onset.armed_mask_params(&self.params.mask),
-                    OnsetDecision::Idle | OnsetDecision::BelowPourAngle => self.params.mask,
-                };
-                let raw = if passes_gate(out.logit, &mp) { Some(mask_at_least(&out, w, h, mp.sigma as f32)?) } else { None };
-                lap(&mut timings.cam_ns);
-                let m = match raw {
-                    Some(raw) => filter_components_guided(&raw, neck, predicted.as_ref(), &mp),
-                    None => MaskResult::classifier_negative(w, h),
-                };
+                // `[mask]` first: a frame whose own mask it finds is processed as without the
+                // onset stage (so it does not depend on the stage's state); an armed frame it
+                // leaves empty gets the onset's gate and neck distance
                 strict = passes_gate(out.logit, &self.params.mask);
+                let cam_mask = |mp: &crate::mask::MaskParams| -> Result<MaskResult> {
+                    Ok(match passes_gate(out.logit, mp) {
+                        true => filter_components_guided(&mask_at_least(&out, w, h, mp.sigma as f32)?, neck, predicted.as_ref(), mp),
+                        false => MaskResult::classifier_negative(w, h),
+                    })
+                };
+                let mut m = cam_mask(&self.params.mask)?;
+                if onset == OnsetDecision::Armed && m.empty_reason.is_some() {
+                    m = cam_mask(&self.params.onset.armed_mask_params(&self.params.mask))?;
+                    strict = false;
+                }
+                lap(&mut timings.cam_ns);
                 (prob, Some(out), m)
             }
             Perception::Mask { mask, filter } => {

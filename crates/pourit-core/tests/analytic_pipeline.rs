@@ -503,3 +503,21 @@ fn no_liquid_under_the_pour_angle() {
     let out = onset_pipeline(cal, OnsetParams { no_liquid_below_pour_angle: false, ..above }).process(cam_frame(1_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
     assert!(out.feedback.valid, "{:?}", out.feedback.invalid_reason);
 }
+
+#[test]
+fn a_frame_through_the_mask_gate_is_processed_as_without_the_onset_stage() {
+    use pourit_core::onset::OnsetParams;
+    // whatever the onset stage's state (armed here: the bottle lies on its side), a frame whose
+    // [mask] mask is found gives the feedback it gives without the stage (record == replay of a
+    // daemon that dropped frames does not depend on which frames armed it)
+    let (cal, pose, stream) = scene();
+    let z = stream.start.z - 0.10;
+    let truth = stream.at(stream.s_at_height(z));
+    let mask = rasterise(&cal, &stream, stream.s_at_height(z) * 1.1, 2.0);
+    let target = target_pose(&cal, truth);
+    let on = onset_pipeline(cal, OnsetParams::default()).process(cam_frame(1_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
+    let off = onset_pipeline(cal, OnsetParams { enabled: false, ..OnsetParams::default() }).process(cam_frame(1_000_000_000, &mask, 3.0, pose, target), &NoStopwatch).unwrap();
+    assert!(on.feedback.valid);
+    assert_eq!(format!("{:?}", on.feedback), format!("{:?}", off.feedback));
+    assert_eq!(on.mask.mask, off.mask.mask);
+}
