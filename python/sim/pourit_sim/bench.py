@@ -421,20 +421,20 @@ def onset_tables(results: list[dict], ocfg: OnsetConfig, meta: dict) -> tuple[di
           f"{onset.MATCH_MOUTH_RADII:g} mouth radius of the true landing point; a miss: none within "
           f"{ocfg.window_s:g} s. Medians and p90 over the detected pours; the volume is the one poured before t_det.", "",
           f"## By flow rate at {probe} (ml/s)", "", f"| flow (ml/s) {head}", "|---|---|---|---|"]
-    for low, high, label in bins(ocfg.flow_bins_ml_s):
-        d, line = row(label, [o for o in pours if _in(o[flow_key], low, high)])
-        summary["by_flow_ml_s"].append(d)
-        md.append(line)
+    def binned(edges, key, out):
+        for low, high, label in bins(edges):
+            d, line = row(label, [o for o in pours if _in(o[key], low, high)])
+            out.append(d)
+            md.append(line)
+
+    binned(ocfg.flow_bins_ml_s, flow_key, summary["by_flow_ml_s"])
     md.append(row(f"**all >= {g['min_flow_ml_s']:g} (goal)**", goal_rows)[1])
     md.append(row("all", pours)[1])
     verdict = ("met" if goal_met else "not met") if goal["episodes"] else f"not measured (no pour of at least {g['min_flow_ml_s']:g} ml/s)"
     md += ["", f"Goal over the pours of at least {g['min_flow_ml_s']:g} ml/s: latency median <= {g['latency_median_ms']:g} ms, "
                f"p90 <= {g['latency_p90_ms']:g} ms, no miss: **{verdict}**.", "",
            f"## By stream width at {probe} (pixels: lip diameter x fx / depth)", "", f"| width (px) {head}", "|---|---|---|---|"]
-    for low, high, label in bins(ocfg.width_bins_px):
-        d, line = row(label, [o for o in pours if _in(o[width_key], low, high)])
-        summary["by_width_px"].append(d)
-        md.append(line)
+    binned(ocfg.width_bins_px, width_key, summary["by_width_px"])
     md.append(row("all", pours)[1])
     md += ["", "## False onsets (valid, observed feedback while no liquid leaves the lip)", "",
            "| no-liquid video | episodes | minutes | false-onset frames | per minute |", "|---|---|---|---|---|"]
