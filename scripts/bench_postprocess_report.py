@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pourit_train.bench_postprocess import bench_frame, default_examples_dir
+from bench_postprocess import bench_frame, default_examples_dir  # scripts/bench_postprocess.py (this folder)
 
 FRAMES = ["scene1_000248", "scene2_000246"]
 NECK_POINT = np.array([0.0, 0.10, 0.0])  # config/robot.toml [source].neck_point_m

@@ -18,7 +18,7 @@ bash scripts/setup.sh --no-build --zenohd
 VPY=.venv/bin/python
 
 echo "== skeleton fixtures are scikit-image's output"
-"$VPY" -m pourit_train.skeleton_fixtures --check --real "$POURIT_EXAMPLES"
+"$VPY" scripts/gen-skeleton-fixtures.py --check --real "$POURIT_EXAMPLES"
 
 echo "== cargo test"
 cargo test --workspace --quiet

@@ -111,3 +111,21 @@ def test_the_crate_picture_is_the_dependency_graph():
     assert set(layer) == set(cargo)
     for crate, deps in cargo.items():
         assert all(layer[d] < layer[crate] for d in deps), (crate, deps)
+
+
+def test_no_committed_file_names_a_machine_path():
+    """No tracked file, text or binary (the shipped ONNX models, the sample recording), carries
+    an absolute path of the machine that made it: the exporter's per-node stack traces and the
+    quantiser's calibration folder once did (pourit_train.export.strip_provenance, portable_path)."""
+    import subprocess
+
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout.split(b"\0")
+    roots = {str(REPO).encode(), b"/work/", b"/root/", b"/home/", b"/Users/"}
+    found = []
+    for name in filter(None, files):
+        path = REPO / name.decode()
+        if not path.is_file() or path.name == "test_docs.py":
+            continue
+        data = path.read_bytes()
+        found += [f"{name.decode()}: {r.decode()}" for r in roots if r in data]
+    assert not found, found

@@ -18,6 +18,19 @@ import numpy as np
 FORMAT_VERSION = "1"
 
 
+def strip_provenance(model) -> int:
+    """Removes what the exporter records about the exporting machine: the per-node
+    ``metadata_props`` the dynamo exporter writes (``pkg.torch.onnx.stack_trace`` with the source
+    files' absolute paths, ``class_hierarchy``, ``fx_node``, ``name_scopes``, ``namespace``, the
+    rewriter's rule names). They are debugging aids of one export, not part of the model: the
+    graph, its weights and the model's own ``metadata_props`` stay. -> the number removed."""
+    n = 0
+    for node in model.graph.node:
+        n += len(node.metadata_props)
+        del node.metadata_props[:]
+    return n
+
+
 def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = None, extra: dict | None = None,
                    default_sigma: float = 0.7) -> dict:
     from .preprocess import MEAN, STD, roi_from_args
@@ -188,6 +201,7 @@ def export_onnx(ckpt_path: str, out_path: str, eval_json: str | None = None, ops
     if quantize:
         n = pack_int8_initializers(m)
         extra["pourit.weights_packed"] = n
+    strip_provenance(m)
     md = build_metadata(a, int(ck.get("iter", 0)), rep, extra, default_sigma)
     del m.metadata_props[:]
     for k, v in md.items():

@@ -93,6 +93,14 @@ class FramesReader:
         self.i = 0
 
 
+def portable_path(path: str) -> str:
+    """``path`` as the model's metadata records it: relative to the working directory when it lies
+    under it (the repository, when run from there), else as given; never the machine's absolute
+    path of a folder inside the project."""
+    absolute, cwd = os.path.abspath(path), os.path.abspath(os.getcwd())
+    return os.path.relpath(absolute, cwd) if absolute.startswith(cwd + os.sep) else path
+
+
 def calibration_reader(model: str, calib: str, frames: int, split: str = "train", seed: int = 0,
                        progress: bool = True, samples=None):
     """A calibration reader over ``frames`` frames of ``calib``'s ``split`` (or over the given
@@ -107,7 +115,7 @@ def calibration_reader(model: str, calib: str, frames: int, split: str = "train"
     domain = find_domain(calib, split)
     sp = PourItSplit(domain, split)
     idx = pick_indices(len(sp), frames, seed)
-    desc = {"source": os.path.abspath(domain), "split": split, "seed": seed,
+    desc = {"source": portable_path(domain), "split": split, "seed": seed,
             "positives": int(sum(1 for i in idx if (sp.items[i]["label"] or 0) > 0.5))}
     return FramesReader(pred, lambda i: sp.load(idx[i]), len(idx), progress=progress), desc
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +12,20 @@ import pytest
 from conftest import examples_dir
 
 from pourit_train import postprocess as pp
-from pourit_train import skeleton_fixtures
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def _load_generator():
+    """scripts/gen-skeleton-fixtures.py, the fixture generator (a script, not a package module)."""
+    spec = importlib.util.spec_from_file_location("gen_skeleton_fixtures", REPO_ROOT / "scripts" / "gen-skeleton-fixtures.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+skeleton_fixtures = _load_generator()
 EXAMPLES = Path(examples_dir()).resolve()
 FIXTURES = REPO_ROOT / "tests" / "fixtures" / "skeleton"
 

@@ -22,9 +22,12 @@ same image into different bytes is reported as a note but does not fail the chec
 
 Usage::
 
-    pourit-skeleton-fixtures                         # write into <repo>/tests/fixtures/skeleton
-    pourit-skeleton-fixtures --real /path/to/pourit-examples
-    pourit-skeleton-fixtures --check [--real DIR]    # CI: committed fixtures == scikit-image
+    python scripts/gen-skeleton-fixtures.py                    # write into <repo>/tests/fixtures/skeleton
+    python scripts/gen-skeleton-fixtures.py --real /path/to/pourit-examples
+    python scripts/gen-skeleton-fixtures.py --check [--real DIR]   # CI: committed fixtures == scikit-image
+
+A test-fixture generator, so it lives beside the other generators in scripts/, not in the training
+package (it needs the package's reference ``skeleton`` and scikit-image, the ``reference`` extra).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from typing import Callable
 import numpy as np
 from PIL import Image
 
-from .postprocess import skeleton
+from pourit_train.postprocess import skeleton
 
 #: Base seed; blob ``i`` uses ``default_rng(BASE_SEED + i)``.
 BASE_SEED = 20240601
@@ -505,7 +508,7 @@ def build_files(real_dir: Path | None) -> dict[str, bytes]:
                 "skeleton_pixels": int(b.skel.sum()),
             }
         )
-    files["manifest.json"] = (json.dumps({"generator": "pourit_train.skeleton_fixtures", "base_seed": BASE_SEED, "blobs": manifest}, indent=1) + "\n").encode()
+    files["manifest.json"] = (json.dumps({"generator": "scripts/gen-skeleton-fixtures.py", "base_seed": BASE_SEED, "blobs": manifest}, indent=1) + "\n").encode()
     if real_dir is not None:
         masks = sorted(Path(real_dir).glob("*_mask.png"))
         if not masks:
@@ -522,13 +525,8 @@ def build_files(real_dir: Path | None) -> dict[str, bytes]:
 
 
 def repo_root() -> Path:
-    """The repository root: the nearest ancestor of the working directory (or, failing that,
-    of this file) holding ``python/train/pyproject.toml``; else the working directory."""
-    for start in (Path.cwd().resolve(), Path(__file__).resolve().parent):
-        for p in (start, *start.parents):
-            if (p / "python" / "train" / "pyproject.toml").is_file():
-                return p
-    return Path.cwd().resolve()
+    """The repository root: this script's folder's parent."""
+    return Path(__file__).resolve().parents[1]
 
 
 def check(out: Path, real_dir: Path | None, strict_bytes: bool) -> list[str]:
@@ -569,8 +567,8 @@ def check(out: Path, real_dir: Path | None, strict_bytes: bool) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pourit-skeleton-fixtures``."""
-    ap = argparse.ArgumentParser(prog="pourit-skeleton-fixtures", description=__doc__.split("\n\n")[0])
+    """Entry point (``python scripts/gen-skeleton-fixtures.py``)."""
+    ap = argparse.ArgumentParser(prog="gen-skeleton-fixtures.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=None, help="fixture folder (default: <repo>/tests/fixtures/skeleton)")
     ap.add_argument("--real", type=Path, default=None, metavar="DIR", help="also write real_<frame>_skel.png for DIR/*_mask.png")
     ap.add_argument("--check", action="store_true", help="regenerate into a temp folder and fail if --out differs")

@@ -14,7 +14,9 @@ Output (printed, and written to ``--json`` if given)::
 
 Usage::
 
-    pourit-bench-postprocess [--examples DIR] [--repeats 200] [--json OUT]
+    python scripts/bench_postprocess.py [--examples DIR] [--repeats 200] [--json OUT]
+
+(scripts/bench-postprocess.sh runs it beside the Rust criterion benchmark.)
 
 ``--examples`` defaults to ``$POURIT_EXAMPLES`` or ``<repo>/../shared/data/pourit-examples``.
 """
@@ -35,8 +37,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from .postprocess import load_example, postprocess_frame, pseudo_cam_from_mask  # noqa: E402
-from .skeleton_fixtures import repo_root  # noqa: E402
+from pourit_train.postprocess import load_example, postprocess_frame, pseudo_cam_from_mask  # noqa: E402
+
+
+def repo_root() -> Path:
+    """The repository root: this script's folder's parent."""
+    return Path(__file__).resolve().parents[1]
 
 #: Cell size of the pseudo-CAM (480 / 16 = 30, the stride-16 CAM size).
 CELL = 16
@@ -73,8 +79,8 @@ def bench_frame(directory: Path, frame: str, repeats: int, **kwargs) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``pourit-bench-postprocess``."""
-    ap = argparse.ArgumentParser(prog="pourit-bench-postprocess", description="Time the Python reference post-processing on the real example frames.")
+    """Entry point (``python scripts/bench_postprocess.py``)."""
+    ap = argparse.ArgumentParser(prog="bench_postprocess.py", description="Time the Python reference post-processing on the real example frames.")
     ap.add_argument("--examples", type=Path, default=None, help="examples folder (default: $POURIT_EXAMPLES or <repo>/../shared/data/pourit-examples)")
     ap.add_argument("--repeats", type=int, default=200, help="timed repetitions per frame (default 200)")
     ap.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the results to this JSON file")
