@@ -196,9 +196,7 @@ impl StageParams {
         positive("lift.max_range_m", self.lift.max_range_m)?;
         non_negative("feedback.max_extrapolation_m", self.feedback.max_extrapolation_m)?;
         non_negative("feedback.min_parabola_aspect", self.feedback.min_parabola_aspect)?;
-        if self.feedback.linear_tail_vertices < 2 {
-            return Err(bad("feedback.linear_tail_vertices", format!("must be >= 2, got {}", self.feedback.linear_tail_vertices)));
-        }
+        positive("feedback.linear_tail_m", self.feedback.linear_tail_m)?;
         let c = &self.control;
         non_negative("control.kp", c.kp)?;
         non_negative("control.ki", c.ki)?;
@@ -392,7 +390,7 @@ base_from_camera = [
             ("[target]\nmouth_center_m = [0.0, nan, 0.0]", "target.mouth_center_m[1]"),
             ("[source]\nneck_point_m = [inf, 0.0, 0.0]", "source.neck_point_m[0]"),
             ("[feedback]\nmax_extrapolation_m = -0.1", "feedback.max_extrapolation_m"),
-            ("[feedback]\nlinear_tail_vertices = 1", "feedback.linear_tail_vertices"),
+            ("[feedback]\nlinear_tail_m = 0.0", "feedback.linear_tail_m"),
             ("[control]\nmax_speed_m_s = 0.0", "control.max_speed_m_s"),
             ("[control]\nmax_accel_m_s2 = -1.0", "control.max_accel_m_s2"),
             ("[control]\nkp = -1.0", "control.kp"),

@@ -48,13 +48,16 @@ pub struct FeedbackParams {
     /// Minimum horizontal extent of the polyline, relative to its vertical extent, for the
     /// parabola fit; below it the stream counts as vertical and is extended linearly.
     pub min_parabola_aspect: f64,
-    /// Number of polyline vertices at the lower end used for the linear extension.
-    pub linear_tail_vertices: usize,
+    /// Length of the polyline's lower end, along the polyline, whose chord gives the direction
+    /// of the linear extension (metres). A length, not a vertex count: the stream stage's
+    /// simplification spaces vertices by the stream's curvature, so the last few vertices can
+    /// span a few millimetres of a near-vertical stream, where pixel noise turns the direction.
+    pub linear_tail_m: f64,
 }
 
 impl Default for FeedbackParams {
     fn default() -> Self {
-        Self { max_extrapolation_m: 0.3, min_parabola_aspect: 0.15, linear_tail_vertices: 4 }
+        Self { max_extrapolation_m: 0.3, min_parabola_aspect: 0.15, linear_tail_m: 0.05 }
     }
 }
 
@@ -244,10 +247,9 @@ pub fn landing_point(
             }
         }
     }
-    // Linear extension of the tail.
-    let k = p.linear_tail_vertices.clamp(2, polyline.len());
-    let tail = &polyline[polyline.len() - k..];
-    let dir = tail[tail.len() - 1] - tail[0];
+    // Linear extension of the tail: the chord of the last `linear_tail_m` of the polyline (at
+    // least its last segment, at most the whole polyline).
+    let dir = last - tail_start(polyline, p.linear_tail_m);
     if dir.z >= -1e-9 {
         // The tail does not descend: fall straight down from the last point.
         let mut q = last;
@@ -256,6 +258,20 @@ pub fn landing_point(
     }
     let f = (last.z - z_rim) / -dir.z;
     Ok((last + dir * f, LandingModel::Linear))
+}
+
+/// The vertex where the polyline's last `length` (along the polyline) begins: the first vertex,
+/// walking back from the end, at which the accumulated length reaches `length`; the vertex
+/// before the last when the last segment alone is longer, the first when the polyline is shorter.
+fn tail_start(polyline: &[Vector3<f64>], length: f64) -> Vector3<f64> {
+    let mut walked = 0.0;
+    for i in (0..polyline.len() - 1).rev() {
+        walked += (polyline[i + 1] - polyline[i]).norm();
+        if walked >= length {
+            return polyline[i];
+        }
+    }
+    polyline[0]
 }
 
 /// Least-squares fit of `z = c + b s + a s^2`; returns `[c, b, a]`, `None` when singular.
@@ -354,6 +370,28 @@ mod tests {
         assert_eq!(model, LandingModel::Linear);
         // Line through the tail: y grows 0.001 per 0.02 of drop; from z 0.9 to 0.8 -> +0.005.
         assert!((q - Vector3::new(0.3, 0.205 + 0.005, 0.8)).norm() < 1e-12, "{q:?}");
+    }
+
+    #[test]
+    fn linear_tail_is_a_length_along_the_polyline() {
+        // A vertical stream 10 cm long (vertices every 1 cm) whose last 2 cm bend by 1 mm sideways
+        // (pixel noise at the lower end): a 5 cm tail follows the stream, the last 2 cm do not.
+        let mut line: Vec<_> = (0..11).map(|i| Vector3::new(0.3, 0.2, 1.0 - 0.01 * i as f64)).collect();
+        line[10].y += 0.001;
+        line[9].y += 0.0005;
+        let five_cm = FeedbackParams { linear_tail_m: 0.05, ..FeedbackParams::default() };
+        let (q, model) = landing_point(&line, &Vector3::x(), 0.8, &five_cm).unwrap();
+        assert_eq!(model, LandingModel::Linear);
+        // Chord from (0.2, 0.95) to (0.201, 0.90): 0.001 per 0.05 of drop; 0.1 more drop -> +0.002.
+        assert!((q - Vector3::new(0.3, 0.201 + 0.002, 0.8)).norm() < 1e-12, "{q:?}");
+        let two_cm = FeedbackParams { linear_tail_m: 0.02, ..FeedbackParams::default() };
+        let (q, _) = landing_point(&line, &Vector3::x(), 0.8, &two_cm).unwrap();
+        // Chord from (0.2, 0.92) to (0.201, 0.90): 0.001 per 0.02 -> +0.005 more.
+        assert!((q - Vector3::new(0.3, 0.201 + 0.005, 0.8)).norm() < 1e-12, "{q:?}");
+        // Longer than the polyline: the whole polyline's chord.
+        let long = FeedbackParams { linear_tail_m: 1.0, ..FeedbackParams::default() };
+        let (q, _) = landing_point(&line, &Vector3::x(), 0.8, &long).unwrap();
+        assert!((q - Vector3::new(0.3, 0.201 + 0.001, 0.8)).norm() < 1e-12, "{q:?}");
     }
 
     #[test]
