@@ -30,7 +30,7 @@ from . import onset, world
 from .config import OnsetConfig, SimConfig, config_from_dict
 
 PAPER = {"static": 93.3, "linear": 73.3, "random": 60.0}  # PourIt! Table 4, 15 real-robot attempts each
-GOAL = {"static": 97.0, "linear": 93.0, "random": 85.0}
+GOAL = {"static": 97.0, "linear": 97.0, "random": 93.0}
 #: The onset goal (the issue's): over the pours of at least min_flow_ml_s at t0 + 0.2 s, latency
 #: median and p90 at most these, and no miss.
 ONSET_GOAL = {"min_flow_ml_s": 1.0, "latency_median_ms": 100.0, "latency_p90_ms": 250.0}
