@@ -129,3 +129,50 @@ def test_no_committed_file_names_a_machine_path():
         data = path.read_bytes()
         found += [f"{name.decode()}: {r.decode()}" for r in roots if r in data]
     assert not found, found
+
+
+def test_no_import_cycle_inside_any_crate():
+    """Inside each crate the modules' imports form no cycle (scripts/module-cycles.py: a module
+    is a file under src/, tests and the crate root left out), and the checker finds a cycle when
+    there is one: two modules of a scratch crate that name each other."""
+    import importlib.util
+    import sys
+    import tempfile
+
+    spec = importlib.util.spec_from_file_location("module_cycles", REPO / "scripts" / "module-cycles.py")
+    mc = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mc
+    spec.loader.exec_module(mc)
+    found = {crate: comps for crate, comps in mc.report().items() if comps}
+    assert not found, found
+    with tempfile.TemporaryDirectory() as d:
+        src = Path(d) / "src"
+        (src / "b").mkdir(parents=True)
+        (src / "lib.rs").write_text("pub mod a;\npub mod b;\npub mod c;\n")
+        (src / "a.rs").write_text("use crate::b::inner::Thing;\n#[cfg(test)]\nmod tests { use crate::c::X; }\n")
+        (src / "b" / "mod.rs").write_text("pub mod inner;\n")
+        (src / "b" / "inner.rs").write_text("pub struct Thing;\nfn f() -> super::super::a::A { todo!() }\n")
+        (src / "c.rs").write_text("use crate::{a::A, b};\n")
+        g = mc.edges(mc.modules(src))
+        assert mc.cycles(g) == [[("a",), ("b", "inner")]], g
+
+
+def test_shell_functions_are_short_and_the_daemon_main_is_thin():
+    """The shells only dispatch (ripgrep's style): no function of pourit-cli or pourit-daemon
+    reaches 80 lines, and the daemon's main.rs stays under 200 (the work is in intake, serve,
+    the runtime and the library crates)."""
+    fn_start = re.compile(r"^(\s*)(?:pub(?:\([a-z]+\))? )?(?:async )?fn (\w+)")
+    long = []
+    for crate in ("pourit-cli", "pourit-daemon"):
+        for f in sorted((REPO / "crates" / crate / "src").rglob("*.rs")):
+            lines = f.read_text().split("\n")
+            for i, line in enumerate(lines):
+                m = fn_start.match(line)
+                if not m or line.rstrip().endswith(";"):
+                    continue
+                end = next((j for j in range(i + 1, len(lines)) if lines[j] == m.group(1) + "}"), None)
+                if end is not None and end - i + 1 >= 80:
+                    long.append(f"{f.relative_to(REPO)}: {m.group(2)} {end - i + 1} lines")
+    assert not long, long
+    main = (REPO / "crates" / "pourit-daemon" / "src" / "main.rs").read_text().count("\n")
+    assert main < 200, main

@@ -16,7 +16,7 @@ use clap::Parser;
 use pourit_arm::client::Event;
 use pourit_arm::gate::Mode;
 use pourit_arm::{ArmClient, ClockMode, Decision, GateConfig, Order};
-use pourit_transport::SessionOptions;
+use pourit_transport::ZenohOptions;
 use serde_json::{json, Value};
 
 #[derive(Debug, Parser)]
@@ -29,7 +29,7 @@ struct Args {
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
     #[arg(long)]
-    mode: Option<String>,
+    mode: Option<pourit_transport::Mode>,
     /// Endpoint to connect to (repeatable; default tcp/127.0.0.1:7447 without a file).
     #[arg(long)]
     connect: Vec<String>,
@@ -124,9 +124,9 @@ async fn run(a: Args) -> Result<()> {
     let lines: Lines = Arc::new(Mutex::new(out));
     let clocks = Arc::new(Clocks { t0: Instant::now(), mono0_ns: 0 });
     let unconfigured = a.connect.is_empty() && a.zenoh_config.is_none();
-    let opts = SessionOptions {
+    let opts = ZenohOptions {
         config_file: a.zenoh_config.clone(),
-        mode: a.mode.clone(),
+        mode: a.mode,
         connect: if unconfigured { vec![pourit_transport::section::DEFAULT_LISTEN.to_string()] } else { a.connect.clone() },
         multicast_scouting: Some(false),
         link: a.zenoh_config.is_none().then(|| pourit_transport::section::ZenohSection::default().link()),

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use pourit_transport::keys::{self, Keys};
-use pourit_transport::{CallbackSubscriber, LivelinessSubscriber, SessionOptions, Transport, TransportError};
+use pourit_transport::{CallbackSubscriber, LivelinessSubscriber, ZenohOptions, Transport, TransportError};
 
 use crate::gate::{ClockMode, CommandGate, Decision, GateConfig, GateCounts, Offered, Order};
 use crate::wire::{decode_command, WireError};
@@ -131,7 +131,7 @@ impl ArmClient {
     /// Opens a Zenoh session with `opts` and follows `<prefix>/<robot_id>/command` and
     /// `<prefix>/<robot_id>/alive`; `observer` (if any) sees every event as it happens, on
     /// Zenoh's thread (keep it quick).
-    pub async fn connect(opts: &SessionOptions, prefix: &str, robot_id: &str, cfg: GateConfig, observer: Option<Observer>) -> Result<Self, ArmError> {
+    pub async fn connect(opts: &ZenohOptions, prefix: &str, robot_id: &str, cfg: GateConfig, observer: Option<Observer>) -> Result<Self, ArmError> {
         let keys = Keys::new(prefix, robot_id);
         let clock = match cfg.clock {
             ClockMode::Synced => ArmClock::Wall,

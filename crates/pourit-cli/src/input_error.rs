@@ -109,7 +109,7 @@ pub enum InputError {
     Model(#[from] pourit_shell::model_source::LoadError),
     /// `[viewer]` or `--viewer` is refused.
     #[error(transparent)]
-    ViewerConfig(#[from] pourit_viewer::SectionError),
+    ViewerConfig(#[from] pourit_viewer::KeyError),
     /// The live view cannot start.
     #[error(transparent)]
     Viewer(#[from] pourit_viewer::ViewerError),

@@ -9,7 +9,7 @@ mod common;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use pourit_core::cam::{CamGeometry, CamOutput};
-use pourit_core::config::StageParams;
+use pourit_core::config::ValidParams;
 use pourit_core::frames::ContainerPoses;
 use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
 
@@ -26,7 +26,7 @@ fn bench(c: &mut Criterion) {
             UnitQuaternion::identity(),
         );
         let camera_from_target = ex.calibration.base_from_camera.inverse() * base_from_target;
-        let mut pipe = Pipeline::new(ex.calibration, StageParams::default()).unwrap();
+        let mut pipe = Pipeline::new(ex.calibration, ValidParams::default()).unwrap();
         let mut stamp = 0u64;
         group.bench_function(frame, |b| {
             b.iter(|| {

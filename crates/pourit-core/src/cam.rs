@@ -310,7 +310,9 @@ struct Cell {
 /// values are all small are skipped; the min-max normalisation's extremes are found by the same
 /// bound (branch and bound over the blocks), and the image pixels evaluated are those whose taps
 /// touch the part of the network grid at or above sigma.
-pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) -> Result<crate::mask::Mask> {
+/// Row-major, `width * height` values (the liquid mask's pixels; `crate::mask::mask_at_least` wraps
+/// them as a mask).
+pub fn pixels_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) -> Result<Vec<bool>> {
     let g = &output.geometry;
     if g.input_width == 0 || g.input_height == 0 {
         return Err(Error::Shape { what: "CAM geometry", reason: format!("network input size {}x{} must be non-zero", g.input_width, g.input_height) });
@@ -319,7 +321,7 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
     // Thresholds at or below 0 select pixels outside the crop too: the dense path says which.
     if sigma.is_nan() || sigma <= 1e-3 {
         let img = cam_to_image(output, width, height)?;
-        return Ok(crate::mask::threshold(&img, sigma));
+        return Ok(img.values.iter().map(|&v| v >= sigma).collect());
     }
     let field = InputField::new(&output.cam, g.input_width, g.input_height);
     let (xruns, yruns) = (tap_runs(&field.xs), tap_runs(&field.ys));
@@ -368,7 +370,7 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
     };
     let denom = (hi - lo) + MINMAX_EPSILON;
     let norm = |x: usize, y: usize| (field.relu_at(x, y) - lo) / denom;
-    let mut mask = crate::mask::Mask::empty(width, height);
+    let mut mask = vec![false; width as usize * height as usize];
     // Candidate blocks: those whose bound reaches sigma (less a margin far above rounding).
     let reach = sigma - 1e-4;
     let hot_cells = cells.iter().filter(|c| (upper(c.tap_max) - lo) / denom >= reach);
@@ -376,7 +378,7 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
         for c in hot_cells {
             for (x, y) in pixels(c) {
                 if norm(x, y) >= sigma {
-                    mask.data[y * width as usize + x] = true;
+                    mask[y * width as usize + x] = true;
                 }
             }
         }
@@ -405,7 +407,7 @@ pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) ->
     let inv = g.crop.inverse(g.input_width, g.input_height, width, height);
     crate::preprocess::crop_resize_region(&inv, g.input_width, g.input_height, width as usize, height as usize, (x_lo, x_hi, y_lo, y_hi), src, |u, v, value| {
         if value >= sigma {
-            mask.data[v * width as usize + u] = true;
+            mask[v * width as usize + u] = true;
         }
     })?;
     Ok(mask)
@@ -512,8 +514,8 @@ mod tests {
             let dense = cam_to_image(&out, w, h).unwrap();
             for sigma in [0.3f32, 0.5, 0.7, 0.9, 0.999] {
                 let want = crate::mask::threshold(&dense, sigma);
-                let got = mask_at_least(&out, w, h, sigma).unwrap();
-                assert_eq!(got.data, want.data, "case {case} kind {kind} {cw}x{ch} {geometry:?} sigma {sigma}");
+                let got = pixels_at_least(&out, w, h, sigma).unwrap();
+                assert_eq!(got, want.data, "case {case} kind {kind} {cw}x{ch} {geometry:?} sigma {sigma}");
                 checked += usize::from(want.count() > 0);
             }
         }

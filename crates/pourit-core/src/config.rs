@@ -7,6 +7,7 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Intrinsics;
+use crate::config_check::{bad, finite, in_open_unit, non_negative, positive};
 use crate::control::ControlParams;
 use crate::error::{Error, Result};
 use crate::feedback::{FeedbackParams, TargetParams};
@@ -97,6 +98,32 @@ pub struct StageParams {
     pub onset: OnsetParams,
 }
 
+/// Stage parameters that passed [`StageParams::validate`]: the form [`crate::pipeline::Pipeline::new`]
+/// (and the runtime's frame processor) take, so a value checked when the file was loaded is not
+/// checked again per frame or per consumer. Made only by [`ValidParams::new`] (which validates),
+/// by [`RobotConfig`]'s loader (which validated the file), or as the defaults (valid: a test says so).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ValidParams(StageParams);
+
+impl ValidParams {
+    /// Validates `params` (errors name the key).
+    pub fn new(params: StageParams) -> Result<Self> {
+        params.validate()?;
+        Ok(Self(params))
+    }
+
+    pub fn get(&self) -> &StageParams {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for ValidParams {
+    type Target = StageParams;
+    fn deref(&self) -> &StageParams {
+        &self.0
+    }
+}
+
 /// The pipeline's sections of `robot.toml` (calibration and stage parameters). The file's other
 /// sections belong to the adapters and the runtime; whoever reads the whole file names them to
 /// [`RobotConfig::from_toml_str_beside`], and any other top-level key is an error naming it.
@@ -129,42 +156,9 @@ pub struct RobotConfig {
     pub tracking: TrackingParams,
     #[serde(default)]
     pub onset: OnsetParams,
-}
-
-pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
-    Error::Config { key: key.to_string(), reason: reason.into() }
-}
-
-pub(crate) fn finite(key: &str, v: f64) -> Result<f64> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(bad(key, format!("must be a finite number, got {v}")))
-    }
-}
-
-pub(crate) fn positive(key: &str, v: f64) -> Result<()> {
-    if finite(key, v)? > 0.0 {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be > 0, got {v}")))
-    }
-}
-
-fn non_negative(key: &str, v: f64) -> Result<()> {
-    if finite(key, v)? >= 0.0 {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be >= 0, got {v}")))
-    }
-}
-
-fn in_open_unit(key: &str, v: f64) -> Result<()> {
-    if finite(key, v)? > 0.0 && v < 1.0 {
-        Ok(())
-    } else {
-        Err(bad(key, format!("must be in (0, 1), got {v}")))
-    }
+    /// The stage parameters as validated at load ([`RobotConfig::params`]).
+    #[serde(skip)]
+    checked: ValidParams,
 }
 
 impl StageParams {
@@ -265,17 +259,23 @@ impl RobotConfig {
     /// belong to someone else (not read here). Unknown keys inside core's sections, and top-level
     /// keys that are neither core's nor in `others`, are errors naming the key.
     pub fn from_toml_str_beside(text: &str, others: &[&str]) -> Result<Self> {
-        let table: toml::Table = toml::from_str(text).map_err(|e| Error::ConfigParse(e.to_string()))?;
+        let table: toml::Table = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
         if let Some(unknown) = table.keys().find(|k| !Self::SECTIONS.contains(&k.as_str()) && !others.contains(&k.as_str())) {
             let known: Vec<&str> = Self::SECTIONS.iter().chain(others).copied().collect();
             return Err(bad(unknown, format!("unknown section, expected one of {}", known.join(", "))));
         }
-        let cfg: RobotConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(e.to_string()))?;
+        let mut cfg: RobotConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
         cfg.validate()?;
+        cfg.checked = ValidParams(cfg.stage_params());
         Ok(cfg)
     }
 
-    /// The processing parameters.
+    /// The processing parameters as validated when the file was loaded: what the pipeline takes.
+    pub fn params(&self) -> ValidParams {
+        self.checked
+    }
+
+    /// The processing parameters as the sections hold them now (not validated again).
     pub fn stage_params(&self) -> StageParams {
         StageParams {
             source: self.source,
@@ -323,6 +323,30 @@ impl RobotConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `tracking.max_coast_ms` is parsed once and validated once: at load; the pipeline built from
+    /// the loaded values and its frames do not check it again (they take `ValidParams`), and a bad
+    /// value is refused at load naming the key.
+    #[test]
+    fn tracking_max_coast_ms_is_validated_once_at_load() {
+        use crate::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
+        let validations = || crate::track::VALIDATIONS.with(|n| n.get());
+        let before = validations();
+        let cfg = RobotConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 250\n")).unwrap();
+        assert_eq!(validations() - before, 1, "loading validates once");
+        assert_eq!(cfg.params().tracking.max_coast_ms, 250);
+        let mut pipe = Pipeline::new(cfg.calibration().unwrap(), cfg.params()).unwrap();
+        for stamp_ns in [1, 2, 3] {
+            let mask = crate::mask::Mask::empty(480, 480);
+            pipe.process(FrameInput { stamp_ns, perception: Perception::Mask { mask, filter: true }, poses: None, pose_status: PoseStatus::Fresh }, &NoStopwatch).unwrap();
+        }
+        assert_eq!(validations() - before, 1, "neither building the pipeline nor its frames validate again");
+        let e = RobotConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 0\n")).unwrap_err();
+        assert!(e.to_string().contains("tracking.max_coast_ms"), "{e}");
+        let bad = StageParams { tracking: TrackingParams { max_coast_ms: 0, ..TrackingParams::default() }, ..StageParams::default() };
+        assert!(ValidParams::new(bad).is_err(), "the only other way to ValidParams validates");
+        assert_eq!(ValidParams::new(StageParams::default()).unwrap(), ValidParams::default(), "the defaults are valid");
+    }
 
     pub(crate) const MINIMAL: &str = r#"
 [camera]

@@ -22,13 +22,14 @@ pub enum Error {
     #[error("degenerate geometry: {0}")]
     Degenerate(String),
 
-    /// A configuration value is out of range; `key` is the dotted path in robot.toml.
-    #[error("config key `{key}`: {reason}")]
-    Config { key: String, reason: String },
+    /// A configuration value is out of range: the key error every section owner gives.
+    #[error(transparent)]
+    Key(#[from] pourit_config::KeyError),
 
-    /// The configuration text could not be parsed.
+    /// The configuration text could not be parsed (syntax, a type, an unknown key): toml's error,
+    /// with its line, column and key.
     #[error("config: {0}")]
-    ConfigParse(String),
+    ConfigParse(Box<toml::de::Error>),
 }
 
 /// What is wrong with camera intrinsics.

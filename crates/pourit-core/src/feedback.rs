@@ -61,6 +61,44 @@ impl Default for FeedbackParams {
     }
 }
 
+// The stream tracker's part of a frame's feedback (crate::track computes it).
+
+/// Where the estimate of a frame comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum TrackState {
+    /// The frame's measurement was accepted: the estimate is the filtered position.
+    Observed,
+    /// No accepted measurement this frame (a perception gap or a gated measurement): the estimate
+    /// is the prediction, `since_observation_ns` after the last accepted observation.
+    Predicted { since_observation_ns: u64 },
+    /// No track: nothing to report.
+    Lost,
+}
+
+/// The tracker's output for one frame. Positions and velocities are base frame; `None` when lost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackEstimate {
+    #[serde(flatten)]
+    pub state: TrackState,
+    /// Estimated landing point (m).
+    pub landing_base: Option<[f64; 3]>,
+    /// Estimated lowest point (m).
+    pub lowest_base: Option<[f64; 3]>,
+    /// Estimated velocity of the landing point (m/s).
+    pub landing_velocity_base: Option<[f64; 3]>,
+    /// Position variance of the landing point per base axis (m^2).
+    pub landing_variance_m2: Option<[f64; 3]>,
+    /// This frame's measurement was outside the gate and ignored.
+    pub gated: bool,
+}
+
+impl TrackEstimate {
+    pub(crate) fn lost(gated: bool) -> Self {
+        Self { state: TrackState::Lost, landing_base: None, lowest_base: None, landing_velocity_base: None, landing_variance_m2: None, gated }
+    }
+}
+
 /// How the landing point was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -136,7 +174,7 @@ pub struct Feedback {
     /// The stream tracker's estimate for this frame (`None` with `tracking.enabled = false`).
     /// The fields above are this frame's own measurement, except on a predicted frame.
     #[serde(default)]
-    pub track: Option<crate::track::TrackEstimate>,
+    pub track: Option<TrackEstimate>,
     /// On a predicted frame (`landing_model = predicted`): why the frame itself was invalid.
     /// Its landing and lowest points are the tracker's prediction, and offset, distance and
     /// inside_mouth are computed from them and this frame's mouth centre.

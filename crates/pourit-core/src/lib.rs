@@ -8,6 +8,7 @@
 pub mod cam;
 pub mod camera;
 pub mod config;
+mod config_check;
 pub mod control;
 pub mod error;
 pub mod feedback;

@@ -27,7 +27,7 @@ use imageproc::region_labelling::{connected_components, Connectivity};
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use crate::cam::ImageCam;
+use crate::cam::{pixels_at_least, CamOutput, ImageCam};
 use crate::error::{Error, Result};
 
 /// A binary image, row-major, `true` = liquid.
@@ -231,6 +231,12 @@ fn segment_distance(u: f64, v: f64, a: &Point2<f64>, b: &Point2<f64>) -> f64 {
 /// Thresholds a normalised image CAM: `cam >= sigma`.
 pub fn threshold(cam: &ImageCam, sigma: f32) -> Mask {
     Mask { width: cam.width, height: cam.height, data: cam.values.iter().map(|&v| v >= sigma).collect() }
+}
+
+/// The liquid mask `cam_to_image(output) >= sigma` at image size, without building the dense CAM
+/// (`crate::cam::pixels_at_least`: pixel for pixel the same as [`threshold`] of it).
+pub fn mask_at_least(output: &CamOutput, width: u32, height: u32, sigma: f32) -> Result<Mask> {
+    Ok(Mask { width, height, data: pixels_at_least(output, width, height, sigma)? })
 }
 
 /// The full mask stage from a normalised image CAM and the classifier logit.

@@ -5,17 +5,18 @@
 use nalgebra::{Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::cam::{cam_to_image, mask_at_least, CamOutput, ImageCam};
-use crate::config::StageParams;
+use crate::cam::{cam_to_image, CamOutput, ImageCam};
+use crate::config::{StageParams, ValidParams};
 use crate::control::{Command, Controller};
 use crate::error::Result;
 use crate::feedback::{self, Feedback, InvalidReason, LandingModel};
 use crate::frames::{Calibration, ContainerPoses};
 use crate::lift::{lift_all, LiftedSet, StreamPlane};
-use crate::mask::{filter_components_guided, passes_gate, EmptyReason, Mask, MaskResult, PredictedStream};
+use crate::mask::{filter_components_guided, mask_at_least, passes_gate, EmptyReason, Mask, MaskResult, PredictedStream};
 use crate::onset::{source_tilt_rad, OnsetDecision, OnsetEvidence};
 use crate::skeleton::Thinner;
 use crate::stream::{polyline, Polyline2};
+pub use crate::sync::PoseStatus;
 use crate::track::{Measurement, StreamTracker, TrackEstimate, TrackState};
 
 /// A monotonic reading in nanoseconds, injected by the shell for stage timings.
@@ -42,19 +43,6 @@ pub enum Perception {
     /// stage (minimum area, neck rule, guided by the track when there is one) to it, otherwise
     /// every set pixel counts.
     Mask { mask: Mask, filter: bool },
-}
-
-/// How the shell judged the poses it paired with this frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseStatus {
-    /// Paired within the allowed skew and healthy.
-    #[default]
-    Fresh,
-    /// The nearest pose is farther than the allowed skew.
-    Stale,
-    /// The pose health gate rejected the pose track.
-    Unhealthy,
 }
 
 /// One frame's input.
@@ -132,11 +120,12 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// Validates the parameters and builds the pipeline.
-    pub fn new(calibration: Calibration, params: StageParams) -> Result<Self> {
-        params.validate()?;
+    /// Builds the pipeline from parameters validated once (at load, or by [`ValidParams::new`]);
+    /// only the calibration, which may come from the input stream, is checked here.
+    pub fn new(calibration: Calibration, params: ValidParams) -> Result<Self> {
         calibration.intrinsics.validate()?;
-        let tracker = if params.tracking.enabled { Some(StreamTracker::new(params.tracking)?) } else { None };
+        let params = *params.get();
+        let tracker = params.tracking.enabled.then(|| StreamTracker::from_valid(params.tracking));
         Ok(Self { calibration, params, thinner: Thinner::default(), tracker, controller: Controller::new(params.control), onset: OnsetEvidence::default() })
     }
 

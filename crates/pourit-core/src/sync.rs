@@ -19,7 +19,6 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::frames::ContainerPoses;
-use crate::pipeline::PoseStatus;
 
 /// Poses kept per stream.
 pub const HISTORY_CAPACITY: usize = 64;
@@ -146,6 +145,19 @@ impl PoseHealth {
         let (r, t) = self.deltas.iter().fold((0.0, 0.0), |(a, b), (r, t)| (a + r, b + t));
         r / n <= self.params.max_mean_rotation_deg && t / n <= self.params.max_mean_translation_m
     }
+}
+
+/// How the shell judged the poses it paired with this frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseStatus {
+    /// Paired within the allowed skew and healthy.
+    #[default]
+    Fresh,
+    /// The nearest pose is farther than the allowed skew.
+    Stale,
+    /// The pose health gate rejected the pose track.
+    Unhealthy,
 }
 
 /// Poses paired with one frame.

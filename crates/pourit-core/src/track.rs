@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::feedback::{Feedback, InvalidReason};
+pub use crate::feedback::{TrackEstimate, TrackState};
 
 /// Tracking parameters (robot.toml `[tracking]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -69,7 +70,9 @@ impl Default for TrackingParams {
 impl TrackingParams {
     /// Checks every value's range; errors name the key (`tracking.<field>`).
     pub fn validate(&self) -> Result<()> {
-        use crate::config::{bad, positive};
+        use crate::config_check::{bad, positive};
+        #[cfg(test)]
+        VALIDATIONS.with(|n| n.set(n.get() + 1));
         if self.max_coast_ms == 0 {
             return Err(bad("tracking.max_coast_ms", "must be >= 1 (set tracking.enabled = false to turn tracking off)"));
         }
@@ -82,6 +85,12 @@ impl TrackingParams {
         }
         Ok(())
     }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// How often [`TrackingParams::validate`] ran on this thread (a test counts them).
+    pub(crate) static VALIDATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 /// What one frame tells the tracker.
@@ -122,41 +131,6 @@ impl Measurement {
     }
 }
 
-/// Where the estimate of a frame comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "state", rename_all = "snake_case")]
-pub enum TrackState {
-    /// The frame's measurement was accepted: the estimate is the filtered position.
-    Observed,
-    /// No accepted measurement this frame (a perception gap or a gated measurement): the estimate
-    /// is the prediction, `since_observation_ns` after the last accepted observation.
-    Predicted { since_observation_ns: u64 },
-    /// No track: nothing to report.
-    Lost,
-}
-
-/// The tracker's output for one frame. Positions and velocities are base frame; `None` when lost.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TrackEstimate {
-    #[serde(flatten)]
-    pub state: TrackState,
-    /// Estimated landing point (m).
-    pub landing_base: Option<[f64; 3]>,
-    /// Estimated lowest point (m).
-    pub lowest_base: Option<[f64; 3]>,
-    /// Estimated velocity of the landing point (m/s).
-    pub landing_velocity_base: Option<[f64; 3]>,
-    /// Position variance of the landing point per base axis (m^2).
-    pub landing_variance_m2: Option<[f64; 3]>,
-    /// This frame's measurement was outside the gate and ignored.
-    pub gated: bool,
-}
-
-impl TrackEstimate {
-    fn lost(gated: bool) -> Self {
-        Self { state: TrackState::Lost, landing_base: None, lowest_base: None, landing_velocity_base: None, landing_variance_m2: None, gated }
-    }
-}
 
 /// One axis: position, velocity and their covariance `[[p00, p01], [p01, p11]]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -230,7 +204,12 @@ impl StreamTracker {
     /// pipeline's business: a tracker always tracks.)
     pub fn new(params: TrackingParams) -> Result<Self> {
         params.validate()?;
-        Ok(Self { params, track: None })
+        Ok(Self::from_valid(params))
+    }
+
+    /// A tracker from parameters already validated (the pipeline's, checked at load).
+    pub(crate) fn from_valid(params: TrackingParams) -> Self {
+        Self { params, track: None }
     }
 
     pub fn params(&self) -> &TrackingParams {

@@ -7,7 +7,7 @@
 
 use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::StageParams;
+use pourit_core::config::{StageParams, ValidParams};
 use pourit_core::feedback::LandingModel;
 use pourit_core::frames::{isometry_from_matrix, Calibration, ContainerPoses};
 use pourit_core::lift::StreamPlane;
@@ -109,7 +109,7 @@ fn run(mask: Mask, cal: Calibration, pose: Isometry3<f64>, target: Isometry3<f64
     let mut params = StageParams::default();
     params.source.neck_point_m = [0.0, 0.10, 0.0];
     params.mask.neck_max_distance_px = 200.0;
-    let mut pipe = Pipeline::new(cal, params).unwrap();
+    let mut pipe = Pipeline::new(cal, ValidParams::new(params).unwrap()).unwrap();
     pipe.process(
         FrameInput {
             stamp_ns: 5_000_000_000,
@@ -191,7 +191,7 @@ fn tracked_pipeline_guided(cal: Calibration, enabled: bool, track_max_distance_p
     params.mask.neck_max_distance_px = 200.0;
     params.mask.track_max_distance_px = track_max_distance_px;
     params.tracking.enabled = enabled;
-    Pipeline::new(cal, params).unwrap()
+    Pipeline::new(cal, ValidParams::new(params).unwrap()).unwrap()
 }
 
 /// A frame where the mask is empty is predicted from the track: the controller keeps tracking,
@@ -432,7 +432,7 @@ fn onset_pipeline(cal: Calibration, onset: pourit_core::onset::OnsetParams) -> P
     let mut params = StageParams::default();
     params.source.neck_point_m = [0.0, 0.10, 0.0];
     params.onset = onset;
-    Pipeline::new(cal, params).unwrap()
+    Pipeline::new(cal, ValidParams::new(params).unwrap()).unwrap()
 }
 
 /// A trickle: it leaves the neck with almost no speed and falls nearly straight down (2.2 cm of

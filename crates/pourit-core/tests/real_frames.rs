@@ -5,7 +5,7 @@ mod common;
 
 use common::{examples_dir, load_example, pseudo_cam, vec3, FRAMES};
 use pourit_core::cam::{CamGeometry, CamOutput};
-use pourit_core::config::StageParams;
+use pourit_core::config::ValidParams;
 use pourit_core::frames::ContainerPoses;
 use pourit_core::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
 
@@ -32,7 +32,7 @@ fn lift_matches_reference_json() {
     for frame in FRAMES {
         let ex = load_example(&dir, frame);
         let r = &ex.reference;
-        let mut pipe = Pipeline::new(ex.calibration, StageParams::default()).unwrap();
+        let mut pipe = Pipeline::new(ex.calibration, ValidParams::default()).unwrap();
         let out = pipe
             .process(
                 FrameInput {
@@ -74,7 +74,7 @@ fn pipeline_from_pseudo_cam_lands_near_reference_lowest_point() {
     for frame in FRAMES {
         let ex = load_example(&dir, frame);
         let cam = pseudo_cam(&ex.mask, 16);
-        let mut pipe = Pipeline::new(ex.calibration, StageParams::default()).unwrap();
+        let mut pipe = Pipeline::new(ex.calibration, ValidParams::default()).unwrap();
         let out = pipe
             .process(
                 FrameInput {

@@ -11,6 +11,7 @@ use pourit_core::control::CommandMode;
 use pourit_core::pipeline::Stopwatch;
 use pourit_shell::channels::Channel;
 use pourit_runtime::clock::Monotonic;
+use pourit_runtime::processor::FrameSkip;
 use pourit_runtime::stats::{lock, SharedStats};
 use pourit_session::topics::Topic;
 use serde_json::{json, Value};
@@ -130,7 +131,7 @@ impl Status {
         let received: BTreeMap<String, u64> = s.received.iter().map(|(k, v)| (key_suffix(k), *v)).collect();
         let mut bad: BTreeMap<&str, u64> = s.issues.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         for (k, v) in &s.skipped {
-            if k != "dropped" {
+            if k != FrameSkip::DROPPED {
                 *bad.entry(k.as_str()).or_default() += v;
             }
         }
@@ -149,7 +150,7 @@ impl Status {
         });
         let frame_holds: u64 = s.holds.values().sum();
         let watchdog_holds: u64 = s.watchdog_holds.values().sum();
-        let skipped: BTreeMap<&str, u64> = s.skipped.iter().filter(|(k, _)| *k != "dropped").map(|(k, v)| (k.as_str(), *v)).collect();
+        let skipped: BTreeMap<&str, u64> = s.skipped.iter().filter(|(k, _)| *k != FrameSkip::DROPPED).map(|(k, v)| (k.as_str(), *v)).collect();
         json!({
             "robot_id": self.robot,
             "state": state,
@@ -204,7 +205,7 @@ mod tests {
             let mut st = lock(&stats);
             st.issue("undecodable");
             st.skip("wrong_image_size");
-            st.skip("dropped");
+            st.skip(FrameSkip::DROPPED);
             st.arrival("/camera/image", clock.now_ns(), Some(7));
             st.arrival("/pose/camera_from_source", clock.now_ns(), None);
             st.watchdog_hold(&Command::hold(1, 200_000_000, HoldReason::StaleFeedback, Some(0)));

@@ -250,40 +250,34 @@ pub enum Provider {
     Cuda,
 }
 
+impl pourit_config::Named for Provider {
+    const NAMES: &'static [(&'static str, Self)] = &[("cpu", Provider::Cpu), ("cuda", Provider::Cuda)];
+}
+
 /// An execution provider name that is neither `cpu` nor `cuda`.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("unknown execution provider {0:?} (cpu | cuda)")]
-pub struct UnknownProvider(pub String);
+pub use pourit_config::UnknownName;
 
 impl std::str::FromStr for Provider {
-    type Err = UnknownProvider;
-    fn from_str(s: &str) -> Result<Self, UnknownProvider> {
-        match s {
-            "cpu" => Ok(Provider::Cpu),
-            "cuda" => Ok(Provider::Cuda),
-            other => Err(UnknownProvider(other.to_string())),
-        }
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        <Self as pourit_config::Named>::from_name(s)
     }
 }
 
-/// A bad value in robot.toml's `[model]` section; `key` is the dotted path.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("config key `{key}`: {reason}")]
-pub struct SectionError {
-    pub key: &'static str,
-    pub reason: String,
-}
+/// A bad value in robot.toml's `[model]` section (or a flag overriding it): the key error every
+/// section owner gives.
+pub use pourit_config::KeyError;
 
 /// Most intra-op threads a session may ask for (ONNX Runtime allocates per thread; 100000 took
 /// 1.2 GB and never finished loading).
 pub const MAX_INTRA_THREADS: usize = 256;
 
 /// Checks an intra-op thread count (`key` names the setting: config key or flag).
-pub fn check_threads(key: &'static str, n: usize) -> Result<(), SectionError> {
+pub fn check_threads(key: &'static str, n: usize) -> Result<(), KeyError> {
     if (1..=MAX_INTRA_THREADS).contains(&n) {
         Ok(())
     } else {
-        Err(SectionError { key, reason: format!("must be in 1..={MAX_INTRA_THREADS}, got {n}") })
+        Err(KeyError::new(key, format!("must be in 1..={MAX_INTRA_THREADS}, got {n}")))
     }
 }
 
@@ -333,7 +327,12 @@ fn intra_threads_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Er
 
 fn provider_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<Provider, D::Error> {
     let name = String::deserialize(d)?;
-    name.parse().map_err(|e: UnknownProvider| serde::de::Error::custom(SectionError { key: "model.execution_provider", reason: e.to_string() }))
+    name.parse().map_err(|e: UnknownName| serde::de::Error::custom(KeyError::new("model.execution_provider", e.to_string())))
+}
+
+/// Every `[model]` value is checked while it is read (`intra_threads_at_load`, `provider_at_load`).
+impl pourit_config::Section for ModelSection {
+    const NAME: &'static str = "model";
 }
 
 impl ModelSection {

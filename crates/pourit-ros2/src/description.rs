@@ -147,17 +147,13 @@ pub struct MessageDescription {
     pub msg_text: &'static str,
     /// The fields, in order.
     pub fields: &'static [Field],
-    hash: OnceLock<String>,
+    /// The RIHS01 hash, computed once (`crate::type_hash`'s `MessageDescription::type_hash`).
+    pub(crate) hash: OnceLock<String>,
 }
 
 impl MessageDescription {
     pub const fn new(type_name: &'static str, msg_text: &'static str, fields: &'static [Field]) -> Self {
         MessageDescription { type_name, msg_text, fields, hash: OnceLock::new() }
-    }
-
-    /// The RIHS01 hash of the type ([`crate::type_hash::rihs01`], computed once).
-    pub fn type_hash(&'static self) -> &'static str {
-        self.hash.get_or_init(|| crate::type_hash::rihs01(self))
     }
 
     /// Every message type this one uses, directly or not, in depth-first order of first use

@@ -4,13 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A `[ros2]` value that is not what its key needs.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("ros2.{key}: {reason}")]
-pub struct Ros2SectionError {
-    pub key: &'static str,
-    pub reason: String,
-}
+pub use pourit_config::KeyError;
+use pourit_config::Section;
 
 /// QoS reliability of the daemon's ROS 2 publishers and subscriptions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -146,8 +141,8 @@ impl Default for Ros2Section {
 
 /// A ROS 2 name: non-empty tokens of `[A-Za-z0-9_]` (not starting with a digit) separated by
 /// single '/', absolute (leading '/') when `absolute`.
-fn check_name(key: &'static str, value: &str, absolute: bool) -> Result<(), Ros2SectionError> {
-    let bad = |reason: &str| Err(Ros2SectionError { key, reason: format!("{value:?} {reason}") });
+fn check_name(key: &'static str, value: &str, absolute: bool) -> Result<(), KeyError> {
+    let bad = |reason: &str| Err(KeyError::new(format!("ros2.{key}"), format!("{value:?} {reason}")));
     let body = match value.strip_prefix('/') {
         Some(b) => b,
         None if absolute => return bad("must start with '/'"),
@@ -170,6 +165,50 @@ fn check_name(key: &'static str, value: &str, absolute: bool) -> Result<(), Ros2
     Ok(())
 }
 
+impl Section for Ros2Section {
+    const NAME: &'static str = "ros2";
+
+    /// Checks every value; the error names its key.
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.domain_id > 232 {
+            return Err(KeyError::new("ros2.domain_id", format!("{} is above 232 (ROS 2 domains are 0..=232)", self.domain_id)));
+        }
+        for (key, v, range) in [("tf_cache_ms", self.tf_cache_ms, 100..=600_000), ("tf_max_extrapolation_ms", self.tf_max_extrapolation_ms, 0..=1000), ("tf_wait_ms", self.tf_wait_ms, 0..=1000), ("tf_wait_max_frames", u64::from(self.tf_wait_max_frames), 1..=100)] {
+            if !range.contains(&v) {
+                return Err(KeyError::new(format!("ros2.{key}"), format!("{v} is not in {}..={}", range.start(), range.end())));
+            }
+        }
+        if !(1..=1000).contains(&self.depth) {
+            return Err(KeyError::new("ros2.depth", format!("{} is not in 1..=1000", self.depth)));
+        }
+        check_name("namespace", &self.namespace, true)?;
+        check_name("node_name", &self.node_name, false)?;
+        if self.node_name.contains('/') {
+            return Err(KeyError::new("ros2.node_name", format!("{:?} must be one token (no '/')", self.node_name)));
+        }
+        let mut seen: Vec<(&str, &str)> = Vec::new();
+        for (key, topic) in self.topics() {
+            if topic.is_empty() {
+                continue;
+            }
+            check_name(key, topic, true)?;
+            if let Some((other, _)) = seen.iter().find(|(_, t)| *t == topic) {
+                return Err(KeyError::new(format!("ros2.{key}"), format!("{topic:?} is also ros2.{other}")));
+            }
+            seen.push((key, topic));
+        }
+        for (key, frame) in [("base_frame", &self.base_frame), ("camera_frame", &self.camera_frame), ("source_frame", &self.source_frame), ("target_frame", &self.target_frame)] {
+            if frame.is_empty() || frame.chars().any(|c| c.is_whitespace()) {
+                return Err(KeyError::new(format!("ros2.{key}"), format!("{frame:?} must be a non-empty frame id without spaces")));
+            }
+        }
+        if self.base_frame == self.camera_frame {
+            return Err(KeyError::new("ros2.camera_frame", format!("{:?} is also ros2.base_frame", self.camera_frame)));
+        }
+        Ok(())
+    }
+}
+
 impl Ros2Section {
     /// The topic keys with their values (inputs, then outputs).
     pub fn topics(&self) -> [(&'static str, &str); 12] {
@@ -189,45 +228,6 @@ impl Ros2Section {
         ]
     }
 
-    /// Checks every value; the error names its key.
-    pub fn validate(&self) -> Result<(), Ros2SectionError> {
-        if self.domain_id > 232 {
-            return Err(Ros2SectionError { key: "domain_id", reason: format!("{} is above 232 (ROS 2 domains are 0..=232)", self.domain_id) });
-        }
-        for (key, v, range) in [("tf_cache_ms", self.tf_cache_ms, 100..=600_000), ("tf_max_extrapolation_ms", self.tf_max_extrapolation_ms, 0..=1000), ("tf_wait_ms", self.tf_wait_ms, 0..=1000), ("tf_wait_max_frames", u64::from(self.tf_wait_max_frames), 1..=100)] {
-            if !range.contains(&v) {
-                return Err(Ros2SectionError { key, reason: format!("{v} is not in {}..={}", range.start(), range.end()) });
-            }
-        }
-        if !(1..=1000).contains(&self.depth) {
-            return Err(Ros2SectionError { key: "depth", reason: format!("{} is not in 1..=1000", self.depth) });
-        }
-        check_name("namespace", &self.namespace, true)?;
-        check_name("node_name", &self.node_name, false)?;
-        if self.node_name.contains('/') {
-            return Err(Ros2SectionError { key: "node_name", reason: format!("{:?} must be one token (no '/')", self.node_name) });
-        }
-        let mut seen: Vec<(&str, &str)> = Vec::new();
-        for (key, topic) in self.topics() {
-            if topic.is_empty() {
-                continue;
-            }
-            check_name(key, topic, true)?;
-            if let Some((other, _)) = seen.iter().find(|(_, t)| *t == topic) {
-                return Err(Ros2SectionError { key, reason: format!("{topic:?} is also ros2.{other}") });
-            }
-            seen.push((key, topic));
-        }
-        for (key, frame) in [("base_frame", &self.base_frame), ("camera_frame", &self.camera_frame), ("source_frame", &self.source_frame), ("target_frame", &self.target_frame)] {
-            if frame.is_empty() || frame.chars().any(|c| c.is_whitespace()) {
-                return Err(Ros2SectionError { key, reason: format!("{frame:?} must be a non-empty frame id without spaces") });
-            }
-        }
-        if self.base_frame == self.camera_frame {
-            return Err(Ros2SectionError { key: "camera_frame", reason: format!("{:?} is also ros2.base_frame", self.camera_frame) });
-        }
-        Ok(())
-    }
 }
 
 #[cfg(test)]
@@ -264,7 +264,7 @@ mod tests {
         ] {
             let s: Ros2Section = toml::from_str(text).unwrap();
             let e = s.validate().unwrap_err().to_string();
-            assert!(e.starts_with(key), "{text}: {e}");
+            assert!(e.starts_with(&format!("config key `{key}`: ")), "{text}: {e}");
         }
         assert!(toml::from_str::<Ros2Section>("reliability = \"sometimes\"").is_err());
         assert!(toml::from_str::<Ros2Section>("images = \"undistorted\"").unwrap_err().to_string().contains("rectified"));

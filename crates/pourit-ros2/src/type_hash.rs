@@ -101,6 +101,13 @@ pub fn type_description_json(desc: &'static MessageDescription) -> String {
     String::from_utf8(out).unwrap_or_default()
 }
 
+impl MessageDescription {
+    /// The RIHS01 hash of the type ([`rihs01`], computed once).
+    pub fn type_hash(&'static self) -> &'static str {
+        self.hash.get_or_init(|| rihs01(self))
+    }
+}
+
 /// `RIHS01_` and the lowercase hex SHA-256 of [`type_description_json`].
 pub fn rihs01(desc: &'static MessageDescription) -> String {
     let digest = Sha256::digest(type_description_json(desc).as_bytes());

@@ -119,6 +119,12 @@ pub enum LoopMsg {
     Done(Done),
 }
 
+impl From<Done> for LoopMsg {
+    fn from(d: Done) -> Self {
+        LoopMsg::Done(d)
+    }
+}
+
 /// A finished frame for the sink.
 #[derive(Debug)]
 pub struct FrameDone {

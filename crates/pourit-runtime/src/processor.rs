@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 use image::RgbImage;
 use pourit_core::cam::CamOutput;
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::StageParams;
+use pourit_core::config::{StageParams, ValidParams};
 use pourit_core::frames::Calibration;
 use pourit_core::mask::Mask;
 use pourit_core::nalgebra::Isometry3;
@@ -83,9 +83,13 @@ pub enum FrameSkip {
 }
 
 impl FrameSkip {
+    /// [`FrameSkip::Dropped`]'s kind: frames the live loop replaced by a newer one (counted apart
+    /// from the frames skipped for a fault).
+    pub const DROPPED: &'static str = "dropped";
+
     pub fn kind(&self) -> &'static str {
         match self {
-            FrameSkip::Dropped { .. } => "dropped",
+            FrameSkip::Dropped { .. } => Self::DROPPED,
             FrameSkip::NoCalibration { .. } => "no_calibration",
             FrameSkip::CorruptImage { .. } => "corrupt_image",
             FrameSkip::WrongImageSize { .. } => "wrong_image_size",
@@ -159,7 +163,7 @@ impl Perceiver for NoModel {
 
 /// The processor's sequential state.
 pub struct FrameProcessor {
-    params: StageParams,
+    params: ValidParams,
     options: OutputOptions,
     intrinsics: Option<Intrinsics>,
     base_from_camera: Option<Isometry3<f64>>,
@@ -179,7 +183,7 @@ pub struct FrameProcessor {
 
 impl FrameProcessor {
     /// `fallback`: calibration used until (unless) the inputs provide their own.
-    pub fn new(params: StageParams, fallback: Option<Calibration>, options: OutputOptions) -> Self {
+    pub fn new(params: ValidParams, fallback: Option<Calibration>, options: OutputOptions) -> Self {
         Self {
             params,
             options,
@@ -465,7 +469,7 @@ mod tests {
 
     #[test]
     fn a_raw_frame_of_the_wrong_size_is_refused_before_conversion() {
-        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut p = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default());
         let mut n = NoLiquid(0);
         let img = |w: u32, h: u32, n: usize| ImageMsg { raw: Some(RawLayout { width: w, height: h, step: w * 3 }), stamp_ns: 1, format: "rgb8".into(), data: vec![90; n] };
         assert_eq!(p.process_image(&img(4000, 4000, 10), &mut n, &NoStopwatch).unwrap_err().kind(), "wrong_image_size");
@@ -480,7 +484,7 @@ mod tests {
         // the classifier's negative frame is NO_LIQUID (the onset stage, which would relax the
         // gate for the tilted source, is pourit-core's to test)
         let params = StageParams { onset: pourit_core::onset::OnsetParams { enabled: false, ..Default::default() }, ..StageParams::default() };
-        let mut p = FrameProcessor::new(params, Some(calibration()), OutputOptions::default());
+        let mut p = FrameProcessor::new(ValidParams::new(params).unwrap(), Some(calibration()), OutputOptions::default());
         let mut n = NoLiquid(0);
         // No source pose at all.
         let out = p.process_image(&image_at(0), &mut n, &NoStopwatch).unwrap();
@@ -506,7 +510,7 @@ mod tests {
 
     #[test]
     fn bad_images_are_skipped_with_their_reason() {
-        let mut p = FrameProcessor::new(StageParams::default(), None, OutputOptions::default());
+        let mut p = FrameProcessor::new(ValidParams::default(), None, OutputOptions::default());
         let mut n = NoLiquid(0);
         assert!(matches!(p.process_image(&image_at(0), &mut n, &NoStopwatch), Err(FrameSkip::NoCalibration { .. })));
         p.handle(Input::Calibration(calibration().intrinsics)).unwrap();
@@ -530,7 +534,7 @@ mod tests {
 
     #[test]
     fn oracle_masks_replace_the_perceiver_and_pair_by_stamp() {
-        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        let mut p = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
         let mut n = NoLiquid(0);
         assert!(p.oracle_masks());
         // No mask for this image: skipped with its reason, the perceiver never runs.
@@ -550,7 +554,7 @@ mod tests {
         assert_eq!(p.process_image(&image_at(300), &mut n, &NoStopwatch).unwrap_err().kind(), "bad_oracle_mask");
         assert_eq!(n.0, 0);
         // Without oracle mode masks are ignored and the perceiver runs.
-        let mut q = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut q = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default());
         let mut n = NoLiquid(0);
         q.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: 0, format: "png".into(), data: mask_png(32, 24, stripe) })).unwrap();
         assert!(q.process_image(&image_at(0), &mut n, &NoStopwatch).unwrap().cam.is_some());
@@ -559,7 +563,7 @@ mod tests {
 
     #[test]
     fn waiting_oracle_masks_are_bounded() {
-        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+        let mut p = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
         for k in 0..(MAX_ORACLE_MASKS as u64 + 10) {
             p.handle(Input::OracleMask(ImageMsg { raw: None, stamp_ns: k, format: "png".into(), data: vec![] })).unwrap();
         }
@@ -606,12 +610,12 @@ mod tests {
         // the start of its data.
         let bomb = png_header(20_000, 20_000);
         assert_eq!(image::ImageReader::with_format(std::io::Cursor::new(&bomb), image::ImageFormat::Png).into_dimensions().unwrap(), (20_000, 20_000));
-        let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default());
+        let mut p = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default());
         let mut n = NoLiquid(0);
         let e = p.process_image(&ImageMsg { raw: None, stamp_ns: 1, format: "png".into(), data: bomb }, &mut n, &NoStopwatch).unwrap_err();
         assert!(matches!(e, FrameSkip::WrongImageSize { width: 20_000, height: 20_000, .. }), "{e}");
         let params = StageParams { limits: LimitsParams { max_image_pixels: 1000 }, ..StageParams::default() };
-        let mut p = FrameProcessor::new(params, None, OutputOptions::default());
+        let mut p = FrameProcessor::new(ValidParams::new(params).unwrap(), None, OutputOptions::default());
         let big = Intrinsics::new(500.0, 500.0, 16.0, 16.0, 40, 30).unwrap();
         let e = p.handle(Input::Calibration(big)).unwrap_err();
         assert_eq!(e.kind(), "calibration_too_large");

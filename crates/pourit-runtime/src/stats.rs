@@ -13,7 +13,7 @@ use pourit_core::control::{Command, CommandMode};
 use pourit_core::feedback::LandingModel;
 use pourit_session::proto::GroundTruth;
 
-use crate::processor::Processed;
+use crate::processor::{FrameSkip, Processed};
 
 /// Median and spread of a sample: the one summary statistic of every report (replay summary,
 /// `bench`, `publish` latencies).
@@ -260,7 +260,7 @@ impl RunStats {
 
     /// Images that arrived and were dropped for a newer one.
     pub fn dropped(&self) -> u64 {
-        self.skipped.get("dropped").copied().unwrap_or(0)
+        self.skipped.get(FrameSkip::DROPPED).copied().unwrap_or(0)
     }
 
     pub fn summary(&self) -> Summary {

@@ -12,7 +12,6 @@ use pourit_session::outputs::{self, OutputOptions};
 use pourit_session::writer::OutMessage;
 use pourit_session::SessionError;
 
-use crate::frame_loop::LoopMsg;
 use crate::processor::{perceive, Admitted, FrameSkip, Perceived, Perceiver, Processed};
 
 /// Which pictures a sink wants rendered for each processed frame.
@@ -65,8 +64,8 @@ pub(crate) struct Workers {
 
 impl Workers {
     /// One thread per perceiver (`None`: a worker without a model, for oracle masks); results go
-    /// to `done`.
-    pub(crate) fn start(perceivers: Vec<Option<Box<dyn Perceiver>>>, stopwatch: Arc<dyn Stopwatch + Send + Sync>, done: Sender<LoopMsg>) -> std::io::Result<Self> {
+    /// to `done` as whatever message the loop's channel carries (`M: From<Done>`).
+    pub(crate) fn start<M: From<Done> + Send + 'static>(perceivers: Vec<Option<Box<dyn Perceiver>>>, stopwatch: Arc<dyn Stopwatch + Send + Sync>, done: Sender<M>) -> std::io::Result<Self> {
         let (work_tx, work_rx) = sync_channel::<Work>(perceivers.len().max(1) * 2);
         let work_rx = Arc::new(Mutex::new(work_rx));
         let mut threads = Vec::new();
@@ -105,7 +104,7 @@ impl Drop for Workers {
     }
 }
 
-fn work_loop(mut perceiver: Option<Box<dyn Perceiver>>, work: &Mutex<Receiver<Work>>, stopwatch: &dyn Stopwatch, done: &Sender<LoopMsg>) {
+fn work_loop<M: From<Done>>(mut perceiver: Option<Box<dyn Perceiver>>, work: &Mutex<Receiver<Work>>, stopwatch: &dyn Stopwatch, done: &Sender<M>) {
     loop {
         let next = match work.lock() {
             Ok(rx) => rx.recv(),
@@ -122,7 +121,7 @@ fn work_loop(mut perceiver: Option<Box<dyn Perceiver>>, work: &Mutex<Receiver<Wo
                 Done::Rendered { out, processed, rendered }
             }
         };
-        if done.send(LoopMsg::Done(result)).is_err() {
+        if done.send(M::from(result)).is_err() {
             return;
         }
     }

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use pourit_core::cam::{Cam, CamGeometry, CamOutput};
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::StageParams;
+use pourit_core::config::{StageParams, ValidParams};
 use pourit_core::control::{Command, CommandMode, HoldReason};
 use pourit_core::feedback::InvalidReason;
 use pourit_core::frames::Calibration;
@@ -134,7 +134,7 @@ fn start(schedule: Schedule, jobs: usize, delay: Duration, clock: Monotonic) -> 
     // every frame a classifier negative, NO_LIQUID (the onset stage, which relaxes the gate while
     // the source is tilted, is pourit-core's to test)
     let params = StageParams { onset: pourit_core::onset::OnsetParams { enabled: false, ..Default::default() }, ..StageParams::default() };
-    let processor = FrameProcessor::new(params, Some(calibration()), OutputOptions::live());
+    let processor = FrameProcessor::new(ValidParams::new(params).unwrap(), Some(calibration()), OutputOptions::live());
     let perceivers: Vec<Option<Box<dyn Perceiver>>> = (0..jobs).map(|_| Some(Box::new(NoLiquid { delay }) as Box<dyn Perceiver>)).collect();
     FrameLoop::start(config(schedule, jobs), processor, perceivers, Arc::new(clock)).unwrap()
 }

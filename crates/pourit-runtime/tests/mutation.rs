@@ -7,7 +7,7 @@
 //! `POURIT_FUZZ_CASES=1000000 cargo test --release -p pourit-runtime --test mutation`.
 
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::StageParams;
+use pourit_core::config::ValidParams;
 use pourit_core::frames::{Calibration, ContainerPoses};
 use pourit_core::mask::Mask;
 use pourit_core::nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
@@ -37,7 +37,7 @@ fn mutated_images_and_masks_never_panic_the_processor() {
     let jpeg = outputs::jpeg(32, 24, &rgb, 90).unwrap();
     let grey: Vec<u8> = (0..32 * 24).map(|i| if i % 32 == 16 { 255 } else { 0 }).collect();
     let mask = outputs::png(32, 24, &grey, image::ExtendedColorType::L8).unwrap();
-    let mut p = FrameProcessor::new(StageParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
+    let mut p = FrameProcessor::new(ValidParams::default(), Some(calibration()), OutputOptions::default()).with_oracle_masks();
     p.handle(Input::SourcePose { stamp_ns: 0, camera_from_source: Isometry3::translation(0.0, 0.0, 0.6) }).unwrap();
     let (mut ok, mut skipped) = (0usize, 0usize);
     for case in 0..cases() {
@@ -85,7 +85,7 @@ fn random_masks_never_panic_the_pipeline() {
                 }
             }
         }
-        let mut pipeline = Pipeline::new(cal, StageParams::default()).unwrap();
+        let mut pipeline = Pipeline::new(cal, ValidParams::default()).unwrap();
         for filter in [false, true] {
             let input = FrameInput { stamp_ns: case as u64, perception: Perception::Mask { mask: m.clone(), filter }, poses, pose_status: PoseStatus::Fresh };
             let _ = pipeline.process(input, &NoStopwatch);

@@ -27,21 +27,25 @@ pub struct FolderFrame {
 }
 
 fn file_err(path: &Path, reason: impl std::fmt::Display) -> SessionError {
-    SessionError::File { path: path.display().to_string(), reason: reason.to_string() }
+    SessionError::File { path: path.to_path_buf(), reason: reason.to_string() }
+}
+
+fn io_err<'a>(path: &'a Path, what: &'static str) -> impl FnOnce(std::io::Error) -> SessionError + 'a {
+    move |source| SessionError::Io { path: path.to_path_buf(), what, source }
 }
 
 fn read_text(path: &Path) -> Result<String, SessionError> {
-    std::fs::read_to_string(path).map_err(|e| file_err(path, format!("cannot read: {e}")))
+    std::fs::read_to_string(path).map_err(io_err(path, "cannot read"))
 }
 
 /// The frames of `dir` (or of `dir/frames`), sorted by name.
 pub fn list_frames(dir: &Path) -> Result<Vec<(String, PathBuf)>, SessionError> {
     let sub = dir.join("frames");
     let root = if sub.is_dir() { sub } else { dir.to_path_buf() };
-    let entries = std::fs::read_dir(&root).map_err(|e| file_err(&root, format!("cannot list folder: {e}")))?;
+    let entries = std::fs::read_dir(&root).map_err(io_err(&root, "cannot list folder"))?;
     let mut frames = Vec::new();
     for e in entries {
-        let e = e.map_err(|e| file_err(&root, format!("cannot list folder: {e}")))?;
+        let e = e.map_err(io_err(&root, "cannot list folder"))?;
         let name = e.file_name().to_string_lossy().into_owned();
         for suffix in ["_rgb.png", "_rgb.jpg", "_rgb.jpeg"] {
             if let Some(stem) = name.strip_suffix(suffix) {
@@ -193,7 +197,7 @@ pub fn make_session_with_progress<W: std::io::Write + std::io::Seek>(dir: &Path,
     use pourit_core::camera::Intrinsics;
 
     if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
-        return Err(SessionError::File { path: dir.display().to_string(), reason: format!("--rate must be positive, got {}", opts.rate_hz) });
+        return Err(SessionError::File { path: dir.to_path_buf(), reason: format!("--rate must be positive, got {}", opts.rate_hz) });
     }
     let frames = list_frames(dir)?;
     let mut w = SessionWriter::new(out)?;
@@ -217,7 +221,7 @@ pub fn make_session_with_progress<W: std::io::Write + std::io::Seek>(dir: &Path,
         last_stamp = Some(f.stamp_ns);
         first_stamp.get_or_insert(f.stamp_ns);
         let t = f.stamp_ns;
-        let bytes = std::fs::read(path).map_err(|e| file_err(path, format!("cannot read: {e}")))?;
+        let bytes = std::fs::read(path).map_err(io_err(path, "cannot read"))?;
         let img = image::load_from_memory(&bytes).map_err(|e| file_err(path, format!("cannot decode image: {e}")))?.into_rgb8();
         let k = Intrinsics::from_matrix(&f.camera_matrix, img.width(), img.height()).map_err(|e| file_err(path, e))?;
         if last_k != Some(k) {

@@ -35,16 +35,21 @@ pub const POURIT_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// Errors of the session adapter (files and MCAP records).
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
-    #[error("{path}: {reason}")]
-    File { path: String, reason: String },
+    /// A file or folder could not be read, listed, created or written.
+    #[error("{}: {what}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file's content is not what the format needs (a folder session's matrix, a capture time).
+    #[error("{}: {reason}", path.display())]
+    File { path: std::path::PathBuf, reason: String },
+    /// The MCAP library's error (a corrupt record, a failed write).
     #[error("MCAP: {0}")]
-    Mcap(String),
+    Mcap(#[from] mcap::McapError),
     #[error("encoding {what}: {reason}")]
     Encode { what: &'static str, reason: String },
 }
 
-impl From<mcap::McapError> for SessionError {
-    fn from(e: mcap::McapError) -> Self {
-        SessionError::Mcap(e.to_string())
-    }
-}

@@ -227,7 +227,7 @@ pub struct SessionReader<R: std::io::Read> {
 impl SessionReader<std::io::BufReader<std::fs::File>> {
     /// Opens a session file.
     pub fn open(path: &std::path::Path) -> Result<Self, crate::SessionError> {
-        let f = std::fs::File::open(path).map_err(|e| crate::SessionError::File { path: path.display().to_string(), reason: format!("cannot read: {e}") })?;
+        let f = std::fs::File::open(path).map_err(|source| crate::SessionError::Io { path: path.to_path_buf(), what: "cannot read", source })?;
         Ok(Self::new(std::io::BufReader::with_capacity(READ_SIZE, f)))
     }
 }

@@ -55,15 +55,15 @@ fn qos_yaml(reliable: bool, transient_local: bool, depth: u32, indent: usize) ->
     )
 }
 
-fn file_error(path: &Path, what: &str, e: impl std::fmt::Display) -> SessionError {
-    SessionError::File { path: path.display().to_string(), reason: format!("{what}: {e}") }
+fn file_error(path: &Path, what: &'static str, source: std::io::Error) -> SessionError {
+    SessionError::Io { path: path.to_path_buf(), what, source }
 }
 
 impl Rosbag2Writer {
     /// Creates the bag folder `dir` (which must not exist, as with `ros2 bag record -o`).
     pub fn create(dir: &Path) -> Result<Self, SessionError> {
         if dir.exists() {
-            return Err(SessionError::File { path: dir.display().to_string(), reason: "exists: a rosbag2 output is a new folder".into() });
+            return Err(SessionError::File { path: dir.to_path_buf(), reason: "exists: a rosbag2 output is a new folder".into() });
         }
         std::fs::create_dir_all(dir).map_err(|e| file_error(dir, "cannot create folder", e))?;
         let stem = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "bag".into());

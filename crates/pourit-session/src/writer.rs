@@ -52,7 +52,7 @@ pub struct SessionWriter<W: Write + Seek> {
 impl SessionWriter<BufWriter<File>> {
     /// Creates (or replaces) `path`.
     pub fn create(path: &Path) -> Result<Self, SessionError> {
-        let f = File::create(path).map_err(|e| SessionError::File { path: path.display().to_string(), reason: format!("cannot create: {e}") })?;
+        let f = File::create(path).map_err(|source| SessionError::Io { path: path.to_path_buf(), what: "cannot create", source })?;
         Self::new(BufWriter::with_capacity(1 << 20, f))
     }
 
@@ -60,7 +60,7 @@ impl SessionWriter<BufWriter<File>> {
     /// metadata record: format, version, `producer`, then `extra` entries.
     pub fn create_session(path: &Path, producer: &str, extra: &[(&str, String)]) -> Result<Self, SessionError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| SessionError::File { path: dir.display().to_string(), reason: format!("cannot create folder: {e}") })?;
+            std::fs::create_dir_all(dir).map_err(|source| SessionError::Io { path: dir.to_path_buf(), what: "cannot create folder", source })?;
         }
         let mut w = Self::create(path)?;
         w.session_header(producer, extra)?;
@@ -148,7 +148,7 @@ impl<W: Write + Seek> SessionWriter<W> {
     pub fn finish(mut self) -> Result<W, SessionError> {
         self.inner.finish()?;
         let mut w = self.inner.into_inner();
-        w.flush().map_err(|e| SessionError::Mcap(format!("flushing the file: {e}")))?;
+        w.flush().map_err(mcap::McapError::Io)?;
         Ok(w)
     }
 }

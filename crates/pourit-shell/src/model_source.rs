@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use pourit_model::{CamModel, ModelError, ModelSection, Provider, SectionError, UnknownProvider};
+use pourit_model::{CamModel, KeyError, ModelError, ModelSection, Provider};
 
 use crate::config::relative_to;
 
@@ -16,7 +16,7 @@ pub struct ModelOverrides {
     pub model: Option<PathBuf>,
     pub onnxruntime_lib: Option<PathBuf>,
     pub threads: Option<usize>,
-    pub provider: Option<String>,
+    pub provider: Option<Provider>,
     pub flip_tta: bool,
     /// Idle inference threads sleep instead of spin-waiting (overrides `model.spin_wait`).
     pub no_spin_wait: bool,
@@ -37,8 +37,8 @@ pub struct ModelArgs {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Execution provider: cpu or cuda (falls back to CPU with a warning).
-    #[arg(long)]
-    pub provider: Option<String>,
+    #[arg(long, value_parser = <Provider as pourit_config::Named>::from_name)]
+    pub provider: Option<Provider>,
     /// Horizontal-flip test-time augmentation.
     #[arg(long)]
     pub flip_tta: bool,
@@ -50,7 +50,7 @@ pub struct ModelArgs {
 impl ModelArgs {
     /// The overrides these flags give.
     pub fn overrides(&self) -> ModelOverrides {
-        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider.clone(), flip_tta: self.flip_tta, no_spin_wait: self.no_spin_wait }
+        ModelOverrides { model: self.model.clone(), onnxruntime_lib: self.onnxruntime_lib.clone(), threads: self.threads, provider: self.provider, flip_tta: self.flip_tta, no_spin_wait: self.no_spin_wait }
     }
 
     /// Loads the model from these flags and `[model]` of the config at the given path.
@@ -64,9 +64,7 @@ impl ModelArgs {
 pub enum LoadError {
     /// `--threads` out of range.
     #[error(transparent)]
-    Threads(#[from] SectionError),
-    #[error("--provider: {0}")]
-    Provider(#[from] UnknownProvider),
+    Threads(#[from] KeyError),
     #[error(transparent)]
     Model(#[from] ModelError),
 }
@@ -97,8 +95,8 @@ pub fn model_options(o: &ModelOverrides, config: Option<(&Path, &ModelSection)>)
     let default = ModelSection::default();
     let section = config.map_or(&default, |(_, s)| s);
     let mut opts = section.options();
-    if let Some(p) = &o.provider {
-        opts.provider = p.parse::<Provider>()?;
+    if let Some(p) = o.provider {
+        opts.provider = p;
     }
     if let Some(t) = o.threads {
         pourit_model::check_threads("--threads", t)?;
@@ -136,14 +134,15 @@ mod tests {
         let o = model_options(&ModelOverrides::default(), Some((at, &cfg))).unwrap();
         assert_eq!((o.intra_threads, o.provider, o.flip_tta), (3, Provider::Cpu, false));
         assert_eq!(o.onnxruntime_lib, Some(PathBuf::from("/opt/ort/libonnxruntime.so")));
-        let o = model_options(&ModelOverrides { threads: Some(1), provider: Some("cuda".into()), flip_tta: true, ..Default::default() }, Some((at, &cfg))).unwrap();
+        let o = model_options(&ModelOverrides { threads: Some(1), provider: Some(Provider::Cuda), flip_tta: true, ..Default::default() }, Some((at, &cfg))).unwrap();
         assert_eq!((o.intra_threads, o.provider, o.flip_tta), (1, Provider::Cuda, true));
         let o = model_options(&ModelOverrides::default(), None).unwrap();
         assert_eq!((o.intra_threads, o.provider, o.onnxruntime_lib), (2, Provider::Cpu, None));
-        let e = model_options(&ModelOverrides { provider: Some("tpu".into()), ..Default::default() }, None).unwrap_err();
-        assert!(e.to_string().starts_with("--provider: "), "{e}");
+        // --provider is typed by clap: an unknown word is refused with the words it knows.
+        let err = <ModelArgs as clap::Args>::augment_args(clap::Command::new("t")).try_get_matches_from(["t", "--provider", "tpu"]).unwrap_err().to_string();
+        assert!(err.contains("--provider") && err.contains(r#"must be one of "cpu", "cuda", got "tpu""#), "{err}");
         let e = model_options(&ModelOverrides { threads: Some(0), ..Default::default() }, None).unwrap_err();
-        assert!(matches!(&e, LoadError::Threads(SectionError { key: "--threads", .. })), "{e}");
+        assert!(matches!(&e, LoadError::Threads(KeyError { key, .. }) if key == "--threads"), "{e}");
         let relative = section("onnxruntime_lib = \"lib/libonnxruntime.so\"\n");
         assert_eq!(model_options(&ModelOverrides::default(), Some((at, &relative))).unwrap().onnxruntime_lib, Some(PathBuf::from("/robots/r1/lib/libonnxruntime.so")));
     }

@@ -4,12 +4,12 @@
 use std::collections::BTreeMap;
 
 use pourit_viewer::section::options_with_flag;
-use pourit_viewer::{SectionError, ServerOptions, Viewer, ViewerError, ViewerSection};
+use pourit_viewer::{KeyError, ServerOptions, Viewer, ViewerError, ViewerSection};
 
 /// The live view's options, `None` when it is off (no `--viewer` and `viewer.enabled = false`).
 /// `addr` (a `--viewer` flag) replaces `viewer.bind`; `allow_remote` adds to
 /// `viewer.allow_remote`.
-pub fn viewer_options(section: &ViewerSection, addr: Option<&str>, allow_remote: bool) -> Result<Option<ServerOptions>, SectionError> {
+pub fn viewer_options(section: &ViewerSection, addr: Option<&str>, allow_remote: bool) -> Result<Option<ServerOptions>, KeyError> {
     if addr.is_none() && !section.enabled {
         return Ok(None);
     }

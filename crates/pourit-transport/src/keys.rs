@@ -2,7 +2,7 @@
 //! interface, plus the liveliness token and the status queryable. What each key carries (its
 //! schema, its session topic) is joined in `pourit_shell::channels`.
 
-use crate::SectionError;
+use crate::KeyError;
 
 /// One key of the interface: its suffix under `<prefix>/<robot_id>/`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,12 +36,12 @@ pub const CLOCK: &str = "clock";
 
 /// Checks robot.toml's `topics.prefix` / `topics.robot_id` (`key` names the field): a non-empty
 /// key expression without wildcards or edge slashes; `single_chunk` also forbids '/'.
-pub fn check_key_part(key: &'static str, value: &str, single_chunk: bool) -> Result<(), SectionError> {
+pub fn check_key_part(key: &'static str, value: &str, single_chunk: bool) -> Result<(), KeyError> {
     if value.is_empty() || value.contains(['*', '$', '?', '#']) || value.starts_with('/') || value.ends_with('/') {
-        return Err(SectionError { key, reason: format!("must be a non-empty key expression chunk without wildcards or edge slashes, got {value:?}") });
+        return Err(KeyError::value(key, format!("{value:?}"), "must be a non-empty key expression chunk without wildcards or edge slashes"));
     }
     if single_chunk && value.contains('/') {
-        return Err(SectionError { key, reason: "must be a single key chunk (no '/')".into() });
+        return Err(KeyError::new(key, "must be a single key chunk (no '/')"));
     }
     Ok(())
 }

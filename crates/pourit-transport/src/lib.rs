@@ -23,10 +23,20 @@ use zenoh::Wait;
 /// Errors of the adapter.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
-    #[error("zenoh configuration {what}: {reason}")]
-    Config { what: String, reason: String },
-    #[error("zenoh: {what}: {reason}")]
-    Zenoh { what: String, reason: String },
+    /// A Zenoh configuration file or value that Zenoh refuses: which one, and Zenoh's error.
+    #[error("zenoh configuration {what}: {source}")]
+    Config {
+        what: String,
+        #[source]
+        source: zenoh::Error,
+    },
+    /// A Zenoh operation that failed: what was being done, and Zenoh's error.
+    #[error("zenoh: {what}: {source}")]
+    Zenoh {
+        what: String,
+        #[source]
+        source: zenoh::Error,
+    },
     /// The configuration asks for security it would not get (or sets TLS certificates next to a
     /// plain endpoint); the session is not opened.
     #[error(transparent)]
@@ -35,16 +45,12 @@ pub enum TransportError {
 
 fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError {
     let what = what.into();
-    move |e| TransportError::Zenoh { what, reason: e.to_string() }
+    move |source| TransportError::Zenoh { what, source }
 }
 
-/// A bad value in robot.toml's `[zenoh]` or `[topics]` section; `key` is the dotted path.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("config key `{key}`: {reason}")]
-pub struct SectionError {
-    pub key: &'static str,
-    pub reason: String,
-}
+/// A bad value in robot.toml's `[zenoh]` or `[topics]` section: the key error every section
+/// owner gives.
+pub use pourit_config::{KeyError, Named, UnknownName};
 
 /// Zenoh's session mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -55,34 +61,29 @@ pub enum Mode {
     Router,
 }
 
+impl Named for Mode {
+    const NAMES: &'static [(&'static str, Self)] = &[("peer", Mode::Peer), ("client", Mode::Client), ("router", Mode::Router)];
+}
+
 impl Mode {
     pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Peer => "peer",
-            Mode::Client => "client",
-            Mode::Router => "router",
-        }
+        self.name()
     }
 }
 
 impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "peer" => Ok(Mode::Peer),
-            "client" => Ok(Mode::Client),
-            "router" => Ok(Mode::Router),
-            other => Err(format!("must be \"peer\", \"client\" or \"router\", got {other:?}")),
-        }
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        Self::from_name(s)
     }
 }
 
 /// How to open the session: a Zenoh JSON5 config file, then these overrides.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct SessionOptions {
+pub struct ZenohOptions {
     pub config_file: Option<PathBuf>,
     /// "peer" (default), "client" or "router".
-    pub mode: Option<String>,
+    pub mode: Option<Mode>,
     /// Endpoints such as `tcp/127.0.0.1:7447`.
     pub connect: Vec<String>,
     pub listen: Vec<String>,
@@ -124,21 +125,21 @@ impl LinkOptions {
 }
 
 fn json5_string_list(items: &[String]) -> Result<String, TransportError> {
-    serde_json::to_string(items).map_err(|e| TransportError::Config { what: "endpoint list".into(), reason: e.to_string() })
+    serde_json::to_string(items).map_err(|e| TransportError::Config { what: "endpoint list".into(), source: Box::new(e) })
 }
 
-impl SessionOptions {
+impl ZenohOptions {
     /// The Zenoh configuration these options describe; refused when it asks for security it
     /// would not get ([`security::check`]).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, TransportError> {
         let mut config = match &self.config_file {
-            Some(p) => zenoh::Config::from_file(p).map_err(|e| TransportError::Config { what: p.display().to_string(), reason: e.to_string() })?,
+            Some(p) => zenoh::Config::from_file(p).map_err(|source| TransportError::Config { what: p.display().to_string(), source })?,
             None => zenoh::Config::default(),
         };
         let mut set = |key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| TransportError::Config { what: format!("{key} = {value}"), reason: e.to_string() })
+            config.insert_json5(key, &value).map_err(|source| TransportError::Config { what: format!("{key} = {value}"), source })
         };
-        let mode: Mode = self.mode.as_deref().unwrap_or("peer").parse().map_err(|reason| TransportError::Config { what: "mode".into(), reason })?;
+        let mode = self.mode.unwrap_or(Mode::Peer);
         if self.mode.is_some() || self.config_file.is_none() {
             set("mode", format!("\"{}\"", mode.as_str()))?;
         }
@@ -314,7 +315,7 @@ pub struct Queryable {
 }
 
 impl Transport {
-    pub async fn open(opts: &SessionOptions) -> Result<Self, TransportError> {
+    pub async fn open(opts: &ZenohOptions) -> Result<Self, TransportError> {
         let config = opts.zenoh_config()?;
         let session = zenoh::open(config).await.map_err(zerr("opening the session"))?;
         Ok(Self { session })
@@ -476,14 +477,12 @@ mod tests {
 
     #[test]
     fn options_build_a_config() {
-        let o = SessionOptions { mode: Some("client".into()), connect: vec!["tcp/127.0.0.1:7447".into()], multicast_scouting: Some(false), ..Default::default() };
+        let o = ZenohOptions { mode: Some(Mode::Client), connect: vec!["tcp/127.0.0.1:7447".into()], multicast_scouting: Some(false), ..Default::default() };
         let c = o.zenoh_config().unwrap();
         let text = format!("{c}");
         assert!(text.contains("client"), "{text}");
         assert!(text.contains("tcp/127.0.0.1:7447"), "{text}");
-        let bad = SessionOptions { mode: Some("server".into()), ..Default::default() };
-        assert!(matches!(bad.zenoh_config(), Err(TransportError::Config { .. })));
-        let missing = SessionOptions { config_file: Some("/nonexistent/zenoh.json5".into()), ..Default::default() };
+        let missing = ZenohOptions { config_file: Some("/nonexistent/zenoh.json5".into()), ..Default::default() };
         assert!(matches!(missing.zenoh_config(), Err(TransportError::Config { .. })));
     }
 
@@ -500,8 +499,8 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn loopback_pub_sub_query_liveliness() {
         let port = 47_391;
-        let a = Transport::open(&SessionOptions { listen: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
-        let b = Transport::open(&SessionOptions { connect: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
+        let a = Transport::open(&ZenohOptions { listen: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
+        let b = Transport::open(&ZenohOptions { connect: vec![format!("tcp/127.0.0.1:{port}")], multicast_scouting: Some(false), ..Default::default() }).await.unwrap();
         let sub = b.subscriber("test/**").await.unwrap();
         let publ = a.publisher("test/x", Payload::Protobuf("pourit.v1.Command"), Traffic::Command).await.unwrap();
         let _q = a.json_queryable("test/status", || "{\"state\":\"ok\"}".to_string()).await.unwrap();

@@ -7,7 +7,7 @@ use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::keys::check_key_part;
 use crate::security::{check_requirements, Requirement};
-use crate::{Mode, SectionError};
+use crate::{KeyError, Mode};
 
 /// The daemon's default listen endpoint (and the CLI network tools' default connect endpoint).
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
@@ -76,6 +76,16 @@ impl Default for ZenohSection {
     }
 }
 
+/// Every `[zenoh]` value is checked while it is read (the `*_at_load` functions below).
+impl pourit_config::Section for ZenohSection {
+    const NAME: &'static str = "zenoh";
+}
+
+/// Every `[topics]` value is checked while it is read (`prefix_at_load`, `robot_id_at_load`).
+impl pourit_config::Section for TopicsSection {
+    const NAME: &'static str = "topics";
+}
+
 impl ZenohSection {
     /// The link timing these keys give ([`crate::LinkOptions`]).
     pub fn link(&self) -> crate::LinkOptions {
@@ -105,7 +115,7 @@ impl Default for TopicsSection {
 
 fn mode_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<Mode, D::Error> {
     let text = String::deserialize(d)?;
-    text.parse().map_err(|reason| serde::de::Error::custom(SectionError { key: "zenoh.mode", reason }))
+    text.parse().map_err(|e: crate::UnknownName| serde::de::Error::custom(KeyError::new("zenoh.mode", e.to_string())))
 }
 
 fn ranged_at_load<'de, D: Deserializer<'de>>(d: D, key: &'static str, range: std::ops::RangeInclusive<u64>) -> Result<u64, D::Error> {
@@ -113,7 +123,7 @@ fn ranged_at_load<'de, D: Deserializer<'de>>(d: D, key: &'static str, range: std
     if range.contains(&v) {
         Ok(v)
     } else {
-        Err(serde::de::Error::custom(SectionError { key, reason: format!("must be in {}..={}, got {v}", range.start(), range.end()) }))
+        Err(serde::de::Error::custom(KeyError::new(key, format!("must be in {}..={}, got {v}", range.start(), range.end()))))
     }
 }
 

@@ -16,7 +16,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use crate::{Mode, SectionError};
+use crate::{KeyError, Mode, Named, UnknownName};
 
 /// A security property a deployment requires (robot.toml `zenoh.require`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
@@ -30,31 +30,26 @@ pub enum Requirement {
     AccessControl,
 }
 
+impl Named for Requirement {
+    const NAMES: &'static [(&'static str, Self)] = &[("mtls", Requirement::Mtls), ("usrpwd", Requirement::Usrpwd), ("access_control", Requirement::AccessControl)];
+}
+
 impl Requirement {
     pub fn as_str(self) -> &'static str {
-        match self {
-            Requirement::Mtls => "mtls",
-            Requirement::Usrpwd => "usrpwd",
-            Requirement::AccessControl => "access_control",
-        }
+        self.name()
     }
 }
 
 impl std::str::FromStr for Requirement {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "mtls" => Ok(Requirement::Mtls),
-            "usrpwd" => Ok(Requirement::Usrpwd),
-            "access_control" => Ok(Requirement::AccessControl),
-            other => Err(format!("entries must be \"mtls\", \"usrpwd\" or \"access_control\", got {other:?}")),
-        }
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        Self::from_name(s)
     }
 }
 
 /// Validates robot.toml's `zenoh.require`.
-pub fn check_requirements(items: &[String]) -> Result<Vec<Requirement>, SectionError> {
-    items.iter().map(|s| s.parse().map_err(|reason| SectionError { key: "zenoh.require", reason })).collect()
+pub fn check_requirements(items: &[String]) -> Result<Vec<Requirement>, KeyError> {
+    items.iter().map(|s| Requirement::from_name(s).map_err(|e| KeyError::new("zenoh.require", format!("entries {e}")))).collect()
 }
 
 /// Why a configuration is refused: the Zenoh configuration key (slash-separated, as in Zenoh's

@@ -30,7 +30,7 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 
 pub use hub::ViewerStats;
-pub use section::{options_from_section, SectionError, ViewerSection, DEFAULT_VIEWER_BIND};
+pub use section::{options_from_section, KeyError, ViewerSection, DEFAULT_VIEWER_BIND};
 use hub::Hub;
 
 /// The WebSocket subprotocol a client must ask for.

@@ -60,11 +60,11 @@ fn bind_at_load<'de, D: Deserializer<'de>>(d: D) -> Result<SocketAddr, D::Error>
     parse_address("viewer.bind", &text).map_err(serde::de::Error::custom)
 }
 
-fn parse_address(key: &'static str, text: &str) -> Result<SocketAddr, SectionError> {
+fn parse_address(key: &'static str, text: &str) -> Result<SocketAddr, KeyError> {
     text.trim().parse().map_err(|_| bad(key, format!("{text:?} is not an address:port such as 127.0.0.1:8765")))
 }
 
-fn loopback_unless_allowed(key: &'static str, addr: SocketAddr, allow_remote: bool) -> Result<SocketAddr, SectionError> {
+fn loopback_unless_allowed(key: &'static str, addr: SocketAddr, allow_remote: bool) -> Result<SocketAddr, KeyError> {
     if !addr.ip().is_loopback() && !allow_remote {
         return Err(bad(key, format!("{addr} is reachable from other hosts and the viewer has no authentication; bind 127.0.0.1 (and tunnel, docs/viewer.md) or allow it explicitly (viewer.allow_remote = true, --viewer-allow-remote)")));
     }
@@ -74,34 +74,33 @@ fn loopback_unless_allowed(key: &'static str, addr: SocketAddr, allow_remote: bo
 /// Topics whose last message every new subscriber gets: rare messages a late viewer needs.
 pub const LATCHED_TOPICS: [&str; 3] = [pourit_session::topics::CALIBRATION, pourit_session::topics::HAND_EYE, STATUS_TOPIC];
 
-/// A `[viewer]` value out of range; names the key.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("config key `{key}`: {reason}")]
-pub struct SectionError {
-    pub key: &'static str,
-    pub reason: String,
-}
+/// A `[viewer]` value out of range (or the `--viewer` flag's): the key error every section owner
+/// gives.
+pub use pourit_config::KeyError;
+use pourit_config::Section;
 
-fn bad(key: &'static str, reason: impl Into<String>) -> SectionError {
-    SectionError { key, reason: reason.into() }
+fn bad(key: &'static str, reason: impl Into<String>) -> KeyError {
+    KeyError::new(key, reason)
 }
 
 /// Parses a bind address and refuses one that is not loopback unless `allow_remote`: the server
 /// has no authentication.
-pub fn bind_address(key: &'static str, text: &str, allow_remote: bool) -> Result<SocketAddr, SectionError> {
+pub fn bind_address(key: &'static str, text: &str, allow_remote: bool) -> Result<SocketAddr, KeyError> {
     loopback_unless_allowed(key, parse_address(key, text)?, allow_remote)
 }
 
-impl ViewerSection {
+impl Section for ViewerSection {
+    const NAME: &'static str = "viewer";
+
     /// Checks every value (also when the viewer is off, so a file is valid or not whatever the
     /// flags).
-    pub fn validate(&self) -> Result<(), SectionError> {
+    fn validate(&self) -> Result<(), KeyError> {
         options_from_section(self).map(|_| ())
     }
 }
 
 /// Checks every `[viewer]` value and gives the server options.
-pub fn options_from_section(cfg: &ViewerSection) -> Result<ServerOptions, SectionError> {
+pub fn options_from_section(cfg: &ViewerSection) -> Result<ServerOptions, KeyError> {
     let bind = loopback_unless_allowed("viewer.bind", cfg.bind, cfg.allow_remote)?;
     if cfg.max_clients == 0 {
         return Err(bad("viewer.max_clients", "must be >= 1"));
@@ -135,7 +134,7 @@ pub fn options_from_section(cfg: &ViewerSection) -> Result<ServerOptions, Sectio
 
 /// The section's options with a command line's `--viewer ADDR` (when given) as the bind address;
 /// `allow_remote` adds `--viewer-allow-remote` to the section's own permission.
-pub fn options_with_flag(cfg: &ViewerSection, addr: Option<&str>, allow_remote: bool) -> Result<ServerOptions, SectionError> {
+pub fn options_with_flag(cfg: &ViewerSection, addr: Option<&str>, allow_remote: bool) -> Result<ServerOptions, KeyError> {
     let mut o = options_from_section(cfg)?;
     if let Some(a) = addr {
         o.bind = bind_address("--viewer", a, allow_remote || cfg.allow_remote)?;

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::StageParams;
+use pourit_core::config::ValidParams;
 use pourit_core::frames::Calibration;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
@@ -91,7 +91,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut model_info = None;
     for f in &frames {
         // One processor per frame (each has its own calibration), one model for all.
-        let mut processor = FrameProcessor::new(StageParams::default(), Some(f.calibration), OutputOptions::live());
+        let mut processor = FrameProcessor::new(ValidParams::default(), Some(f.calibration), OutputOptions::live());
         for rep in 0..=args.repeats {
             let stamp_ns = rep as u64 * 33_333_333;
             processor.handle(Input::SourcePose { stamp_ns, camera_from_source: f.camera_from_source }).map_err(|e| InputError::FramePose { frame: f.name.clone(), kind: e.kind() })?;

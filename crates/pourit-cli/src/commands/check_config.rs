@@ -21,7 +21,7 @@ pub fn run(args: &CheckConfigArgs) -> Result<()> {
     // What the daemon would load: its model with the ONNX Runtime library, and the Zenoh file.
     let model = ModelArgs::default().load(Some((&args.config, &cfg.model))).map_err(InputError::from)?;
     // The Zenoh configuration the daemon would build, with its security requirements checked.
-    pourit_shell::config::session_options(&args.config, &cfg.zenoh, &Default::default())
+    pourit_shell::config::zenoh_options(&args.config, &cfg.zenoh, &Default::default())
         .zenoh_config()
         .map_err(|source| InputError::Zenoh { path: args.config.clone(), source })?;
     println!("# model {} loads ({})", model.path().display(), model.spec().backbone);

@@ -53,6 +53,19 @@ fn count_released(r: Released, good: &mut BTreeMap<&'static str, usize>, issues:
     }
 }
 
+/// What one pass over the file counted.
+struct Scan {
+    messages: usize,
+    t0: u64,
+    t1: u64,
+    /// topic -> (schema, count, first, last)
+    channels: BTreeMap<String, (String, usize, u64, u64)>,
+    issues: BTreeMap<String, usize>,
+    first_issue: BTreeMap<String, String>,
+    good: BTreeMap<&'static str, usize>,
+    rosbag: bool,
+}
+
 pub fn run(args: &InfoArgs) -> Result<()> {
     // Streamed: memory does not grow with the file's length.
     let ros2_section = match &args.config {
@@ -68,35 +81,45 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     if !s.has_pending() && s.read_error.is_some() {
         return Err(InputError::NotASession { path: args.session.clone(), reason: s.read_error.unwrap_or_default() }.into());
     }
-    let (mut count, mut t0, mut t1) = (0usize, u64::MAX, 0u64);
-    // topic -> (schema, count, first, last)
-    let mut channels: BTreeMap<String, (String, usize, u64, u64)> = BTreeMap::new();
-    let mut issues: BTreeMap<String, usize> = BTreeMap::new();
-    let mut first_issue: BTreeMap<String, String> = BTreeMap::new();
-    let mut good: BTreeMap<&'static str, usize> = BTreeMap::new();
-    let mut rosbag = false;
+    let scan = scan(&mut s, &mut ros2);
+    let missing = missing_inputs(&scan, &ros2_section, &ros2, s.metadata.contains_key("pourit.config"));
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report_json(args, &s, &scan, &ros2, &missing))?);
+    } else {
+        print_report(args, &s, &scan, &missing);
+    }
+    Ok(())
+}
+
+/// Reads every message: channels, time span, and what decodes into valid inputs (through the ROS
+/// cell for rosbag2 records).
+fn scan<R: std::io::Read>(s: &mut SessionReader<R>, ros2: &mut Ros2Cell) -> Scan {
+    let mut scan = Scan { messages: 0, t0: u64::MAX, t1: 0, channels: BTreeMap::new(), issues: BTreeMap::new(), first_issue: BTreeMap::new(), good: BTreeMap::new(), rosbag: false };
     for m in s.by_ref() {
-        count += 1;
-        t0 = t0.min(m.log_time);
-        t1 = t1.max(m.log_time);
+        scan.messages += 1;
+        scan.t0 = scan.t0.min(m.log_time);
+        scan.t1 = scan.t1.max(m.log_time);
         let m = &m;
         let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_else(|| "(none)".into());
-        let e = channels.entry(m.channel.topic.clone()).or_insert((schema, 0, m.log_time, m.log_time));
+        let e = scan.channels.entry(m.channel.topic.clone()).or_insert((schema, 0, m.log_time, m.log_time));
         e.1 += 1;
         e.2 = e.2.min(m.log_time);
         e.3 = e.3.max(m.log_time);
         if m.channel.message_encoding == pourit_session::rosbag2::CDR_ENCODING {
-            rosbag = true;
+            scan.rosbag = true;
         }
-        count_released(decode_record(m, &mut ros2), &mut good, &mut issues, &mut first_issue);
+        count_released(decode_record(m, ros2), &mut scan.good, &mut scan.issues, &mut scan.first_issue);
     }
-    count_released(ros2.finish(), &mut good, &mut issues, &mut first_issue);
-    let t0 = t0.min(t1);
-    let has_config = s.metadata.contains_key("pourit.config");
-    let mut missing = Vec::new();
-    let r = &ros2_section;
+    count_released(ros2.finish(), &mut scan.good, &mut scan.issues, &mut scan.first_issue);
+    scan.t0 = scan.t0.min(scan.t1);
+    scan
+}
+
+/// The inputs a replay needs that the file gave no valid message of, each with the topic it reads
+/// (and for a rosbag2, what the tf tree says of the chain).
+fn missing_inputs(scan: &Scan, r: &pourit_ros2::section::Ros2Section, ros2: &Ros2Cell, has_config: bool) -> Vec<String> {
     let either = |a: &str, b: &str| if b.is_empty() { a.to_string() } else if a.is_empty() { b.to_string() } else { format!("{a} or {b}") };
-    let names: [(&str, String); 5] = if rosbag {
+    let names: [(&str, String); 5] = if scan.rosbag {
         [
             ("images", either(&r.image_topic, &r.compressed_image_topic)),
             ("calibration", r.camera_info_topic.clone()),
@@ -122,8 +145,9 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             "target_poses" => Chain::Target,
             _ => return String::new(),
         };
-        if rosbag { format!("; tf: {}", ros2.describe(chain)) } else { String::new() }
+        if scan.rosbag { format!("; tf: {}", ros2.describe(chain)) } else { String::new() }
     };
+    let mut missing = Vec::new();
     for (k, what) in [
         ("images", format!("{} (camera images)", name("images"))),
         ("calibration", format!("{} (intrinsics{})", name("calibration"), if has_config { "; the recorded config has them" } else { "" })),
@@ -131,21 +155,27 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         ("source_poses", format!("{} (source container poses: feedback would be invalid)", name("source_poses"))),
         ("target_poses", format!("{} (target poses: no landing distance)", name("target_poses"))),
     ] {
-        if !good.contains_key(k) {
+        if !scan.good.contains_key(k) {
             missing.push(format!("{what}{}", tree(k)));
         }
     }
-    let report = json!({
+    missing
+}
+
+/// `--json`: the whole report.
+fn report_json<R: std::io::Read>(args: &InfoArgs, s: &SessionReader<R>, scan: &Scan, ros2: &Ros2Cell, missing: &[String]) -> serde_json::Value {
+    let (t0, t1) = (scan.t0, scan.t1);
+    json!({
         "file": args.session.display().to_string(),
         "session_format": s.session_format(),
-        "rosbag2": rosbag,
-        "messages": count,
+        "rosbag2": scan.rosbag,
+        "messages": scan.messages,
         "start_ns": t0, "end_ns": t1, "duration_s": (t1 - t0) as f64 / 1e9,
-        "channels": channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
-        "valid_inputs": good,
-        "tf_chains": if rosbag { json!(Chain::ALL.iter().map(|c| { let (a, b) = ros2.frames(*c); (c.name().to_string(), json!({"target_frame": a, "source_frame": b, "tree": ros2.describe(*c)})) }).collect::<BTreeMap<_, _>>()) } else { json!(null) },
-        "input_issues": issues,
-        "first_issue": first_issue,
+        "channels": scan.channels.iter().map(|(t, (schema, n, a, b))| json!({"topic": t, "schema": schema, "messages": n, "first_ns": a, "last_ns": b})).collect::<Vec<_>>(),
+        "valid_inputs": scan.good,
+        "tf_chains": if scan.rosbag { json!(Chain::ALL.iter().map(|c| { let (a, b) = ros2.frames(*c); (c.name().to_string(), json!({"target_frame": a, "source_frame": b, "tree": ros2.describe(*c)})) }).collect::<BTreeMap<_, _>>()) } else { json!(null) },
+        "input_issues": scan.issues,
+        "first_issue": scan.first_issue,
         "metadata": s.metadata.iter().map(|(k, v)| (k.clone(), v.keys().cloned().collect::<Vec<_>>())).collect::<BTreeMap<_, _>>(),
         "missing": missing,
         "read_error": s.read_error,
@@ -159,13 +189,14 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             "problems": s.integrity.problems(),
             "checks": &s.integrity,
         },
-    });
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(());
-    }
-    let format = if rosbag { "rosbag2 (ROS 2 CDR)".to_string() } else { format!("session format {}", s.session_format().unwrap_or("(unknown)")) };
-    println!("{}: {format}, {} messages over {:.3} s", args.session.display(), count, (t1 - t0) as f64 / 1e9);
+    })
+}
+
+/// The report as text.
+fn print_report<R: std::io::Read>(args: &InfoArgs, s: &SessionReader<R>, scan: &Scan, missing: &[String]) {
+    let (t0, t1) = (scan.t0, scan.t1);
+    let format = if scan.rosbag { "rosbag2 (ROS 2 CDR)".to_string() } else { format!("session format {}", s.session_format().unwrap_or("(unknown)")) };
+    println!("{}: {format}, {} messages over {:.3} s", args.session.display(), scan.messages, (t1 - t0) as f64 / 1e9);
     if let Some(e) = &s.read_error {
         println!("  READ ERROR (file truncated or corrupt; messages before it are listed): {e}");
     } else if !s.finished {
@@ -193,14 +224,14 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     } else if !integrity.is_corrupt() && integrity.chunks > 0 {
         println!("  CRCs: {} chunks, data section and summary verified", integrity.chunks);
     }
-    for (t, (schema, n, a, b)) in &channels {
+    for (t, (schema, n, a, b)) in &scan.channels {
         println!("  {t:<28} {schema:<28} {n:>6} msgs  {:.3} .. {:.3} s", *a as f64 / 1e9, *b as f64 / 1e9);
     }
     for (name, keys) in &s.metadata {
         println!("  metadata {name}: {}", keys.keys().cloned().collect::<Vec<_>>().join(", "));
     }
-    for (k, n) in &issues {
-        println!("  {n} bad input messages ({k}), first: {}", first_issue.get(k).map(String::as_str).unwrap_or(""));
+    for (k, n) in &scan.issues {
+        println!("  {n} bad input messages ({k}), first: {}", scan.first_issue.get(k).map(String::as_str).unwrap_or(""));
     }
     if s.log_time_regressions > 0 {
         println!("  {} messages out of log-time order in the file (replay sorts them)", s.log_time_regressions);
@@ -210,8 +241,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     } else if missing.is_empty() {
         println!("  nothing missing");
     }
-    for m in &missing {
+    for m in missing {
         println!("  missing: {m}");
     }
-    Ok(())
 }

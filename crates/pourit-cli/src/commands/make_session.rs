@@ -73,7 +73,7 @@ pub fn run(args: &MakeSessionArgs) -> Result<()> {
             // Leave no half-written session behind.
             let _ = std::fs::remove_file(&args.out);
             return Err(match e {
-                SessionError::File { .. } => InputError::Session(e).into(),
+                SessionError::File { .. } | SessionError::Io { .. } => InputError::Session(e).into(),
                 other => anyhow::Error::new(other).context(format!("writing {}", args.out.display())),
             });
         }

@@ -20,7 +20,7 @@ use pourit_runtime::stats;
 use pourit_session::reader::read_session;
 use pourit_session::topics::{self, Topic};
 use pourit_transport::keys::Keys;
-use pourit_transport::{Payload, Publisher, SessionOptions, Traffic, Transport};
+use pourit_transport::{Payload, Publisher, ZenohOptions, Traffic, Transport};
 use serde_json::json;
 
 use crate::files;
@@ -29,24 +29,11 @@ use crate::input_error::InputError;
 /// Zenoh session and key-space options shared by publish, record and status.
 #[derive(Debug, Clone, Args)]
 pub struct NetArgs {
-    /// Zenoh JSON5 configuration file.
-    #[arg(long)]
-    pub zenoh_config: Option<PathBuf>,
-    /// Zenoh mode: peer (default), client or router.
-    #[arg(long)]
-    pub mode: Option<String>,
-    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
-    /// Endpoint to listen on (repeatable).
-    #[arg(long)]
-    pub listen: Vec<String>,
-    /// Turn multicast scouting on (off by default; kept for scripts: --no-multicast-scouting).
+    #[command(flatten)]
+    pub zenoh: pourit_shell::config::ZenohOverrides,
+    /// Turn multicast scouting on (off by default).
     #[arg(long, conflicts_with = "no_multicast_scouting")]
     pub multicast_scouting: bool,
-    /// Multicast scouting off (the default).
-    #[arg(long)]
-    pub no_multicast_scouting: bool,
     /// Key prefix.
     #[arg(long, default_value = "pourit/v1")]
     pub prefix: String,
@@ -58,18 +45,19 @@ pub struct NetArgs {
 impl NetArgs {
     /// The session: the given endpoints, else (without a Zenoh file) the daemon's default
     /// loopback endpoint; multicast scouting only when asked for.
-    pub fn session_options(&self) -> SessionOptions {
-        let unconfigured = self.connect.is_empty() && self.listen.is_empty() && self.zenoh_config.is_none();
-        SessionOptions {
-            config_file: self.zenoh_config.clone(),
-            mode: self.mode.clone(),
-            connect: if unconfigured { vec![pourit_transport::section::DEFAULT_LISTEN.to_string()] } else { self.connect.clone() },
-            listen: self.listen.clone(),
+    pub fn zenoh_options(&self) -> ZenohOptions {
+        let z = &self.zenoh;
+        let unconfigured = z.connect.is_empty() && z.listen.is_empty() && z.config_file.is_none();
+        ZenohOptions {
+            config_file: z.config_file.clone(),
+            mode: z.mode,
+            connect: if unconfigured { vec![pourit_transport::section::DEFAULT_LISTEN.to_string()] } else { z.connect.clone() },
+            listen: z.listen.clone(),
             multicast_scouting: Some(self.multicast_scouting),
             // The always-on check still applies (TLS certificates next to a plain endpoint).
             require: Vec::new(),
             // Without a file: the daemon's link defaults ([zenoh] lease_ms, ...).
-            link: self.zenoh_config.is_none().then(|| pourit_transport::section::ZenohSection::default().link()),
+            link: z.config_file.is_none().then(|| pourit_transport::section::ZenohSection::default().link()),
         }
     }
 
@@ -208,56 +196,124 @@ pub fn run(args: &PublishArgs) -> Result<()> {
     runtime()?.block_on(publish(args, messages, t_first, span + period))
 }
 
+/// Image capture stamps with their publish instants, the last 256 (what `--measure` matches
+/// feedback against).
+type Sent = std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>>;
+
 async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_ns: u64) -> Result<()> {
     let keys = args.net.keys();
-    let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
-    let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
-    for topic in Topic::ALL.into_iter().filter(|t| live_input(*t, &args.only)) {
-        let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
-        let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Reliable };
-        publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
-    }
-    let raw_images = match publishers.iter().any(|(t, _)| *t == Topic::Image) && messages.iter().any(|m| m.raw) {
-        true => Some(transport.publisher(&keys.key(&pourit_transport::keys::IMAGE), Payload::Protobuf(topics::RAW_IMAGE_SCHEMA), Traffic::Bulk).await?),
-        false => None,
-    };
-    // stamp -> publish instant of the last images (bounded).
-    let sent: std::sync::Arc<std::sync::Mutex<VecDeque<(u64, Instant)>>> = Default::default();
+    let transport = Transport::open(&args.net.zenoh_options()).await.context("opening the Zenoh session")?;
+    let outlets = Outlets::open(args, &transport, &keys, &messages).await?;
+    let sent: Sent = Default::default();
     let measured: std::sync::Arc<std::sync::Mutex<Measured>> = Default::default();
-    // The receipt instant is taken on Zenoh's receiving thread (callback subscriber).
-    let collector = if args.measure {
-        let (sent, measured) = (sent.clone(), measured.clone());
-        Some(
-            transport
-                .subscriber_callback(&keys.key(&pourit_transport::keys::FEEDBACK_JSON), move |r| {
-                    let now = Instant::now();
-                    let Ok(v) = serde_json::from_slice::<serde_json::Value>(&r.payload) else { return };
-                    let (Some(stamp), Some(daemon_ns)) = (v["stamp_ns"].as_u64(), v["daemon_latency_ns"].as_u64()) else { return };
-                    let at = sent.lock().ok().and_then(|s| s.iter().find(|(t, _)| *t == stamp).map(|(_, i)| *i));
-                    if let (Some(at), Ok(mut m)) = (at, measured.lock()) {
-                        let e2e_ms = now.duration_since(at).as_secs_f64() * 1e3;
-                        let daemon_ms = daemon_ns as f64 / 1e6;
-                        m.0.push(e2e_ms);
-                        m.1.push(daemon_ms);
-                        m.2.push(e2e_ms - daemon_ms);
-                    }
-                })
-                .await?,
-        )
-    } else {
-        None
-    };
+    let collector = if args.measure { Some(feedback_collector(&transport, &keys, sent.clone(), measured.clone()).await?) } else { None };
     tokio::time::sleep(Duration::from_secs_f64(args.warmup.max(0.0))).await;
+    let played = play(args, &messages, t_first, pass_ns, &outlets, &sent).await?;
+    if args.measure {
+        // Let the last feedback arrive.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    drop(collector);
+    eprintln!("published {} messages ({} images) in {:.2} s{}", played.published, played.images, played.elapsed_s, if played.interrupted { " (interrupted)" } else { "" });
+    if args.measure {
+        let (e2e, daemon, overhead) = measured.lock().map(|m| m.clone()).unwrap_or_default();
+        let summary = json!({
+            "images_published": played.images,
+            "feedback_matched": e2e.len(),
+            "rate_hz": played.images as f64 / played.elapsed_s.max(1e-9),
+            "published_to_feedback_ms": spread(&e2e),
+            "daemon_ms": spread(&daemon),
+            "transport_overhead_ms": spread(&overhead),
+        });
+        let text = serde_json::to_string_pretty(&summary)?;
+        println!("{text}");
+        if let Some(p) = &args.measure_json {
+            files::write_file(p, format!("{text}\n").as_bytes())?;
+        }
+    }
+    drop(outlets);
+    transport.close().await?;
+    Ok(())
+}
 
+/// A publisher per input topic `--only` keeps, and one for raw images when the session has them.
+struct Outlets {
+    publishers: Vec<(Topic, Publisher)>,
+    raw_images: Option<Publisher>,
+}
+
+impl Outlets {
+    async fn open(args: &PublishArgs, transport: &Transport, keys: &Keys, messages: &[Message]) -> Result<Self> {
+        let mut publishers: Vec<(Topic, Publisher)> = Vec::new();
+        for topic in Topic::ALL.into_iter().filter(|t| live_input(*t, &args.only)) {
+            let channel = Channel::of_topic(topic).with_context(|| format!("no key for {topic}"))?;
+            let traffic = if topic == Topic::Image { Traffic::Bulk } else { Traffic::Reliable };
+            publishers.push((topic, transport.publisher(&keys.key(&channel.key), Payload::Protobuf(topic.schema_name()), traffic).await?));
+        }
+        let raw_images = match publishers.iter().any(|(t, _)| *t == Topic::Image) && messages.iter().any(|m| m.raw) {
+            true => Some(transport.publisher(&keys.key(&pourit_transport::keys::IMAGE), Payload::Protobuf(topics::RAW_IMAGE_SCHEMA), Traffic::Bulk).await?),
+            false => None,
+        };
+        Ok(Self { publishers, raw_images })
+    }
+
+    /// The publisher of this message, `None` when `--only` leaves its topic out.
+    fn of(&self, m: &Message) -> Option<&Publisher> {
+        match (&self.raw_images, m.raw) {
+            (Some(p), true) => Some(p),
+            _ => self.publishers.iter().find(|(t, _)| *t == m.topic).map(|(_, p)| p),
+        }
+    }
+
+    /// Publishes the latched messages (calibration, hand-eye) again.
+    async fn relatch(&self, latched: &[(Topic, Vec<u8>)]) -> Result<()> {
+        for (t, d) in latched {
+            if let Some((_, p)) = self.publishers.iter().find(|(pt, _)| pt == t) {
+                p.put(d.clone()).await?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `--measure`: the daemon's JSON feedback, matched by capture stamp to the publish instant; the
+/// receipt instant is taken on Zenoh's receiving thread (callback subscriber).
+async fn feedback_collector(transport: &Transport, keys: &Keys, sent: Sent, measured: std::sync::Arc<std::sync::Mutex<Measured>>) -> Result<pourit_transport::CallbackSubscriber> {
+    Ok(transport
+        .subscriber_callback(&keys.key(&pourit_transport::keys::FEEDBACK_JSON), move |r| {
+            let now = Instant::now();
+            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&r.payload) else { return };
+            let (Some(stamp), Some(daemon_ns)) = (v["stamp_ns"].as_u64(), v["daemon_latency_ns"].as_u64()) else { return };
+            let at = sent.lock().ok().and_then(|s| s.iter().find(|(t, _)| *t == stamp).map(|(_, i)| *i));
+            if let (Some(at), Ok(mut m)) = (at, measured.lock()) {
+                let e2e_ms = now.duration_since(at).as_secs_f64() * 1e3;
+                let daemon_ms = daemon_ns as f64 / 1e6;
+                m.0.push(e2e_ms);
+                m.1.push(daemon_ms);
+                m.2.push(e2e_ms - daemon_ms);
+            }
+        })
+        .await?)
+}
+
+/// What a run published.
+struct Played {
+    published: u64,
+    images: u64,
+    interrupted: bool,
+    elapsed_s: f64,
+}
+
+/// Publishes the messages at their recorded pace (times `--rate`), restamped unless
+/// `--keep-stamps`, pass after pass with `--repeat`, until `--duration` or SIGINT/SIGTERM; latched
+/// messages again every second; poses stop after `--stop-poses-after`.
+async fn play(args: &PublishArgs, messages: &[Message], t_first: u64, pass_ns: u64, outlets: &Outlets, sent: &Sent) -> Result<Played> {
     let start = Instant::now();
     let deadline = args.duration.map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let wall_start = wall_ns();
-    let mut published = 0u64;
-    let mut images = 0u64;
+    let mut played = Played { published: 0, images: 0, interrupted: false, elapsed_s: 0.0 };
     let mut latched: Vec<(Topic, Vec<u8>)> = Vec::new();
     let mut last_latch = Instant::now();
-    let mut interrupted = false;
-    let mut pass = 0u64;
     let poses_stop = args.stop_poses_after.map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let mut last_pose_unix: Option<f64> = None;
     let mut stop = Box::pin(async {
@@ -269,16 +325,17 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             _ => std::future::pending::<()>().await,
         }
     });
+    let mut pass = 0u64;
     'outer: loop {
         let pass_start = start + Duration::from_secs_f64((pass * pass_ns) as f64 / 1e9 / args.rate);
-        for m in &messages {
+        for m in messages {
             let due = pass_start + Duration::from_secs_f64((m.log_time - t_first) as f64 / 1e9 / args.rate);
             if deadline.is_some_and(|d| due > d) {
                 break 'outer;
             }
             tokio::select! {
                 _ = tokio::time::sleep_until(due.into()) => {}
-                _ = &mut stop => { interrupted = true; break 'outer; }
+                _ = &mut stop => { played.interrupted = true; break 'outer; }
             }
             let offset_stamp = m.log_time - t_first + pass * pass_ns;
             let stamp = if args.keep_stamps { t_first + offset_stamp } else { wall_start + ((offset_stamp as f64) / args.rate) as u64 };
@@ -290,13 +347,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
                 }
                 continue;
             }
-            let p = match (&raw_images, m.raw) {
-                (Some(p), true) => p,
-                _ => match publishers.iter().find(|(t, _)| *t == m.topic) {
-                    Some((_, p)) => p,
-                    None => continue,
-                },
-            };
+            let Some(p) = outlets.of(m) else { continue };
             if m.topic == Topic::Image {
                 if let Ok(mut s) = sent.lock() {
                     s.push_back((stamp, Instant::now()));
@@ -304,10 +355,10 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
                         s.pop_front();
                     }
                 }
-                images += 1;
+                played.images += 1;
             }
             p.put(data.clone()).await?;
-            published += 1;
+            played.published += 1;
             if is_pose && poses_stop.is_some() {
                 last_pose_unix = Some(wall_ns() as f64 / 1e9);
             }
@@ -317,11 +368,7 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             }
             if last_latch.elapsed() >= Duration::from_secs(1) {
                 last_latch = Instant::now();
-                for (t, d) in &latched {
-                    if let Some((_, p)) = publishers.iter().find(|(pt, _)| pt == t) {
-                        p.put(d.clone()).await?;
-                    }
-                }
+                outlets.relatch(&latched).await?;
             }
         }
         pass += 1;
@@ -329,32 +376,8 @@ async fn publish(args: &PublishArgs, messages: Vec<Message>, t_first: u64, pass_
             break;
         }
     }
-    let elapsed = start.elapsed().as_secs_f64();
-    if args.measure {
-        // Let the last feedback arrive.
-        tokio::time::sleep(Duration::from_millis(500)).await;
-    }
-    drop(collector);
-    eprintln!("published {published} messages ({images} images) in {elapsed:.2} s{}", if interrupted { " (interrupted)" } else { "" });
-    if args.measure {
-        let (e2e, daemon, overhead) = measured.lock().map(|m| m.clone()).unwrap_or_default();
-        let summary = json!({
-            "images_published": images,
-            "feedback_matched": e2e.len(),
-            "rate_hz": images as f64 / elapsed.max(1e-9),
-            "published_to_feedback_ms": spread(&e2e),
-            "daemon_ms": spread(&daemon),
-            "transport_overhead_ms": spread(&overhead),
-        });
-        let text = serde_json::to_string_pretty(&summary)?;
-        println!("{text}");
-        if let Some(p) = &args.measure_json {
-            files::write_file(p, format!("{text}\n").as_bytes())?;
-        }
-    }
-    drop(publishers);
-    transport.close().await?;
-    Ok(())
+    played.elapsed_s = start.elapsed().as_secs_f64();
+    Ok(played)
 }
 
 #[cfg(test)]

@@ -47,7 +47,7 @@ pub fn run(args: &RecordArgs) -> Result<()> {
 async fn record(args: &RecordArgs) -> Result<()> {
     let keys = args.net.keys();
     let mut w = SessionWriter::create_session(&args.out, "pourit-cli record", &[("keys", keys.all())]).with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
+    let transport = Transport::open(&args.net.zenoh_options()).await.context("opening the Zenoh session")?;
     let sub = transport.subscriber(&keys.all()).await?;
     let start = Instant::now();
     let stop_at = args.duration.map(|d| start + Duration::from_secs_f64(d.max(0.0)));

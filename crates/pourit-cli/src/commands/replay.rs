@@ -16,11 +16,9 @@ use pourit_core::control::Command;
 use pourit_core::pipeline::Stopwatch;
 use pourit_runtime::clock::Monotonic;
 use pourit_runtime::frame_loop::{FrameDone, FrameLoop, InputCopy, LoopConfig, Schedule, Sink, SinkError};
-use pourit_runtime::processor::{FrameProcessor, Perceiver};
 use pourit_runtime::session_feed::{has_loop_events, loop_keys, recorded_timing, SessionFeed, LOOP_METADATA};
 use pourit_runtime::stats::Summary;
 use pourit_runtime::workers::PictureRequest;
-use pourit_session::outputs::OutputOptions;
 use pourit_session::proto::LoopEvent;
 use pourit_session::reader::SessionReader;
 use pourit_session::topics::{SchemaDef, Topic};
@@ -33,6 +31,7 @@ use serde_json::json;
 
 use pourit_shell::config::RobotToml;
 use pourit_shell::model_source::ModelArgs;
+use pourit_shell::perceivers::Perceivers;
 
 use crate::files;
 use crate::input_error::InputError;
@@ -72,9 +71,9 @@ pub struct ReplayArgs {
     /// running the model, as `pourit-daemon --oracle-mask` does.
     #[arg(long)]
     pub oracle_mask: bool,
-    /// Workers of the frame loop (default: the available cores): each decodes, infers with its
-    /// own copy of the model and renders pictures. The outputs are written in session order and
-    /// do not depend on it. Each copy uses `--threads` intra-op threads (default: the cores
+    /// Workers of the frame loop (default: the config's `[frame_loop].jobs`, else the available
+    /// cores): each decodes, infers with its own copy of the model and renders pictures. The
+    /// outputs are written in session order and do not depend on it. Each copy uses `--threads` intra-op threads (default: the cores
     /// divided by the jobs).
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     pub jobs: Option<u16>,
@@ -119,9 +118,6 @@ pub enum OutFormat {
 /// Warnings per kind printed before going quiet (all are counted in the summary).
 const WARN_LIMIT: usize = 3;
 
-/// One perceiver per job (`None`: oracle masks).
-type Perceivers = Vec<Option<Box<dyn Perceiver>>>;
-
 fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotToml>, Option<String>, &'static str)> {
     if let Some(p) = &args.config {
         let cfg = files::read_config(p)?;
@@ -141,6 +137,23 @@ fn available_cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// What the session's first records say about it: the robot.toml it was recorded with, its input
+/// provenance, and the daemon's loop settings (with whether its loop events are replayed).
+struct SessionHead {
+    recorded_config: Option<String>,
+    input_meta: Option<BTreeMap<String, String>>,
+    loop_meta: Option<BTreeMap<String, String>>,
+    recorded_loop: bool,
+}
+
+/// The frame loop replay drives, with what the outputs record about it.
+struct Replayer {
+    frame_loop: FrameLoop,
+    schedule: Schedule,
+    jobs: usize,
+    model_meta: BTreeMap<String, String>,
+}
+
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let interrupted = Arc::new(AtomicBool::new(false));
     {
@@ -149,102 +162,157 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
     let clock = Monotonic::start();
-    // The session streams: memory does not grow with its length. A first look at its start
-    // gives the metadata pourit writes before the messages (format, config, input provenance,
-    // the daemon's loop settings).
-    let open = || SessionReader::open(&args.session).map_err(|e| InputError::from(e).into_anyhow());
-    let mut head = open()?;
+    let head = open_head(args)?;
+    let (config, config_text, config_from) = config_source(args, head.recorded_config.as_ref())?;
+    let mut replayer = start_loop(args, &head, config.as_ref(), clock)?;
+    let ros2_section = config.as_ref().map(|c| c.ros2.clone()).unwrap_or_default();
+    let outputs = Outputs { config_text: config_text.as_deref(), config_from, model_meta: &replayer.model_meta, ros2: &ros2_section };
+    let (files, request) = open_outputs(args, &head, config.as_ref(), outputs, interrupted.clone())?;
+
+    let file = std::fs::File::open(&args.session).map_err(|source| InputError::Read { path: args.session.clone(), source })?;
+    let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let read_bytes = Arc::new(AtomicU64::new(0));
+    let reader = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
+    let reader = if args.no_verify_crc { reader.without_crc_checks() } else { reader };
+    // A daemon's recording replays in the order its loop saw the messages.
+    let mut session = if head.recorded_loop { reader.in_file_order() } else { reader };
+    let bar = progress_bar(std::io::stderr().is_terminal(), total_bytes);
+    let t_start = clock.now_ns();
+    // The loop runs on this thread (its workers decode, infer and render); the output thread
+    // writes, in the loop's order, so the bytes depend neither on timing nor on --jobs.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<ToWrite>(16);
+    let output = std::thread::Builder::new()
+        .name("replay-output".into())
+        .spawn(move || -> Result<Files> {
+            let mut files = files;
+            for job in rx {
+                files.write(job)?;
+            }
+            Ok(files)
+        })
+        .context("starting the output thread")?;
+    let mut sink = ReplaySink { tx, request, warned: BTreeMap::new(), bar: bar.as_ref(), last_stamp: 0, copy_events: head.recorded_loop };
+    let mut feed = SessionFeed::new(replayer.schedule, Ros2Cell::new(&ros2_section));
+    let progress = Progress { bar: bar.as_ref(), read_bytes: &read_bytes, clock, t_start };
+    let (fed, messages, was_interrupted) = feed_all(args, &mut session, &mut feed, &mut replayer.frame_loop, &mut sink, &interrupted, &progress);
+    let stats = replayer.frame_loop.stop();
+    drop(sink);
+    let files = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
+    // A write error stopped the loop: the output thread's own error said why.
+    fed.context("replaying")?;
+    let stats = stats?;
+    let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    files.finish()?;
+    let mut summary = stats.summary();
+    summary.integrity = integrity_summary(&session.integrity, &Ros2Inputs::new(&ros2_section));
+    report(args, &session, messages, was_interrupted, &mut summary)?;
+    let schedule = if head.recorded_loop { "the recording's loop events" } else { "every frame" };
+    print_summary(&summary, wall_s, &args.session, was_interrupted, schedule);
+    if let Some(p) = &args.summary_json {
+        write_summary_json(p, &summary, wall_s, was_interrupted, config_from, head.recorded_loop, replayer.jobs)?;
+    }
+    if was_interrupted {
+        return Err(Interrupted.into());
+    }
+    if summary.processed == 0 {
+        let why = summary.skipped.iter().max_by_key(|(_, n)| **n).map(|(k, n)| format!("{n} frames skipped: {k}")).unwrap_or_else(|| "the session has no /camera/image messages".into());
+        return Err(InputError::NoFrameProcessed { path: args.session.clone(), reason: why }.into());
+    }
+    Ok(())
+}
+
+/// A first look at the session's start: the metadata pourit writes before the messages (format,
+/// config, input provenance, the daemon's loop settings). The session streams after it: memory
+/// does not grow with its length.
+fn open_head(args: &ReplayArgs) -> Result<SessionHead> {
+    let mut head = SessionReader::open(&args.session).map_err(|e| InputError::from(e).into_anyhow())?;
     head.peek_start();
     if !head.has_pending() {
         let why = head.read_error.clone().or_else(|| head.integrity.is_corrupt().then(|| head.integrity.problems().join("; "))).unwrap_or_else(|| "it holds no messages".into());
         return Err(InputError::NothingToReplay { path: args.session.clone(), reason: why }.into());
     }
-    let session = head;
-    match session.session_format() {
-        _ if session.has_cdr_channel() => {}
+    match head.session_format() {
+        _ if head.has_cdr_channel() => {}
         Some(v) if v == pourit_session::SESSION_FORMAT.to_string() => {}
         Some(v) => eprintln!("warning: {}: session format {v}, this pourit reads format {}", args.session.display(), pourit_session::SESSION_FORMAT),
         None => eprintln!("warning: {}: no pourit session_format metadata; reading it as format {}", args.session.display(), pourit_session::SESSION_FORMAT),
     }
-    let recorded = session.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml")).cloned();
-    let input_meta = session.metadata.get(metadata::POURIT).cloned();
-    let loop_meta = session.metadata.get(LOOP_METADATA).cloned();
-    let recorded_loop = has_loop_events(&session.metadata) && !args.every_frame;
-    drop(session);
-    let recorded = recorded.as_ref();
-    let (config, config_text, config_from) = config_source(args, recorded)?;
-    let params = config.as_ref().map(|c| c.core.stage_params()).unwrap_or_default();
-    let fallback = match &config {
+    Ok(SessionHead {
+        recorded_config: head.metadata.get(metadata::CONFIG).and_then(|m| m.get("robot.toml")).cloned(),
+        input_meta: head.metadata.get(metadata::POURIT).cloned(),
+        loop_meta: head.metadata.get(LOOP_METADATA).cloned(),
+        recorded_loop: has_loop_events(&head.metadata) && !args.every_frame,
+    })
+}
+
+/// The frame loop over the session: the perceivers (oracle masks, or one model per job with the
+/// cores split between them unless --threads says otherwise), the recording's loop timing when its
+/// loop events are replayed, else the config's `[watchdog]` (or its defaults).
+fn start_loop(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotToml>, clock: Monotonic) -> Result<Replayer> {
+    let params = config.map(|c| c.core.params()).unwrap_or_default();
+    let fallback = match config {
         Some(c) => Some(c.core.calibration().map_err(|source| InputError::ConfigCalibration { source })?),
         None => None,
     };
-    // The daemon's watchdog schedule: the config's `[watchdog]`, else its defaults.
-    let watchdog = config.as_ref().map(|c| c.watchdog).unwrap_or_default();
-    let model_cfg = args.config.as_deref().zip(config.as_ref().map(|c| &c.model));
-    let jobs = args.jobs.map_or_else(available_cores, usize::from).max(1);
-    // The perceivers: none with oracle masks, else one model per job, the cores split between
-    // them unless --threads says otherwise.
-    let (perceivers, model_meta): (Perceivers, BTreeMap<String, String>) = if args.oracle_mask {
-        ((0..jobs).map(|_| None).collect(), [("perception".to_string(), "oracle_mask".to_string())].into())
+    let watchdog = config.map(|c| c.watchdog).unwrap_or_default();
+    let model_cfg = args.config.as_deref().zip(config.map(|c| &c.model));
+    // --jobs, else the config's [frame_loop].jobs, else one per core.
+    let jobs = args.jobs.map(usize::from).or(config.and_then(|c| c.frame_loop.jobs)).unwrap_or_else(available_cores).max(1);
+    let perceivers = if args.oracle_mask {
+        Perceivers::oracle_masks(jobs)
     } else {
         let mut model_args = args.model.clone();
         model_args.threads = model_args.threads.or(Some((available_cores() / jobs).max(1)));
-        let first = model_args.load(model_cfg).map_err(InputError::from)?;
-        let mut meta: BTreeMap<String, String> = first.spec().metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-        meta.insert("file".into(), first.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        let mut perceivers: Vec<Option<Box<dyn Perceiver>>> = vec![Some(Box::new(first))];
-        for _ in 1..jobs {
-            perceivers.push(Some(Box::new(model_args.load(model_cfg).map_err(InputError::from)?)));
-        }
-        (perceivers, meta)
+        Perceivers::models(jobs, || model_args.load(model_cfg))?
     };
-    let processor = {
-        let p = FrameProcessor::new(params, fallback, OutputOptions::live());
-        if args.oracle_mask {
-            p.with_oracle_masks()
-        } else {
-            p
-        }
+    let processor = perceivers.processor(params, fallback);
+    let recorded = head.loop_meta.as_ref().filter(|_| head.recorded_loop);
+    let accept_input_calibration = recorded.is_none_or(|m| m.get(loop_keys::ACCEPT_INPUT_CALIBRATION).is_none_or(|v| v == "true"));
+    // A recording replays with the timing its loop ran with.
+    let timing = match recorded {
+        Some(m) => recorded_timing(m, params.control.command_lifetime_ns()).map_err(|source| InputError::LoopMetadata { path: args.session.clone(), source })?,
+        None => None,
     };
-    let accept_input_calibration = match (&loop_meta, recorded_loop) {
-        (Some(m), true) => m.get(loop_keys::ACCEPT_INPUT_CALIBRATION).is_none_or(|v| v == "true"),
-        _ => true,
-    };
-    let loop_cfg = LoopConfig {
-        schedule: if recorded_loop { Schedule::Recorded } else { Schedule::EveryFrame },
-        jobs,
-        watchdog: match (&loop_meta, recorded_loop) {
-            // A recording replays with the timing its loop ran with.
-            (Some(m), true) => recorded_timing(m, params.control.command_lifetime_ns()).map_err(|source| InputError::LoopMetadata { path: args.session.clone(), source })?,
-            _ => None,
-        }
-        .unwrap_or_else(|| watchdog.timing(&params.control)),
-        accept_input_calibration,
-        intake_capacity: 1,
-    };
-    let mut frame_loop = FrameLoop::start(loop_cfg, processor, perceivers, Arc::new(clock)).context("starting the frame loop")?;
+    let schedule = if head.recorded_loop { Schedule::Recorded } else { Schedule::EveryFrame };
+    let loop_cfg = LoopConfig { schedule, jobs, watchdog: timing.unwrap_or_else(|| watchdog.timing(&params.control)), accept_input_calibration, intake_capacity: 1 };
+    let frame_loop = FrameLoop::start(loop_cfg, processor, perceivers.perceivers, Arc::new(clock)).context("starting the frame loop")?;
+    Ok(Replayer { frame_loop, schedule, jobs, model_meta: perceivers.model_meta })
+}
 
-    let ros2_section = config.as_ref().map(|c| c.ros2.clone()).unwrap_or_default();
+/// What the outputs record beside the frames.
+struct Outputs<'a> {
+    config_text: Option<&'a str>,
+    config_from: &'static str,
+    model_meta: &'a BTreeMap<String, String>,
+    ros2: &'a pourit_ros2::section::Ros2Section,
+}
+
+/// The outputs the flags ask for (a session or a rosbag2, feedback JSON Lines, overlay pictures,
+/// the live view) and which pictures the workers render for them.
+fn open_outputs(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotToml>, o: Outputs, interrupted: Arc<AtomicBool>) -> Result<(Files, PictureRequest)> {
     let bag = match (&args.out, args.out_format) {
         (Some(p), OutFormat::Ros2) => Some(RosBagOut {
             writer: Rosbag2Writer::create(p).with_context(|| format!("{}: cannot create the rosbag2 output", p.display()))?,
-            inputs: Ros2Inputs::new(&ros2_section),
-            outputs: Ros2Outputs::new(&ros2_section),
+            inputs: Ros2Inputs::new(o.ros2),
+            outputs: Ros2Outputs::new(o.ros2),
         }),
         _ => None,
     };
     let writer = match (&args.out, args.out_format) {
         (_, OutFormat::Ros2) | (None, _) => None,
         (Some(p), OutFormat::Pourit) => {
-            let mut w = SessionWriter::create_session(p, "pourit-cli replay", &[("config_from", config_from.to_string())]).with_context(|| format!("{}: cannot create the output session", p.display()))?;
-            if let Some(text) = &config_text {
+            let mut w = SessionWriter::create_session(p, "pourit-cli replay", &[("config_from", o.config_from.to_string())]).with_context(|| format!("{}: cannot create the output session", p.display()))?;
+            if let Some(text) = o.config_text {
                 w.config_text(text)?;
             }
-            w.metadata(metadata::MODEL, model_meta)?;
-            if let Some(input) = &input_meta {
+            w.metadata(metadata::MODEL, o.model_meta.clone())?;
+            if let Some(input) = &head.input_meta {
                 w.metadata(metadata::INPUT, input.clone())?;
             }
-            if let (Some(m), true) = (&loop_meta, recorded_loop) {
+            if let (Some(m), true) = (&head.loop_meta, head.recorded_loop) {
                 // The output is itself a recording to replay event by event.
                 w.metadata(LOOP_METADATA, m.clone())?;
             }
@@ -268,43 +336,51 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             if !(args.viewer_wait_s.is_finite() && args.viewer_wait_s >= 0.0) {
                 return Err(InputError::FlagValue { flag: "--viewer-wait-s", expected: "a finite number >= 0", got: args.viewer_wait_s }.into());
             }
-            let section = config.as_ref().map(|c| c.viewer.clone()).unwrap_or_default();
+            let section = config.map(|c| c.viewer.clone()).unwrap_or_default();
             let req = crate::live_view::ViewRequest { addr, allow_remote: args.viewer_allow_remote, rate: args.rate, wait: std::time::Duration::from_secs_f64(args.viewer_wait_s), section: &section, session: args.session.display().to_string() };
-            Some(crate::live_view::LiveView::start(req, interrupted.clone())?)
+            Some(crate::live_view::LiveView::start(req, interrupted)?)
         }
         None => None,
     };
     let request = PictureRequest { pictures: !args.no_images && (writer.is_some() || view.is_some()), overlay: args.overlays.is_some() };
-    let mut files = Files { writer, bag, jsonl, overlays: args.overlays.clone(), frames: 0, view };
+    Ok((Files { writer, bag, jsonl, overlays: args.overlays.clone(), frames: 0, view }, request))
+}
 
-    let file = std::fs::File::open(&args.session).map_err(|source| InputError::Read { path: args.session.clone(), source })?;
-    let total_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let read_bytes = Arc::new(AtomicU64::new(0));
-    let reader = SessionReader::new(std::io::BufReader::with_capacity(1 << 20, Counting { inner: file, n: read_bytes.clone() }));
-    let reader = if args.no_verify_crc { reader.without_crc_checks() } else { reader };
-    // A daemon's recording replays in the order its loop saw the messages.
-    let mut session = if recorded_loop { reader.in_file_order() } else { reader };
-    let terminal = std::io::stderr().is_terminal();
-    let bar = progress_bar(terminal, total_bytes);
-    let t_start = clock.now_ns();
-    let mut was_interrupted = false;
-    // The loop runs on this thread (its workers decode, infer and render); the output thread
-    // writes, in the loop's order, so the bytes depend neither on timing nor on --jobs.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(16);
-    let output = std::thread::Builder::new()
-        .name("replay-output".into())
-        .spawn(move || -> Result<Files> {
-            for job in rx {
-                files.write(job)?;
-            }
-            Ok(files)
-        })
-        .context("starting the output thread")?;
-    let mut sink = ReplaySink { tx, request, warned: BTreeMap::new(), bar: bar.as_ref(), last_stamp: 0, copy_events: recorded_loop };
-    let mut feed = SessionFeed::new(loop_cfg.schedule, Ros2Cell::new(&ros2_section));
-    let mut messages = 0usize;
-    let mut last_log_time = 0u64;
-    let mut fed = Ok(());
+/// The progress bar's view of the replay.
+struct Progress<'a> {
+    bar: Option<&'a indicatif::ProgressBar>,
+    read_bytes: &'a AtomicU64,
+    clock: Monotonic,
+    t_start: u64,
+}
+
+impl Progress<'_> {
+    fn show(&self, frame_loop: &FrameLoop) {
+        let Some(b) = self.bar else { return };
+        let wall_s = (self.clock.now_ns() - self.t_start) as f64 / 1e9;
+        let s = frame_loop.snapshot();
+        let session_s = match (s.first_stamp_ns, s.last_stamp_ns) {
+            (Some(a), Some(z)) => (z - a) as f64 / 1e9,
+            _ => 0.0,
+        };
+        b.set_position(self.read_bytes.load(Ordering::Relaxed));
+        b.set_message(format!("{} frames, {:.2}x real time", s.processed, session_s / wall_s.max(1e-9)));
+    }
+}
+
+/// Feeds every message of the session to the loop (until Ctrl-C, a sink's error, or with
+/// --strict the first corrupt chunk), then the end of the session. -> (how it went, messages
+/// read, whether it was interrupted).
+fn feed_all<R: std::io::Read>(
+    args: &ReplayArgs,
+    session: &mut SessionReader<R>,
+    feed: &mut SessionFeed,
+    frame_loop: &mut FrameLoop,
+    sink: &mut ReplaySink,
+    interrupted: &AtomicBool,
+    progress: &Progress,
+) -> (Result<(), pourit_runtime::frame_loop::LoopError>, usize, bool) {
+    let (mut messages, mut last_log_time, mut fed, mut was_interrupted) = (0usize, 0u64, Ok(()), false);
     while let Some(msg) = session.next() {
         messages += 1;
         last_log_time = last_log_time.max(msg.log_time);
@@ -312,92 +388,65 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
             was_interrupted = true;
             break;
         }
-        fed = feed.message(&msg, &mut frame_loop, &mut sink);
-        if fed.is_err() {
+        fed = feed.message(&msg, frame_loop, sink);
+        if fed.is_err() || (args.strict && session.integrity.is_corrupt()) {
             break;
         }
-        if args.strict && session.integrity.is_corrupt() {
-            break;
-        }
-        if let Some(b) = &bar {
-            if messages % 16 == 0 {
-                let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
-                let s = frame_loop.snapshot();
-                let session_s = match (s.first_stamp_ns, s.last_stamp_ns) {
-                    (Some(a), Some(z)) => (z - a) as f64 / 1e9,
-                    _ => 0.0,
-                };
-                b.set_position(read_bytes.load(Ordering::Relaxed));
-                b.set_message(format!("{} frames, {:.2}x real time", s.processed, session_s / wall_s.max(1e-9)));
-            }
+        if messages % 16 == 0 {
+            progress.show(frame_loop);
         }
     }
     if fed.is_ok() && !was_interrupted {
-        fed = feed.finish(last_log_time, &mut frame_loop, &mut sink);
+        fed = feed.finish(last_log_time, frame_loop, sink);
     }
     if fed.is_ok() {
-        fed = frame_loop.finish(&mut sink);
+        fed = frame_loop.finish(sink);
     }
-    let stats = frame_loop.stop();
-    drop(sink);
-    let files = output.join().map_err(|_| anyhow::anyhow!("the output thread panicked"))??;
-    // A write error stopped the loop: the output thread's own error said why.
-    fed.context("replaying")?;
-    let stats = stats?;
-    let wall_s = (clock.now_ns() - t_start) as f64 / 1e9;
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    files.finish()?;
+    (fed, messages, was_interrupted)
+}
+
+/// What the reader found about the file (truncation, order, corruption, unverifiable chunks),
+/// printed as warnings and counted in the summary; with --strict a corrupt session is an error.
+fn report<R: std::io::Read>(args: &ReplayArgs, session: &SessionReader<R>, messages: usize, was_interrupted: bool, summary: &mut Summary) -> Result<()> {
+    let path = args.session.display();
     if let Some(e) = &session.read_error {
-        eprintln!("warning: {}: truncated or corrupt after {messages} complete messages ({e}); replayed those", args.session.display());
+        eprintln!("warning: {path}: truncated or corrupt after {messages} complete messages ({e}); replayed those");
     } else if !session.finished && !was_interrupted {
-        eprintln!("warning: {}: no summary/footer (its writer did not finish); every message was read", args.session.display());
+        eprintln!("warning: {path}: no summary/footer (its writer did not finish); every message was read");
     }
     if session.yielded_out_of_order > 0 {
-        eprintln!("warning: {}: {} messages more than {} out of log-time order were replayed in file order", args.session.display(), session.yielded_out_of_order, pourit_session::reader::REORDER_WINDOW);
+        eprintln!("warning: {path}: {} messages more than {} out of log-time order were replayed in file order", session.yielded_out_of_order, pourit_session::reader::REORDER_WINDOW);
     }
     if args.strict && session.integrity.is_corrupt() {
         return Err(InputError::Corrupt { path: args.session.clone(), problems: session.integrity.problems().join("; ") }.into());
     }
-    let mut summary = stats.summary();
-    summary.integrity = integrity_summary(&session.integrity, &Ros2Inputs::new(&ros2_section));
     if summary.integrity.frames_lost_to_corruption > 0 {
         *summary.skipped.entry("corrupt_chunk".into()).or_default() += summary.integrity.frames_lost_to_corruption;
     }
     for p in &summary.integrity.problems {
-        eprintln!("warning: {}: {p}", args.session.display());
+        eprintln!("warning: {path}: {p}");
     }
     if !session.integrity.unverifiable_chunks.is_empty() {
-        eprintln!("note: {}: {} of {} chunks were written without CRCs: unverifiable", args.session.display(), session.integrity.unverifiable_chunks.len(), session.integrity.chunks);
-    }
-    let schedule = if recorded_loop { "the recording's loop events" } else { "every frame" };
-    print_summary(&summary, wall_s, &args.session, was_interrupted, schedule);
-    if let Some(p) = &args.summary_json {
-        let mut v = serde_json::to_value(&summary)?;
-        if let Some(o) = v.as_object_mut() {
-            o.insert("wall_s".into(), json!(wall_s));
-            o.insert("frames_per_s".into(), json!(summary.processed as f64 / wall_s.max(1e-9)));
-            o.insert("x_real_time".into(), json!(summary.session_duration_s / wall_s.max(1e-9)));
-            o.insert("interrupted".into(), json!(was_interrupted));
-            o.insert("config_from".into(), json!(config_from));
-            o.insert("schedule".into(), json!(if recorded_loop { "recorded" } else { "every_frame" }));
-            o.insert("jobs".into(), json!(jobs));
-        }
-        files::write_file(p, format!("{}\n", serde_json::to_string_pretty(&v)?).as_bytes())?;
-    }
-    if was_interrupted {
-        return Err(Interrupted.into());
-    }
-    if summary.processed == 0 {
-        let why = summary.skipped.iter().max_by_key(|(_, n)| **n).map(|(k, n)| format!("{n} frames skipped: {k}")).unwrap_or_else(|| "the session has no /camera/image messages".into());
-        return Err(InputError::NoFrameProcessed { path: args.session.clone(), reason: why }.into());
+        eprintln!("note: {path}: {} of {} chunks were written without CRCs: unverifiable", session.integrity.unverifiable_chunks.len(), session.integrity.chunks);
     }
     Ok(())
 }
 
-/// The reader's CRC findings for the summary: camera images (own or `[ros2]` image topics) in
-/// corrupt chunks are the frames lost.
+/// `--summary-json`: the summary with the run's wall time, speed and settings.
+fn write_summary_json(p: &Path, summary: &Summary, wall_s: f64, was_interrupted: bool, config_from: &str, recorded_loop: bool, jobs: usize) -> Result<()> {
+    let mut v = serde_json::to_value(summary)?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("wall_s".into(), json!(wall_s));
+        o.insert("frames_per_s".into(), json!(summary.processed as f64 / wall_s.max(1e-9)));
+        o.insert("x_real_time".into(), json!(summary.session_duration_s / wall_s.max(1e-9)));
+        o.insert("interrupted".into(), json!(was_interrupted));
+        o.insert("config_from".into(), json!(config_from));
+        o.insert("schedule".into(), json!(if recorded_loop { "recorded" } else { "every_frame" }));
+        o.insert("jobs".into(), json!(jobs));
+    }
+    files::write_file(p, format!("{}\n", serde_json::to_string_pretty(&v)?).as_bytes())
+}
+
 fn integrity_summary(i: &pourit_session::integrity::Integrity, ros2: &Ros2Inputs) -> pourit_runtime::stats::IntegritySummary {
     use pourit_ros2::inputs::RosInput;
     let is_image = |t: &str| t == Topic::Image.name() || matches!(ros2.role(t), Some(RosInput::Image | RosInput::CompressedImage));
@@ -437,7 +486,7 @@ impl std::io::Read for Counting {
 }
 
 /// Work for the output thread, in the loop's order.
-enum Job {
+enum ToWrite {
     /// An input message copied to the output session.
     Raw { topic: &'static str, schema: SchemaDef, log_time: u64, data: Vec<u8> },
     /// A processed frame: its messages (pictures first), its JSON line, its overlay file.
@@ -449,7 +498,7 @@ enum Job {
 /// The replay's side of the frame loop: forwards what the loop puts out to the output thread
 /// and prints the first warnings of each kind.
 struct ReplaySink<'a> {
-    tx: std::sync::mpsc::SyncSender<Job>,
+    tx: std::sync::mpsc::SyncSender<ToWrite>,
     request: PictureRequest,
     warned: BTreeMap<String, usize>,
     bar: Option<&'a indicatif::ProgressBar>,
@@ -460,7 +509,7 @@ struct ReplaySink<'a> {
 }
 
 impl ReplaySink<'_> {
-    fn send(&self, job: Job) -> Result<(), SinkError> {
+    fn send(&self, job: ToWrite) -> Result<(), SinkError> {
         self.tx.send(job).map_err(|_| "the output thread stopped".into())
     }
 }
@@ -469,25 +518,25 @@ impl Sink for ReplaySink<'_> {
     fn input(&mut self, c: &InputCopy) -> Result<(), SinkError> {
         self.last_stamp = self.last_stamp.max(c.message.log_time);
         let schema = c.schema.clone().unwrap_or_else(|| c.message.topic.schema());
-        self.send(Job::Raw { topic: c.message.topic.name(), schema, log_time: c.message.log_time, data: c.message.data.clone() })
+        self.send(ToWrite::Raw { topic: c.message.topic.name(), schema, log_time: c.message.log_time, data: c.message.data.clone() })
     }
 
     fn loop_event(&mut self, e: &LoopEvent) -> Result<(), SinkError> {
         if !self.copy_events {
             return Ok(());
         }
-        self.send(Job::Message(OutMessage { topic: Topic::Loop, log_time: self.last_stamp, data: prost::Message::encode_to_vec(e) }))
+        self.send(ToWrite::Message(OutMessage { topic: Topic::Loop, log_time: self.last_stamp, data: prost::Message::encode_to_vec(e) }))
     }
 
     fn frame(&mut self, f: FrameDone) -> Result<(), SinkError> {
         let json = f.processed.feedback_json();
         let mut messages = f.rendered.pictures;
         messages.extend(f.processed.messages);
-        self.send(Job::Frame { messages, json, overlay_png: f.rendered.overlay_png })
+        self.send(ToWrite::Frame { messages, json, overlay_png: f.rendered.overlay_png })
     }
 
     fn hold(&mut self, _c: &Command, m: &OutMessage) -> Result<(), SinkError> {
-        self.send(Job::Message(m.clone()))
+        self.send(ToWrite::Message(m.clone()))
     }
 
     fn issue(&mut self, kind: &str, detail: &dyn std::fmt::Display) {
@@ -518,9 +567,9 @@ struct Files {
 }
 
 impl Files {
-    fn write(&mut self, job: Job) -> Result<()> {
+    fn write(&mut self, job: ToWrite) -> Result<()> {
         match job {
-            Job::Raw { topic, schema, log_time, data } => {
+            ToWrite::Raw { topic, schema, log_time, data } => {
                 if let Some(v) = self.view.as_mut() {
                     v.pace(log_time);
                     v.send(topic, &schema, log_time, &data);
@@ -532,7 +581,7 @@ impl Files {
                     b.input(topic, &schema, log_time, &data)?;
                 }
             }
-            Job::Message(m) => {
+            ToWrite::Message(m) => {
                 if let Some(v) = self.view.as_mut() {
                     v.pace(m.log_time);
                     v.send(m.topic.name(), &m.topic.schema(), m.log_time, &m.data);
@@ -544,7 +593,7 @@ impl Files {
                     b.output(&m)?;
                 }
             }
-            Job::Frame { messages, json, overlay_png } => {
+            ToWrite::Frame { messages, json, overlay_png } => {
                 if let Some(v) = self.view.as_mut() {
                     if let Some(first) = messages.first() {
                         v.pace(first.log_time);

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use clap::Args;
 use pourit_core::camera::Intrinsics;
-use pourit_core::config::{LimitsParams, StageParams};
+use pourit_core::config::{LimitsParams, ValidParams};
 use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::Isometry3;
 
@@ -37,7 +37,7 @@ pub struct SceneArgs {
 /// A resolved scene.
 pub struct Scene {
     pub config: Option<(PathBuf, RobotToml)>,
-    pub params: StageParams,
+    pub params: ValidParams,
     pub calibration: Calibration,
     pub camera_from_source: Option<Isometry3<f64>>,
     pub camera_from_target: Option<Isometry3<f64>>,
@@ -57,7 +57,7 @@ impl SceneArgs {
         let config = self.config.as_deref().map(|p| files::read_config(p).map(|c| (p.to_path_buf(), c))).transpose()?;
         let cfg = config.as_ref().map(|(_, c)| &c.core);
         files::check_image_size(image, (width, height), &cfg.map(|c| c.limits).unwrap_or_default())?;
-        let params = cfg.map(|c| c.stage_params()).unwrap_or_default();
+        let params = cfg.map(|c| c.params()).unwrap_or_default();
         let intrinsics = match (&self.intrinsics, cfg) {
             (Some(p), _) => Intrinsics::from_matrix(&files::read_camera_matrix(p)?, width, height).map_err(|source| InputError::Content { path: p.clone(), source })?,
             (None, Some(c)) => c.intrinsics()?,

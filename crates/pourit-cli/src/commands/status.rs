@@ -41,7 +41,7 @@ pub fn run(args: &StatusArgs) -> Result<()> {
 async fn status(args: &StatusArgs) -> Result<()> {
     let robot = if args.all { "*".to_string() } else { args.net.robot_id.clone() };
     let base = format!("{}/{robot}", args.net.prefix.trim_end_matches('/'));
-    let transport = Transport::open(&args.net.session_options()).await.context("opening the Zenoh session")?;
+    let transport = Transport::open(&args.net.zenoh_options()).await.context("opening the Zenoh session")?;
     let timeout = Duration::from_millis(args.timeout_ms);
     // Discovery of the other peers takes a moment after opening.
     let mut alive = Vec::new();

@@ -1,0 +1,40 @@
+//! Checks of single robot.toml values: each failure is `Error::Key` naming the dotted key
+//! (`section.field`), the value and the rule. Used by every section's `validate` in this crate.
+
+use crate::error::{Error, Result};
+
+pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
+    Error::Key(pourit_config::KeyError::new(key, reason))
+}
+
+pub(crate) fn finite(key: &str, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be a finite number, got {v}")))
+    }
+}
+
+pub(crate) fn positive(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be > 0, got {v}")))
+    }
+}
+
+pub(crate) fn non_negative(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be >= 0, got {v}")))
+    }
+}
+
+pub(crate) fn in_open_unit(key: &str, v: f64) -> Result<()> {
+    if finite(key, v)? > 0.0 && v < 1.0 {
+        Ok(())
+    } else {
+        Err(bad(key, format!("must be in (0, 1), got {v}")))
+    }
+}
