@@ -499,6 +499,17 @@ class Received:
     zenoh_time_ns: int | None = None
 
 
+def _close_once(entity, *declared) -> None:
+    """Marks ``entity`` (a Publisher or Subscription: ``_lock``, ``closed``) closed, once, then
+    undeclares its Zenoh objects outside the lock (a callback in Zenoh's thread may hold it)."""
+    with entity._lock:
+        if entity.closed:
+            return
+        entity.closed = True
+    for d in declared:
+        d.undeclare()
+
+
 class Publisher:
     """A ROS 2 publisher (rmw_publisher_data.cpp): a Zenoh publisher on the topic key and an
     ``MP`` liveliness token. ``publish`` serialises with rosbags and attaches the 33 bytes."""
@@ -563,12 +574,7 @@ class Publisher:
             return att
 
     def close(self) -> None:
-        with self._lock:
-            if self.closed:
-                return
-            self.closed = True
-            self._token.undeclare()
-            self._pub.undeclare()
+        _close_once(self, self._token, self._pub)
 
 
 class Subscription:
@@ -658,12 +664,7 @@ class Subscription:
                 return out
 
     def close(self) -> None:
-        with self._lock:
-            if self.closed:
-                return
-            self.closed = True
-        self._token.undeclare()
-        self._sub.undeclare()
+        _close_once(self, self._token, self._sub)
 
 
 class Ros2Peer:
