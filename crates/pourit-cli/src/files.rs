@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Matrix3};
 use pourit_core::config::LimitsParams;
 use pourit_core::frames::{camera_matrix_from_text, isometry_from_text};
 use pourit_core::mask::Mask;
-use pourit_shell::config::RobotToml;
+use pourit_shell::config::RobotConfig;
 
 use crate::input_error::{ImageStep, InputError};
 
@@ -60,7 +60,7 @@ pub fn read_transform(path: &Path) -> Result<Isometry3<f64>> {
 }
 
 /// Reads and validates robot.toml (every section, each by its owner).
-pub fn read_config(path: &Path) -> Result<RobotToml> {
+pub fn read_config(path: &Path) -> Result<RobotConfig> {
     let text = read_text(path)?;
     pourit_shell::config::parse(&text).map_err(|source| InputError::Config { path: path.to_path_buf(), source }.into())
 }

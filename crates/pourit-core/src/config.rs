@@ -22,7 +22,7 @@ use crate::track::TrackingParams;
 /// `[hand_eye]`: the camera's pose in the robot base (`Tcam2base`), a 4x4 row-major matrix.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct HandEyeConfig {
+pub struct HandEyeSection {
     pub base_from_camera: RowMajor4,
 }
 
@@ -101,7 +101,7 @@ pub struct StageParams {
 /// Stage parameters that passed [`StageParams::validate`]: the form [`crate::pipeline::Pipeline::new`]
 /// (and the runtime's frame processor) take, so a value checked when the file was loaded is not
 /// checked again per frame or per consumer. Made only by [`ValidParams::new`] (which validates),
-/// by [`RobotConfig`]'s loader (which validated the file), or as the defaults (valid: a test says so).
+/// by [`PipelineConfig`]'s loader (which validated the file), or as the defaults (valid: a test says so).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ValidParams(StageParams);
 
@@ -126,12 +126,12 @@ impl std::ops::Deref for ValidParams {
 
 /// The pipeline's sections of `robot.toml` (calibration and stage parameters). The file's other
 /// sections belong to the adapters and the runtime; whoever reads the whole file names them to
-/// [`RobotConfig::from_toml_str_beside`], and any other top-level key is an error naming it.
+/// [`PipelineConfig::from_toml_str_beside`], and any other top-level key is an error naming it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RobotConfig {
+pub struct PipelineConfig {
     /// `[camera]`: pinhole intrinsics of the (rectified) colour camera.
     pub camera: Intrinsics,
-    pub hand_eye: HandEyeConfig,
+    pub hand_eye: HandEyeSection,
     #[serde(default)]
     pub source: SourceParams,
     #[serde(default)]
@@ -156,7 +156,7 @@ pub struct RobotConfig {
     pub tracking: TrackingParams,
     #[serde(default)]
     pub onset: OnsetParams,
-    /// The stage parameters as validated at load ([`RobotConfig::params`]).
+    /// The stage parameters as validated at load ([`PipelineConfig::params`]).
     #[serde(skip)]
     checked: ValidParams,
 }
@@ -246,8 +246,8 @@ impl StageParams {
     }
 }
 
-impl RobotConfig {
-    /// The top-level sections [`RobotConfig`] reads.
+impl PipelineConfig {
+    /// The top-level sections [`PipelineConfig`] reads.
     pub const SECTIONS: [&'static str; 14] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits", "tracking", "onset"];
 
     /// Parses and validates robot.toml text that holds core's sections only.
@@ -264,7 +264,7 @@ impl RobotConfig {
             let known: Vec<&str> = Self::SECTIONS.iter().chain(others).copied().collect();
             return Err(bad(unknown, format!("unknown section, expected one of {}", known.join(", "))));
         }
-        let mut cfg: RobotConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
+        let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
         cfg.validate()?;
         cfg.checked = ValidParams(cfg.stage_params());
         Ok(cfg)
@@ -332,7 +332,7 @@ mod tests {
         use crate::pipeline::{FrameInput, NoStopwatch, Perception, Pipeline, PoseStatus};
         let validations = || crate::track::VALIDATIONS.with(|n| n.get());
         let before = validations();
-        let cfg = RobotConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 250\n")).unwrap();
+        let cfg = PipelineConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 250\n")).unwrap();
         assert_eq!(validations() - before, 1, "loading validates once");
         assert_eq!(cfg.params().tracking.max_coast_ms, 250);
         let mut pipe = Pipeline::new(cfg.calibration().unwrap(), cfg.params()).unwrap();
@@ -341,7 +341,7 @@ mod tests {
             pipe.process(FrameInput { stamp_ns, perception: Perception::Mask { mask, filter: true }, poses: None, pose_status: PoseStatus::Fresh }, &NoStopwatch).unwrap();
         }
         assert_eq!(validations() - before, 1, "neither building the pipeline nor its frames validate again");
-        let e = RobotConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 0\n")).unwrap_err();
+        let e = PipelineConfig::from_toml_str(&format!("{MINIMAL}\n[tracking]\nmax_coast_ms = 0\n")).unwrap_err();
         assert!(e.to_string().contains("tracking.max_coast_ms"), "{e}");
         let bad = StageParams { tracking: TrackingParams { max_coast_ms: 0, ..TrackingParams::default() }, ..StageParams::default() };
         assert!(ValidParams::new(bad).is_err(), "the only other way to ValidParams validates");
@@ -368,7 +368,7 @@ base_from_camera = [
 
     #[test]
     fn minimal_config_gets_paper_defaults() {
-        let c = RobotConfig::from_toml_str(MINIMAL).unwrap();
+        let c = PipelineConfig::from_toml_str(MINIMAL).unwrap();
         assert_eq!(c.mask.sigma, 0.7);
         assert_eq!(c.lift.plane_normal_axis, crate::lift::Axis::Z);
         assert_eq!(c.control.feedback_timeout_ms, 200);
@@ -378,21 +378,21 @@ base_from_camera = [
 
     #[test]
     fn sections_lists_every_section_and_other_top_level_keys_are_named() {
-        let c = RobotConfig::from_toml_str(MINIMAL).unwrap();
+        let c = PipelineConfig::from_toml_str(MINIMAL).unwrap();
         let v = serde_json::to_value(&c).unwrap();
         let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
-        assert_eq!(keys, RobotConfig::SECTIONS);
+        assert_eq!(keys, PipelineConfig::SECTIONS);
         let e = err_for("[modle]\npath = \"x\"");
         assert!(e.contains("`modle`") && e.contains("unknown section"), "{e}");
         let e = err_for("stray = 1");
         assert!(e.contains("`stray`"), "{e}");
-        let beside = RobotConfig::from_toml_str_beside(&format!("{MINIMAL}\n[model]\npath = \"x\"\n"), &["model"]).unwrap();
+        let beside = PipelineConfig::from_toml_str_beside(&format!("{MINIMAL}\n[model]\npath = \"x\"\n"), &["model"]).unwrap();
         assert_eq!(beside, c);
-        assert!(RobotConfig::from_toml_str(&format!("{MINIMAL}\n[model]\n")).is_err());
+        assert!(PipelineConfig::from_toml_str(&format!("{MINIMAL}\n[model]\n")).is_err());
     }
 
     fn err_for(extra: &str) -> String {
-        RobotConfig::from_toml_str(&format!("{MINIMAL}\n{extra}")).unwrap_err().to_string()
+        PipelineConfig::from_toml_str(&format!("{MINIMAL}\n{extra}")).unwrap_err().to_string()
     }
 
     #[test]
@@ -460,13 +460,13 @@ base_from_camera = [
 
     #[test]
     fn bad_calibration_is_named() {
-        let e = RobotConfig::from_toml_str(&MINIMAL.replace("fx = 606.0253295898438", "fx = 0.0")).unwrap_err().to_string();
+        let e = PipelineConfig::from_toml_str(&MINIMAL.replace("fx = 606.0253295898438", "fx = 0.0")).unwrap_err().to_string();
         assert!(e.contains("camera") && e.contains("focal"), "{e}");
-        let e = RobotConfig::from_toml_str(&MINIMAL.replace("[0.0, 0.0, 0.0, 1.0]", "[0.0, 0.0, 0.0, 2.0]")).unwrap_err().to_string();
+        let e = PipelineConfig::from_toml_str(&MINIMAL.replace("[0.0, 0.0, 0.0, 1.0]", "[0.0, 0.0, 0.0, 2.0]")).unwrap_err().to_string();
         assert!(e.contains("hand_eye.base_from_camera"), "{e}");
-        let e = RobotConfig::from_toml_str(&MINIMAL.replace("1.104005639247118697e-02, 3.235", "1.5, 3.235")).unwrap_err().to_string();
+        let e = PipelineConfig::from_toml_str(&MINIMAL.replace("1.104005639247118697e-02, 3.235", "1.5, 3.235")).unwrap_err().to_string();
         assert!(e.contains("orthonormal"), "{e}");
-        let e = RobotConfig::from_toml_str("[camera]\nfx = 1.0").unwrap_err().to_string();
+        let e = PipelineConfig::from_toml_str("[camera]\nfx = 1.0").unwrap_err().to_string();
         assert!(e.contains("missing field"), "{e}");
     }
 }
@@ -482,7 +482,7 @@ mod example_file_tests {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/robot.toml");
         let text = std::fs::read_to_string(path).unwrap();
         let others = ["model", "zenoh", "topics", "viewer", "frame_loop", "watchdog", "ros2"];
-        let c = RobotConfig::from_toml_str_beside(&text, &others).unwrap();
+        let c = PipelineConfig::from_toml_str_beside(&text, &others).unwrap();
         assert_eq!(c.stage_params(), StageParams::default());
         // The other sections' defaults are checked by pourit-shell's test of the same file.
     }

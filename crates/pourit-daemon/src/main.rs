@@ -25,7 +25,7 @@ use anyhow::Result;
 use clap::Parser;
 use pourit_model::CamModel;
 use pourit_runtime::clock::Monotonic;
-use pourit_shell::config::{RobotToml, ZenohOverrides};
+use pourit_shell::config::{RobotConfig, ZenohOverrides};
 use pourit_shell::model_source::ModelArgs;
 use pourit_shell::perceivers::Perceivers;
 use pourit_transport::ZenohOptions;
@@ -99,7 +99,7 @@ impl ConfigError {
     }
 }
 
-fn load_config(path: &Path) -> Result<(RobotToml, String)> {
+fn load_config(path: &Path) -> Result<(RobotConfig, String)> {
     let (cfg, text) = pourit_shell::config::read(path).map_err(|e| match e {
         e @ pourit_shell::config::ConfigError::Read { .. } => anyhow::Error::new(ConfigError::new(e)),
         e => ConfigError::at(path, e),
@@ -110,20 +110,20 @@ fn load_config(path: &Path) -> Result<(RobotToml, String)> {
     Ok((cfg, text))
 }
 
-fn zenoh_options(args: &Args, cfg: &RobotToml) -> ZenohOptions {
+fn zenoh_options(args: &Args, cfg: &RobotConfig) -> ZenohOptions {
     pourit_shell::config::zenoh_options(&args.config, &cfg.zenoh, &args.zenoh)
 }
 
 /// The live view's options, `None` when it is off (robot.toml's [viewer] with --viewer's address).
-fn viewer_options(args: &Args, cfg: &RobotToml) -> Result<Option<pourit_viewer::ServerOptions>> {
+fn viewer_options(args: &Args, cfg: &RobotConfig) -> Result<Option<pourit_viewer::ServerOptions>> {
     pourit_shell::viewer::viewer_options(&cfg.viewer, args.viewer.as_deref(), args.viewer_allow_remote).map_err(|e| ConfigError::at(&args.config, e))
 }
 
-fn model(args: &Args, cfg: &RobotToml) -> Result<CamModel> {
+fn model(args: &Args, cfg: &RobotConfig) -> Result<CamModel> {
     args.model.load(Some((&args.config, &cfg.model))).map_err(|e| ConfigError::new(e).into())
 }
 
-async fn run(args: Args, cfg: RobotToml, config_text: String) -> Result<()> {
+async fn run(args: Args, cfg: RobotConfig, config_text: String) -> Result<()> {
     let calibration = cfg.core.calibration().map_err(|e| ConfigError::at(&args.config, e))?;
     let perceivers = if args.oracle_mask { Perceivers::oracle_masks(cfg.frame_loop.daemon_jobs()) } else { Perceivers::models(cfg.frame_loop.daemon_jobs(), || model(&args, &cfg))? };
     let processor = perceivers.processor(cfg.core.params(), Some(calibration));

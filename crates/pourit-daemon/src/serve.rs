@@ -12,7 +12,7 @@ use pourit_runtime::frame_loop::{FrameLoop, LoopConfig, Schedule};
 use pourit_runtime::processor::FrameProcessor;
 use pourit_runtime::session_feed::loop_metadata;
 use pourit_shell::channels::Channel;
-use pourit_shell::config::RobotToml;
+use pourit_shell::config::RobotConfig;
 use pourit_shell::perceivers::Perceivers;
 use pourit_transport::keys::{self, Keys};
 use pourit_transport::{Payload, Traffic, Transport};
@@ -27,7 +27,7 @@ use crate::tap::Tap;
 use crate::{zenoh_options, viewer_options, Args, ClockSource, ConfigError};
 
 /// Runs the daemon around the frame loop until SIGINT/SIGTERM.
-pub(crate) async fn serve(args: Args, cfg: RobotToml, config_text: String, processor: FrameProcessor, perceivers: Perceivers, clock: Monotonic) -> Result<()> {
+pub(crate) async fn serve(args: Args, cfg: RobotConfig, config_text: String, processor: FrameProcessor, perceivers: Perceivers, clock: Monotonic) -> Result<()> {
     let robot_id = args.robot_id.clone().unwrap_or_else(|| cfg.topics.robot_id.clone());
     let keys = Keys::new(&cfg.topics.prefix, &robot_id);
     let opts = zenoh_options(&args, &cfg);
@@ -109,7 +109,7 @@ pub(crate) async fn serve(args: Args, cfg: RobotToml, config_text: String, proce
 
 /// The publishers of the daemon's outputs, and with `[ros2]` the ROS 2 node (its subscriptions
 /// feed `intake`; an expiry task releases images whose tf wait is over even if /tf falls silent).
-async fn open_outputs(transport: &Transport, keys: &Keys, cfg: &RobotToml, intake: &Arc<ZenohIntake>, stop: &Arc<AtomicBool>) -> Result<Outputs> {
+async fn open_outputs(transport: &Transport, keys: &Keys, cfg: &RobotConfig, intake: &Arc<ZenohIntake>, stop: &Arc<AtomicBool>) -> Result<Outputs> {
     let publisher = |def: keys::KeyDef, traffic: Traffic| {
         let payload = Channel::of_key(def).and_then(|c| c.schema()).map_or(Payload::Json, Payload::Protobuf);
         let key = keys.key(&def);
@@ -190,7 +190,7 @@ fn spawn_frame_loop(mut frame_loop: FrameLoop, mut sink: LiveSink, sim_clock: Op
 
 /// Starts the live view with robot.toml's calibration and hand-eye as its first (latched)
 /// messages, so a viewer has the tf tree before any frame.
-fn start_viewer(o: pourit_viewer::ServerOptions, cfg: &RobotToml, robot_id: &str, model_meta: &std::collections::BTreeMap<String, String>) -> Result<Arc<pourit_viewer::Viewer>> {
+fn start_viewer(o: pourit_viewer::ServerOptions, cfg: &RobotConfig, robot_id: &str, model_meta: &std::collections::BTreeMap<String, String>) -> Result<Arc<pourit_viewer::Viewer>> {
     use pourit_session::topics::{self, Topic};
     let metadata = [("robot_id".to_string(), robot_id.to_string()), ("model".to_string(), model_meta.get("file").cloned().unwrap_or_default())].into();
     let viewer = Arc::new(pourit_shell::viewer::start_viewer(o, "pourit-daemon", metadata, &tokio::runtime::Handle::current()).map_err(ConfigError::new)?);

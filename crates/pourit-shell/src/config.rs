@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use pourit_config::{KeyError, Section};
-use pourit_core::config::RobotConfig;
+use pourit_core::config::PipelineConfig;
 use pourit_model::ModelSection;
 use pourit_runtime::config::{FrameLoopSection, WatchdogSection};
 use pourit_ros2::section::Ros2Section;
@@ -18,7 +18,7 @@ use pourit_transport::{Mode, ZenohOptions};
 use pourit_viewer::ViewerSection;
 use serde::{Deserialize, Serialize};
 
-/// The top-level sections robot.toml has beside core's ([`RobotConfig::SECTIONS`]): each owner's
+/// The top-level sections robot.toml has beside core's ([`PipelineConfig::SECTIONS`]): each owner's
 /// [`Section::NAME`], in [`ShellSections`]' field order (a test holds them equal).
 pub const SHELL_SECTIONS: [&str; 7] = [ModelSection::NAME, ZenohSection::NAME, TopicsSection::NAME, ViewerSection::NAME, FrameLoopSection::NAME, WatchdogSection::NAME, Ros2Section::NAME];
 
@@ -45,10 +45,10 @@ pub enum ConfigError {
 
 /// The whole robot.toml, every section typed and validated.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RobotToml {
+pub struct RobotConfig {
     /// Core's sections: `[camera]`, `[hand_eye]` and the pipeline's parameters.
     #[serde(flatten)]
-    pub core: RobotConfig,
+    pub core: PipelineConfig,
     pub model: ModelSection,
     pub zenoh: ZenohSection,
     pub topics: TopicsSection,
@@ -73,19 +73,19 @@ struct ShellSections {
 }
 
 /// Parses and validates robot.toml text: core's sections, then every other owner's.
-pub fn parse(text: &str) -> Result<RobotToml, ConfigError> {
-    let core = RobotConfig::from_toml_str_beside(text, &SHELL_SECTIONS)?;
+pub fn parse(text: &str) -> Result<RobotConfig, ConfigError> {
+    let core = PipelineConfig::from_toml_str_beside(text, &SHELL_SECTIONS)?;
     let ShellSections { model, zenoh, topics, viewer, frame_loop, watchdog, ros2 } = toml::from_str(text)?;
     // Every owner's checks, once (core's ran in `from_toml_str_beside`); the watchdog's also
     // against core's feedback timeout.
     for checked in [model.validate(), zenoh.validate(), topics.validate(), viewer.validate(), frame_loop.validate(), watchdog.validate_against(core.control.feedback_timeout_ms), ros2.validate()] {
         checked?;
     }
-    Ok(RobotToml { core, model, zenoh, topics, viewer, frame_loop, watchdog, ros2 })
+    Ok(RobotConfig { core, model, zenoh, topics, viewer, frame_loop, watchdog, ros2 })
 }
 
 /// Reads and validates `path`; returns the configuration and its text (recorded in sessions).
-pub fn read(path: &Path) -> Result<(RobotToml, String), ConfigError> {
+pub fn read(path: &Path) -> Result<(RobotConfig, String), ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
     Ok((parse(&text)?, text))
 }
@@ -208,7 +208,7 @@ mod tests {
         let c = parse(BASE).unwrap();
         let all = serde_json::to_value(&c).unwrap();
         let all: Vec<&str> = all.as_object().unwrap().keys().map(String::as_str).collect();
-        let expected: Vec<&str> = RobotConfig::SECTIONS.iter().chain(SHELL_SECTIONS.iter()).copied().collect();
+        let expected: Vec<&str> = PipelineConfig::SECTIONS.iter().chain(SHELL_SECTIONS.iter()).copied().collect();
         assert_eq!(all, expected);
     }
 
@@ -247,7 +247,7 @@ mod example_file_tests {
         assert_eq!(c.ros2, Ros2Section::default());
         // The file shows every section (an absent one would pass the comparisons above).
         let text = std::fs::read_to_string(path).unwrap();
-        for s in RobotConfig::SECTIONS.iter().chain(SHELL_SECTIONS.iter()) {
+        for s in PipelineConfig::SECTIONS.iter().chain(SHELL_SECTIONS.iter()) {
             assert!(text.lines().any(|l| l.trim() == format!("[{s}]")), "config/robot.toml has no [{s}]");
         }
     }

@@ -29,7 +29,7 @@ use pourit_ros2::outputs::Ros2Outputs;
 use pourit_session::writer::{metadata, OutMessage, SessionWriter};
 use serde_json::json;
 
-use pourit_shell::config::RobotToml;
+use pourit_shell::config::RobotConfig;
 use pourit_shell::model_source::ModelArgs;
 use pourit_shell::perceivers::Perceivers;
 
@@ -118,7 +118,7 @@ pub enum OutFormat {
 /// Warnings per kind printed before going quiet (all are counted in the summary).
 const WARN_LIMIT: usize = 3;
 
-fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotToml>, Option<String>, &'static str)> {
+fn config_source(args: &ReplayArgs, recorded: Option<&String>) -> Result<(Option<RobotConfig>, Option<String>, &'static str)> {
     if let Some(p) = &args.config {
         let cfg = files::read_config(p)?;
         return Ok((Some(cfg), Some(files::read_text(p)?), "--config"));
@@ -251,7 +251,7 @@ fn open_head(args: &ReplayArgs) -> Result<SessionHead> {
 /// The frame loop over the session: the perceivers (oracle masks, or one model per job with the
 /// cores split between them unless --threads says otherwise), the recording's loop timing when its
 /// loop events are replayed, else the config's `[watchdog]` (or its defaults).
-fn start_loop(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotToml>, clock: Monotonic) -> Result<Replayer> {
+fn start_loop(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotConfig>, clock: Monotonic) -> Result<Replayer> {
     let params = config.map(|c| c.core.params()).unwrap_or_default();
     let fallback = match config {
         Some(c) => Some(c.core.calibration().map_err(|source| InputError::ConfigCalibration { source })?),
@@ -292,7 +292,7 @@ struct Outputs<'a> {
 
 /// The outputs the flags ask for (a session or a rosbag2, feedback JSON Lines, overlay pictures,
 /// the live view) and which pictures the workers render for them.
-fn open_outputs(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotToml>, o: Outputs, interrupted: Arc<AtomicBool>) -> Result<(Files, PictureRequest)> {
+fn open_outputs(args: &ReplayArgs, head: &SessionHead, config: Option<&RobotConfig>, o: Outputs, interrupted: Arc<AtomicBool>) -> Result<(Files, PictureRequest)> {
     let bag = match (&args.out, args.out_format) {
         (Some(p), OutFormat::Ros2) => Some(RosBagOut {
             writer: Rosbag2Writer::create(p).with_context(|| format!("{}: cannot create the rosbag2 output", p.display()))?,

@@ -10,7 +10,7 @@ use pourit_core::config::{LimitsParams, ValidParams};
 use pourit_core::frames::Calibration;
 use pourit_core::nalgebra::Isometry3;
 
-use pourit_shell::config::RobotToml;
+use pourit_shell::config::RobotConfig;
 
 use crate::files;
 use crate::input_error::InputError;
@@ -36,7 +36,7 @@ pub struct SceneArgs {
 
 /// A resolved scene.
 pub struct Scene {
-    pub config: Option<(PathBuf, RobotToml)>,
+    pub config: Option<(PathBuf, RobotConfig)>,
     pub params: ValidParams,
     pub calibration: Calibration,
     pub camera_from_source: Option<Isometry3<f64>>,
