@@ -277,7 +277,7 @@ pub fn check_threads(key: &'static str, n: usize) -> Result<(), KeyError> {
     if (1..=MAX_INTRA_THREADS).contains(&n) {
         Ok(())
     } else {
-        Err(KeyError::new(key, format!("must be in 1..={MAX_INTRA_THREADS}, got {n}")))
+        Err(KeyError::value(key, n, format!("must be in 1..={MAX_INTRA_THREADS}")))
     }
 }
 

@@ -142,21 +142,21 @@ impl Default for Ros2Section {
 /// A ROS 2 name: non-empty tokens of `[A-Za-z0-9_]` (not starting with a digit) separated by
 /// single '/', absolute (leading '/') when `absolute`.
 fn check_name(key: &'static str, value: &str, absolute: bool) -> Result<(), KeyError> {
-    let bad = |reason: &str| Err(KeyError::new(format!("ros2.{key}"), format!("{value:?} {reason}")));
+    let bad = |reason: &str| Err(KeyError::value(format!("ros2.{key}"), format!("{value:?}"), reason));
     let body = match value.strip_prefix('/') {
         Some(b) => b,
         None if absolute => return bad("must start with '/'"),
         None => value,
     };
     if body.is_empty() {
-        return if absolute && key == "namespace" { Ok(()) } else { bad("is empty") };
+        return if absolute && key == "namespace" { Ok(()) } else { bad("must not be empty") };
     }
     for token in body.split('/') {
         if token.is_empty() {
-            return bad("has an empty token ('//' or a trailing '/')");
+            return bad("must have no empty token ('//' or a trailing '/')");
         }
         if token.starts_with(|c: char| c.is_ascii_digit()) {
-            return bad("has a token starting with a digit");
+            return bad("must have no token starting with a digit");
         }
         if !token.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
             return bad("may hold only letters, digits, '_' and '/'");
@@ -171,15 +171,15 @@ impl Section for Ros2Section {
     /// Checks every value; the error names its key.
     fn validate(&self) -> Result<(), KeyError> {
         if self.domain_id > 232 {
-            return Err(KeyError::new("ros2.domain_id", format!("{} is above 232 (ROS 2 domains are 0..=232)", self.domain_id)));
+            return Err(KeyError::value("ros2.domain_id", self.domain_id, "must be in 0..=232 (the ROS 2 domains)"));
         }
         for (key, v, range) in [("tf_cache_ms", self.tf_cache_ms, 100..=600_000), ("tf_max_extrapolation_ms", self.tf_max_extrapolation_ms, 0..=1000), ("tf_wait_ms", self.tf_wait_ms, 0..=1000), ("tf_wait_max_frames", u64::from(self.tf_wait_max_frames), 1..=100)] {
             if !range.contains(&v) {
-                return Err(KeyError::new(format!("ros2.{key}"), format!("{v} is not in {}..={}", range.start(), range.end())));
+                return Err(KeyError::value(format!("ros2.{key}"), v, format!("must be in {}..={}", range.start(), range.end())));
             }
         }
         if !(1..=1000).contains(&self.depth) {
-            return Err(KeyError::new("ros2.depth", format!("{} is not in 1..=1000", self.depth)));
+            return Err(KeyError::value("ros2.depth", self.depth, "must be in 1..=1000"));
         }
         check_name("namespace", &self.namespace, true)?;
         check_name("node_name", &self.node_name, false)?;

@@ -123,7 +123,7 @@ fn ranged_at_load<'de, D: Deserializer<'de>>(d: D, key: &'static str, range: std
     if range.contains(&v) {
         Ok(v)
     } else {
-        Err(serde::de::Error::custom(KeyError::new(key, format!("must be in {}..={}, got {v}", range.start(), range.end()))))
+        Err(serde::de::Error::custom(KeyError::value(key, v, format!("must be in {}..={}", range.start(), range.end()))))
     }
 }
 
