@@ -56,7 +56,7 @@ impl ModelError {
     }
 }
 
-/// Why the ONNX Runtime shared library cannot be used. [`init_runtime`] caches the first outcome
+/// Why the ONNX Runtime shared library cannot be used. [`init_runtime`](crate::init_runtime) caches the first outcome
 /// and hands out clones, hence `Clone` (the sources are shared behind `Arc`s).
 #[derive(Debug, Clone, Error)]
 pub enum RuntimeLibraryError {
@@ -211,7 +211,7 @@ pub enum InferenceError {
     },
     #[error("output `cam` is not contiguous")]
     NonContiguousCam,
-    /// The CAM values do not make a valid [`Cam`].
+    /// The CAM values do not make a valid [`Cam`](pourit_core::cam::Cam).
     #[error("CAM: {0}")]
     Cam(#[source] pourit_core::Error),
 }
