@@ -377,11 +377,13 @@ def test_replaying_the_recording_gives_the_commands_the_daemon_published(live, b
     first_diff = next((i for i, (a, b) in enumerate(zip(commands_recorded, replayed)) if a != b), None)
     assert first_diff is None and len(replayed) == len(commands_recorded), (
         first_diff, len(commands_recorded), len(replayed), first_diff is not None and (Command.FromString(commands_recorded[first_diff]), Command.FromString(replayed[first_diff])))
-    # The feedback of the same frames, in the same order. (Byte equality of the feedback failed
-    # once under heavy load, 129 of 293 frames dropped, while the commands stayed equal: open.)
+    # The feedback of the same frames, in the same order, byte for byte (tests/test_overload.py
+    # checks every output channel of a daemon that drops most frames).
     Feedback = live["classes"]["Feedback"]
     fb_recorded, fb_replayed = recorded(tmp / "live.mcap", "/pourit/feedback"), recorded(tmp / "live-replay.mcap", "/pourit/feedback")
     assert [Feedback.FromString(p).stamp_ns for p in fb_recorded] == [Feedback.FromString(p).stamp_ns for p in fb_replayed] and fb_recorded
+    first_fb = next((i for i, (a, b) in enumerate(zip(fb_recorded, fb_replayed)) if a != b), None)
+    assert first_fb is None, (first_fb, len(fb_recorded), first_fb is not None and (Feedback.FromString(fb_recorded[first_fb]), Feedback.FromString(fb_replayed[first_fb])))
     kinds = {}
     for p in commands_recorded:
         c = Command.FromString(p)

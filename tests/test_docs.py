@@ -3,7 +3,8 @@ exists in the sources: the newcomer's walk from each shell through the frame loo
 cannot go stale silently.
 
 The resolver follows `mod` declarations from the crate root (lib.rs or main.rs) to the file of
-the last module named, then looks for the item's definition there (fn, struct, enum, trait,
+the last module named (and a `pub use child::..` re-export there to the child's file), then
+looks for the item's definition there (fn, struct, enum, trait,
 const, static, type) and for each member after it (a fn, or an enum variant).
 """
 from __future__ import annotations
@@ -23,6 +24,21 @@ def _crate_root(crate: str) -> Path | None:
         if (src / root).is_file():
             return src / root
     return None
+
+
+def _reexported_from(file: Path, mod_dir: Path, item: str) -> Path:
+    """The file that defines `item` when `file` only re-exports it from a child module
+    (`pub use section::*;`, `pub use spec::{ModelSpec, ..};`); else `file`."""
+    text = file.read_text()
+    if re.search(rf"\b(fn|struct|enum|trait|const|static|type)\s+{item}\b", text):
+        return file
+    for m in re.finditer(r"^pub use ([a-z_][a-z0-9_]*)::(\*|\{[^}]*\}|[A-Za-z_][A-Za-z0-9_]*);", text, re.M):
+        names = m.group(2).strip("{}").replace(" ", "").split(",")
+        if m.group(2) == "*" or item in names:
+            child = mod_dir / f"{m.group(1)}.rs"
+            if child.is_file() and re.search(rf"\b(fn|struct|enum|trait|const|static|type)\s+{item}\b", child.read_text()):
+                return child
+    return file
 
 
 def resolve(name: str) -> str | None:
@@ -45,6 +61,7 @@ def resolve(name: str) -> str | None:
     items = parts[i:]
     if not items:
         return None
+    file = _reexported_from(file, mod_dir, items[0])
     text = file.read_text()
     where = file.relative_to(REPO)
     head = re.search(rf"\b(fn|struct|enum|trait|const|static|type)\s+{items[0]}\b", text)
