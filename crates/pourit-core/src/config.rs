@@ -442,7 +442,7 @@ base_from_camera = [
         ];
         for (extra, key) in cases {
             let e = err_for(extra);
-            assert!(e.contains(key), "{extra:?}: error {e:?} does not name {key}");
+            assert!(e.contains(&format!("config key `{key}`: ")), "{extra:?}: error {e:?} does not name {key} in the one form");
         }
     }
 
