@@ -40,16 +40,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 def cpu_name() -> str:
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                flags = Path("/proc/cpuinfo").read_text()
-                isa = "AVX-512" if " avx512f" in flags else "AVX2" if " avx2" in flags else "no AVX2"
-                vnni = " VNNI" if " avx512_vnni" in flags or " avx_vnni" in flags else ""
-                amx = " AMX" if " amx_tile" in flags else ""
-                return f"{line.split(':', 1)[1].strip()} ({isa}{vnni}{amx}, {os.cpu_count()} cores)"
+        info = Path("/proc/cpuinfo").read_text()
     except OSError:
-        pass
-    return "unknown CPU"
+        return "unknown CPU"
+    model = next((l.split(":", 1)[1].strip() for l in info.splitlines() if l.startswith("model name")), "unknown CPU")
+    flags = set(next((l.split(":", 1)[1].split() for l in info.splitlines() if l.startswith("flags")), []))
+    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    vnni = " VNNI" if flags & {"avx512_vnni", "avx_vnni"} else ""
+    amx = " AMX" if "amx_tile" in flags else ""
+    return f"{model} ({isa}{vnni}{amx}, {os.cpu_count()} cores)"
 
 
 def metadata(path: str) -> dict:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -62,7 +62,7 @@ def test_an_overloaded_daemons_recording_replays_to_the_same_bytes_on_every_outp
     finally:
         for p in load:
             p.kill()
-        daemon.send_signal(2 if sys.platform == "win32" else 15)
+        daemon.send_signal(signal.SIGTERM)
         try:
             daemon.wait(timeout=60)
         except subprocess.TimeoutExpired:
