@@ -9,6 +9,7 @@
 //! undoes it (Newton's method on the distortion, to 1e-12 in normalised coordinates).
 
 use nalgebra::{Matrix2, Matrix3, Point2, Point3, Vector2, Vector3};
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, IntrinsicsError, Result};
@@ -298,6 +299,16 @@ impl Intrinsics {
             && uv.y >= -0.5
             && uv.x < self.width as f64 - 0.5
             && uv.y < self.height as f64 - 0.5
+    }
+}
+
+/// `[camera]`: [`Intrinsics::validate`]'s checks, the key the section itself (the message says
+/// which value is wrong).
+impl Section for Intrinsics {
+    const NAME: &'static str = "camera";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        Intrinsics::validate(self).map_err(|e| KeyError::new(Self::NAME, e.to_string()))
     }
 }
 

@@ -4,10 +4,11 @@
 //! Parsing works on text; reading the file is the binaries' job.
 
 use nalgebra::Isometry3;
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Intrinsics;
-use crate::config_check::{bad, finite, in_open_unit, non_negative, positive};
+use crate::config_check::{bad, finite};
 use crate::control::ControlParams;
 use crate::error::{Error, Result};
 use crate::feedback::{FeedbackParams, TargetParams};
@@ -26,6 +27,22 @@ pub struct HandEyeSection {
     pub base_from_camera: RowMajor4,
 }
 
+impl HandEyeSection {
+    /// `base_from_camera` as a rigid transform; the error names the key.
+    pub fn isometry(&self) -> Result<Isometry3<f64>, KeyError> {
+        isometry_from_matrix(&self.base_from_camera.to_matrix(), "hand_eye.base_from_camera", DEFAULT_ORTHONORMAL_TOLERANCE)
+            .map_err(|e| bad("hand_eye.base_from_camera", e.to_string()))
+    }
+}
+
+impl Section for HandEyeSection {
+    const NAME: &'static str = "hand_eye";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        self.isometry().map(|_| ())
+    }
+}
+
 /// `[source]`: the pouring container.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -39,6 +56,17 @@ impl Default for SourceParams {
     fn default() -> Self {
         // The reference example bottle: neck along its +y axis, about 10 cm from its origin.
         Self { neck_point_m: [0.0, 0.10, 0.0] }
+    }
+}
+
+impl Section for SourceParams {
+    const NAME: &'static str = "source";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        for (i, v) in self.neck_point_m.iter().enumerate() {
+            finite(&format!("source.neck_point_m[{i}]"), *v)?;
+        }
+        Ok(())
     }
 }
 
@@ -57,6 +85,17 @@ impl Default for SyncParams {
     }
 }
 
+impl Section for SyncParams {
+    const NAME: &'static str = "sync";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.max_pose_skew_ms == 0 {
+            return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
 /// `[limits]`: bounds on what inputs may cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -71,6 +110,17 @@ impl Default for LimitsParams {
     fn default() -> Self {
         // 4096 x 4096: four times a 4K camera's frame.
         Self { max_image_pixels: 4096 * 4096 }
+    }
+}
+
+impl Section for LimitsParams {
+    const NAME: &'static str = "limits";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.max_image_pixels == 0 {
+            return Err(bad("limits.max_image_pixels", "must be >= 1"));
+        }
+        Ok(())
     }
 }
 
@@ -162,93 +212,44 @@ pub struct PipelineConfig {
 }
 
 impl StageParams {
-    /// Checks every processing parameter's range.
+    /// Checks every processing parameter's range: each section's own checks
+    /// ([`Section::validate`]), in file order but `limits` before `pose_health`.
     pub fn validate(&self) -> Result<()> {
-        for (i, v) in self.source.neck_point_m.iter().enumerate() {
-            finite(&format!("source.neck_point_m[{i}]"), *v)?;
-        }
-        for (i, v) in self.target.mouth_center_m.iter().enumerate() {
-            finite(&format!("target.mouth_center_m[{i}]"), *v)?;
-        }
-        positive("target.mouth_radius_m", self.target.mouth_radius_m)?;
-        in_open_unit("mask.sigma", self.mask.sigma)?;
-        let mp = self.mask.min_probability;
-        if !(finite("mask.min_probability", mp)? >= 0.0 && mp <= 1.0) {
-            return Err(bad("mask.min_probability", format!("must be in [0, 1], got {mp}")));
-        }
-        if self.mask.min_component_area_px == 0 {
-            return Err(bad("mask.min_component_area_px", "must be >= 1"));
-        }
-        positive("mask.neck_max_distance_px", self.mask.neck_max_distance_px)?;
-        positive("mask.track_max_distance_px", self.mask.track_max_distance_px)?;
-        non_negative("stream.rdp_epsilon_px", self.stream.rdp_epsilon_px)?;
-        if self.stream.min_path_pixels < 2 {
-            return Err(bad("stream.min_path_pixels", format!("must be >= 2, got {}", self.stream.min_path_pixels)));
-        }
-        in_open_unit("lift.min_axis_gravity_sine", self.lift.min_axis_gravity_sine)?;
-        in_open_unit("lift.min_ray_plane_cosine", self.lift.min_ray_plane_cosine)?;
-        positive("lift.max_range_m", self.lift.max_range_m)?;
-        non_negative("feedback.max_extrapolation_m", self.feedback.max_extrapolation_m)?;
-        non_negative("feedback.min_parabola_aspect", self.feedback.min_parabola_aspect)?;
-        positive("feedback.linear_tail_m", self.feedback.linear_tail_m)?;
-        let c = &self.control;
-        non_negative("control.kp", c.kp)?;
-        non_negative("control.ki", c.ki)?;
-        if c.kp == 0.0 && c.ki == 0.0 {
-            return Err(bad("control.kp", "kp and ki are both 0: the controller would never move"));
-        }
-        non_negative("control.deadband_m", c.deadband_m)?;
-        positive("control.max_speed_m_s", c.max_speed_m_s)?;
-        positive("control.max_accel_m_s2", c.max_accel_m_s2)?;
-        non_negative("control.integral_limit_m_s", c.integral_limit_m_s)?;
-        if c.feedback_timeout_ms == 0 {
-            return Err(bad("control.feedback_timeout_ms", "must be >= 1"));
-        }
-        non_negative("control.target_feedforward", c.target_feedforward)?;
-        positive("control.target_velocity_tau_s", c.target_velocity_tau_s)?;
-        non_negative("control.latency_compensation_s", c.latency_compensation_s)?;
-        if !(1..=10_000).contains(&c.command_lifetime_ms) {
-            return Err(bad("control.command_lifetime_ms", format!("must be in 1..=10000, got {}", c.command_lifetime_ms)));
-        }
-        if self.sync.max_pose_skew_ms == 0 {
-            return Err(bad("sync.max_pose_skew_ms", "must be >= 1"));
-        }
-        if self.limits.max_image_pixels == 0 {
-            return Err(bad("limits.max_image_pixels", "must be >= 1"));
-        }
-        let h = &self.pose_health;
-        if h.window_frames == 0 {
-            return Err(bad("pose_health.window_frames", "must be >= 1"));
-        }
-        positive("pose_health.max_mean_rotation_deg", h.max_mean_rotation_deg)?;
-        positive("pose_health.max_mean_translation_m", h.max_mean_translation_m)?;
+        self.source.validate()?;
+        self.target.validate()?;
+        self.mask.validate()?;
+        self.stream.validate()?;
+        self.lift.validate()?;
+        self.feedback.validate()?;
+        self.control.validate()?;
+        self.sync.validate()?;
+        self.limits.validate()?;
+        self.pose_health.validate()?;
         self.tracking.validate()?;
-        let o = &self.onset;
-        let a = finite("onset.pour_angle_deg", o.pour_angle_deg)?;
-        if !(0.0..=180.0).contains(&a) {
-            return Err(bad("onset.pour_angle_deg", format!("must be in [0, 180], got {a}")));
-        }
-        let p = finite("onset.min_probability", o.min_probability)?;
-        if !(0.0..=1.0).contains(&p) {
-            return Err(bad("onset.min_probability", format!("must be in [0, 1], got {p}")));
-        }
-        positive("onset.neck_max_distance_px", o.neck_max_distance_px)?;
-        if o.evidence_frames == 0 {
-            return Err(bad("onset.evidence_frames", "must be >= 1"));
-        }
-        positive("onset.evidence_max_shift_px", o.evidence_max_shift_px)?;
-        positive("onset.max_reach_m", o.max_reach_m)?;
-        let d = finite("onset.disarm_tilt_drop_deg", o.disarm_tilt_drop_deg)?;
-        if !(0.0..=180.0).contains(&d) {
-            return Err(bad("onset.disarm_tilt_drop_deg", format!("must be in [0, 180], got {d}")));
-        }
+        self.onset.validate()?;
         Ok(())
     }
 }
 
 impl PipelineConfig {
-    /// The top-level sections [`PipelineConfig`] reads.
-    pub const SECTIONS: [&'static str; 14] = ["camera", "hand_eye", "source", "target", "mask", "stream", "lift", "feedback", "control", "sync", "pose_health", "limits", "tracking", "onset"];
+    /// The top-level sections [`PipelineConfig`] reads, in its field order: each section type's
+    /// [`Section::NAME`] (a test holds them equal to the fields).
+    pub const SECTIONS: [&'static str; 14] = [
+        Intrinsics::NAME,
+        HandEyeSection::NAME,
+        SourceParams::NAME,
+        TargetParams::NAME,
+        MaskParams::NAME,
+        StreamParams::NAME,
+        LiftParams::NAME,
+        FeedbackParams::NAME,
+        ControlParams::NAME,
+        SyncParams::NAME,
+        PoseHealthParams::NAME,
+        LimitsParams::NAME,
+        TrackingParams::NAME,
+        OnsetParams::NAME,
+    ];
 
     /// Parses and validates robot.toml text that holds core's sections only.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -262,7 +263,7 @@ impl PipelineConfig {
         let table: toml::Table = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
         if let Some(unknown) = table.keys().find(|k| !Self::SECTIONS.contains(&k.as_str()) && !others.contains(&k.as_str())) {
             let known: Vec<&str> = Self::SECTIONS.iter().chain(others).copied().collect();
-            return Err(bad(unknown, format!("unknown section, expected one of {}", known.join(", "))));
+            return Err(bad(unknown, format!("unknown section, expected one of {}", known.join(", "))).into());
         }
         let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| Error::ConfigParse(Box::new(e)))?;
         cfg.validate()?;
@@ -293,14 +294,14 @@ impl PipelineConfig {
         }
     }
 
+    /// `[camera]`, checked ([`Section::validate`]: the key is `camera`).
     pub fn intrinsics(&self) -> Result<Intrinsics> {
-        self.camera.validate().map_err(|e| bad("camera", e.to_string()))?;
+        Section::validate(&self.camera)?;
         Ok(self.camera)
     }
 
     pub fn base_from_camera(&self) -> Result<Isometry3<f64>> {
-        isometry_from_matrix(&self.hand_eye.base_from_camera.to_matrix(), "hand_eye.base_from_camera", DEFAULT_ORTHONORMAL_TOLERANCE)
-            .map_err(|e| bad("hand_eye.base_from_camera", e.to_string()))
+        Ok(self.hand_eye.isometry()?)
     }
 
     pub fn calibration(&self) -> Result<Calibration> {
@@ -314,7 +315,7 @@ impl PipelineConfig {
         let k = self.calibration()?.intrinsics;
         self.stage_params().validate()?;
         if !self.limits.allows(k.width, k.height) {
-            return Err(bad("camera.width", format!("{}x{} exceeds limits.max_image_pixels = {}", k.width, k.height, self.limits.max_image_pixels)));
+            return Err(bad("camera.width", format!("{}x{} exceeds limits.max_image_pixels = {}", k.width, k.height, self.limits.max_image_pixels)).into());
         }
         Ok(())
     }
@@ -389,6 +390,46 @@ base_from_camera = [
         let beside = PipelineConfig::from_toml_str_beside(&format!("{MINIMAL}\n[model]\npath = \"x\"\n"), &["model"]).unwrap();
         assert_eq!(beside, c);
         assert!(PipelineConfig::from_toml_str(&format!("{MINIMAL}\n[model]\n")).is_err());
+    }
+
+    /// Every section's own `validate` (its [`Section`] impl, next to its type) passes its defaults
+    /// and refuses one bad value with a key in the section (`camera`'s key is the section itself);
+    /// the table names the sections in [`PipelineConfig::SECTIONS`]' order.
+    #[test]
+    fn each_sections_validate_names_a_key_in_the_section() {
+        fn checked<S: Section>(good: S, bad: S) -> (&'static str, Result<(), KeyError>, Result<(), KeyError>) {
+            (S::NAME, good.validate(), bad.validate())
+        }
+        let camera = PipelineConfig::from_toml_str(MINIMAL).unwrap().camera;
+        let eye = HandEyeSection { base_from_camera: RowMajor4([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]) };
+        let mut skewed = eye;
+        skewed.base_from_camera.0[0][0] = 1.5;
+        let cases = [
+            checked(camera, Intrinsics { fx: 0.0, ..camera }),
+            checked(eye, skewed),
+            checked(SourceParams::default(), SourceParams { neck_point_m: [0.0, f64::NAN, 0.0] }),
+            checked(TargetParams::default(), TargetParams { mouth_radius_m: 0.0, ..TargetParams::default() }),
+            checked(MaskParams::default(), MaskParams { sigma: 1.0, ..MaskParams::default() }),
+            checked(StreamParams::default(), StreamParams { min_path_pixels: 1, ..StreamParams::default() }),
+            checked(LiftParams::default(), LiftParams { max_range_m: -1.0, ..LiftParams::default() }),
+            checked(FeedbackParams::default(), FeedbackParams { linear_tail_m: 0.0, ..FeedbackParams::default() }),
+            checked(ControlParams::default(), ControlParams { command_lifetime_ms: 0, ..ControlParams::default() }),
+            checked(SyncParams::default(), SyncParams { max_pose_skew_ms: 0 }),
+            checked(PoseHealthParams::default(), PoseHealthParams { window_frames: 0, ..PoseHealthParams::default() }),
+            checked(LimitsParams::default(), LimitsParams { max_image_pixels: 0 }),
+            checked(TrackingParams::default(), TrackingParams { max_gated: 0, ..TrackingParams::default() }),
+            checked(OnsetParams::default(), OnsetParams { pour_angle_deg: 181.0, ..OnsetParams::default() }),
+        ];
+        let names: Vec<&str> = cases.iter().map(|(name, _, _)| *name).collect();
+        assert_eq!(names, PipelineConfig::SECTIONS, "one case per section, in order");
+        for (name, good, bad) in cases {
+            assert_eq!(good, Ok(()), "[{name}]: the valid values pass");
+            let e = bad.unwrap_err();
+            assert!(e.key == name || e.key.starts_with(&format!("{name}.")), "[{name}]: key {:?} is not in the section", e.key);
+            assert!(e.to_string().starts_with(&format!("config key `{}`: ", e.key)), "{e}");
+            let core: crate::Error = e.clone().into();
+            assert_eq!(core.to_string(), e.to_string(), "core's error says the same");
+        }
     }
 
     fn err_for(extra: &str) -> String {

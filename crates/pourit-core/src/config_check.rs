@@ -1,13 +1,14 @@
-//! Checks of single robot.toml values: each failure is `Error::Key` naming the dotted key
-//! (`section.field`), the value and the rule. Used by every section's `validate` in this crate.
+//! Checks of single robot.toml values: each failure is a [`KeyError`] naming the dotted key
+//! (`section.field`), the value and the rule. Used by every section's [`pourit_config::Section::validate`]
+//! in this crate (a `KeyError` becomes [`crate::Error::Key`] through `?`).
 
-use crate::error::{Error, Result};
+use pourit_config::KeyError;
 
-pub(crate) fn bad(key: &str, reason: impl Into<String>) -> Error {
-    Error::Key(pourit_config::KeyError::new(key, reason))
+pub(crate) fn bad(key: &str, reason: impl Into<String>) -> KeyError {
+    KeyError::new(key, reason)
 }
 
-pub(crate) fn finite(key: &str, v: f64) -> Result<f64> {
+pub(crate) fn finite(key: &str, v: f64) -> Result<f64, KeyError> {
     if v.is_finite() {
         Ok(v)
     } else {
@@ -15,7 +16,7 @@ pub(crate) fn finite(key: &str, v: f64) -> Result<f64> {
     }
 }
 
-pub(crate) fn positive(key: &str, v: f64) -> Result<()> {
+pub(crate) fn positive(key: &str, v: f64) -> Result<(), KeyError> {
     if finite(key, v)? > 0.0 {
         Ok(())
     } else {
@@ -23,7 +24,7 @@ pub(crate) fn positive(key: &str, v: f64) -> Result<()> {
     }
 }
 
-pub(crate) fn non_negative(key: &str, v: f64) -> Result<()> {
+pub(crate) fn non_negative(key: &str, v: f64) -> Result<(), KeyError> {
     if finite(key, v)? >= 0.0 {
         Ok(())
     } else {
@@ -31,7 +32,7 @@ pub(crate) fn non_negative(key: &str, v: f64) -> Result<()> {
     }
 }
 
-pub(crate) fn in_open_unit(key: &str, v: f64) -> Result<()> {
+pub(crate) fn in_open_unit(key: &str, v: f64) -> Result<(), KeyError> {
     if finite(key, v)? > 0.0 && v < 1.0 {
         Ok(())
     } else {

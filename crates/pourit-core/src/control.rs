@@ -27,6 +27,9 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
+use pourit_config::{KeyError, Section};
+
+use crate::config_check::{bad, non_negative, positive};
 use crate::feedback::{Feedback, InvalidReason};
 
 /// Controller parameters (robot.toml `[control]`).
@@ -98,6 +101,32 @@ impl Default for ControlParams {
             latency_compensation_s: 0.0,
             command_lifetime_ms: 200,
         }
+    }
+}
+
+impl Section for ControlParams {
+    const NAME: &'static str = "control";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        non_negative("control.kp", self.kp)?;
+        non_negative("control.ki", self.ki)?;
+        if self.kp == 0.0 && self.ki == 0.0 {
+            return Err(bad("control.kp", "kp and ki are both 0: the controller would never move"));
+        }
+        non_negative("control.deadband_m", self.deadband_m)?;
+        positive("control.max_speed_m_s", self.max_speed_m_s)?;
+        positive("control.max_accel_m_s2", self.max_accel_m_s2)?;
+        non_negative("control.integral_limit_m_s", self.integral_limit_m_s)?;
+        if self.feedback_timeout_ms == 0 {
+            return Err(bad("control.feedback_timeout_ms", "must be >= 1"));
+        }
+        non_negative("control.target_feedforward", self.target_feedforward)?;
+        positive("control.target_velocity_tau_s", self.target_velocity_tau_s)?;
+        non_negative("control.latency_compensation_s", self.latency_compensation_s)?;
+        if !(1..=10_000).contains(&self.command_lifetime_ms) {
+            return Err(bad("control.command_lifetime_ms", format!("must be in 1..=10000, got {}", self.command_lifetime_ms)));
+        }
+        Ok(())
     }
 }
 

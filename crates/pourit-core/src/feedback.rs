@@ -19,6 +19,9 @@
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
+use pourit_config::{KeyError, Section};
+
+use crate::config_check::{finite, non_negative, positive};
 use crate::lift::LiftedPoint;
 
 /// Target container geometry (robot.toml `[target]`).
@@ -36,6 +39,17 @@ impl Default for TargetParams {
     fn default() -> Self {
         // A 7 cm cup, 10 cm tall, with its origin at its centre (category-level pose convention).
         Self { mouth_center_m: [0.0, 0.0, 0.05], mouth_radius_m: 0.035 }
+    }
+}
+
+impl Section for TargetParams {
+    const NAME: &'static str = "target";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        for (i, v) in self.mouth_center_m.iter().enumerate() {
+            finite(&format!("target.mouth_center_m[{i}]"), *v)?;
+        }
+        positive("target.mouth_radius_m", self.mouth_radius_m)
     }
 }
 
@@ -58,6 +72,16 @@ pub struct FeedbackParams {
 impl Default for FeedbackParams {
     fn default() -> Self {
         Self { max_extrapolation_m: 0.3, min_parabola_aspect: 0.15, linear_tail_m: 0.05 }
+    }
+}
+
+impl Section for FeedbackParams {
+    const NAME: &'static str = "feedback";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        non_negative("feedback.max_extrapolation_m", self.max_extrapolation_m)?;
+        non_negative("feedback.min_parabola_aspect", self.min_parabola_aspect)?;
+        positive("feedback.linear_tail_m", self.linear_tail_m)
     }
 }
 

@@ -8,9 +8,11 @@
 //! * intersection `kappa = (t . n) / (d . n)`, `P_camera = kappa d`, `P_base = base_from_camera P_camera`.
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Intrinsics;
+use crate::config_check::{in_open_unit, positive};
 use crate::error::{Error, Result};
 use crate::frames::Calibration;
 
@@ -52,6 +54,16 @@ pub struct LiftParams {
 impl Default for LiftParams {
     fn default() -> Self {
         Self { plane_normal_axis: Axis::Z, min_axis_gravity_sine: 0.1, min_ray_plane_cosine: 0.02, max_range_m: 5.0 }
+    }
+}
+
+impl Section for LiftParams {
+    const NAME: &'static str = "lift";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        in_open_unit("lift.min_axis_gravity_sine", self.min_axis_gravity_sine)?;
+        in_open_unit("lift.min_ray_plane_cosine", self.min_ray_plane_cosine)?;
+        positive("lift.max_range_m", self.max_range_m)
     }
 }
 

@@ -25,9 +25,11 @@
 use image::{GrayImage, Luma};
 use imageproc::region_labelling::{connected_components, Connectivity};
 use nalgebra::Point2;
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
 use crate::cam::{pixels_at_least, CamOutput, ImageCam};
+use crate::config_check::{bad, finite, in_open_unit, positive};
 use crate::error::{Error, Result};
 
 /// A binary image, row-major, `true` = liquid.
@@ -164,6 +166,23 @@ impl Default for MaskParams {
             neck_max_distance_px: 60.0,
             track_max_distance_px: 25.0,
         }
+    }
+}
+
+impl Section for MaskParams {
+    const NAME: &'static str = "mask";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        in_open_unit("mask.sigma", self.sigma)?;
+        let mp = self.min_probability;
+        if !(finite("mask.min_probability", mp)? >= 0.0 && mp <= 1.0) {
+            return Err(bad("mask.min_probability", format!("must be in [0, 1], got {mp}")));
+        }
+        if self.min_component_area_px == 0 {
+            return Err(bad("mask.min_component_area_px", "must be >= 1"));
+        }
+        positive("mask.neck_max_distance_px", self.neck_max_distance_px)?;
+        positive("mask.track_max_distance_px", self.track_max_distance_px)
     }
 }
 

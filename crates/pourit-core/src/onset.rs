@@ -19,8 +19,10 @@
 //! frames only: record == replay holds.
 
 use nalgebra::{Isometry3, Vector3};
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
+use crate::config_check::{bad, finite, positive};
 use crate::lift::Axis;
 use crate::mask::MaskParams;
 
@@ -61,6 +63,32 @@ pub struct OnsetParams {
 impl Default for OnsetParams {
     fn default() -> Self {
         Self { enabled: true, source_up_axis: Axis::Y, pour_angle_deg: 40.0, min_probability: 0.0, neck_max_distance_px: 200.0, evidence_frames: 2, evidence_max_shift_px: 20.0, max_reach_m: 0.03, disarm_tilt_drop_deg: 5.0, no_liquid_below_pour_angle: true }
+    }
+}
+
+impl Section for OnsetParams {
+    const NAME: &'static str = "onset";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        let a = finite("onset.pour_angle_deg", self.pour_angle_deg)?;
+        if !(0.0..=180.0).contains(&a) {
+            return Err(bad("onset.pour_angle_deg", format!("must be in [0, 180], got {a}")));
+        }
+        let p = finite("onset.min_probability", self.min_probability)?;
+        if !(0.0..=1.0).contains(&p) {
+            return Err(bad("onset.min_probability", format!("must be in [0, 1], got {p}")));
+        }
+        positive("onset.neck_max_distance_px", self.neck_max_distance_px)?;
+        if self.evidence_frames == 0 {
+            return Err(bad("onset.evidence_frames", "must be >= 1"));
+        }
+        positive("onset.evidence_max_shift_px", self.evidence_max_shift_px)?;
+        positive("onset.max_reach_m", self.max_reach_m)?;
+        let d = finite("onset.disarm_tilt_drop_deg", self.disarm_tilt_drop_deg)?;
+        if !(0.0..=180.0).contains(&d) {
+            return Err(bad("onset.disarm_tilt_drop_deg", format!("must be in [0, 180], got {d}")));
+        }
+        Ok(())
     }
 }
 

@@ -9,8 +9,10 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use nalgebra::Point2;
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
+use crate::config_check::{bad, non_negative};
 use crate::mask::Mask;
 
 /// Parameters of the stream stage (robot.toml `[stream]`).
@@ -27,6 +29,18 @@ pub struct StreamParams {
 impl Default for StreamParams {
     fn default() -> Self {
         Self { rdp_epsilon_px: 1.5, min_path_pixels: 5 }
+    }
+}
+
+impl Section for StreamParams {
+    const NAME: &'static str = "stream";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        non_negative("stream.rdp_epsilon_px", self.rdp_epsilon_px)?;
+        if self.min_path_pixels < 2 {
+            return Err(bad("stream.min_path_pixels", format!("must be >= 2, got {}", self.min_path_pixels)));
+        }
+        Ok(())
     }
 }
 

@@ -16,8 +16,10 @@
 use std::collections::VecDeque;
 
 use nalgebra::Isometry3;
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
+use crate::config_check::{bad, positive};
 use crate::frames::ContainerPoses;
 
 /// Poses kept per stream.
@@ -107,6 +109,18 @@ pub struct PoseHealthParams {
 impl Default for PoseHealthParams {
     fn default() -> Self {
         Self { enabled: true, window_frames: 10, max_mean_rotation_deg: 10.0, max_mean_translation_m: 0.02 }
+    }
+}
+
+impl Section for PoseHealthParams {
+    const NAME: &'static str = "pose_health";
+
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.window_frames == 0 {
+            return Err(bad("pose_health.window_frames", "must be >= 1"));
+        }
+        positive("pose_health.max_mean_rotation_deg", self.max_mean_rotation_deg)?;
+        positive("pose_health.max_mean_translation_m", self.max_mean_translation_m)
     }
 }
 

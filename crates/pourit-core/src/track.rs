@@ -28,8 +28,10 @@
 //!
 //! Pure: time comes in as `stamp_ns`.
 
+use pourit_config::{KeyError, Section};
 use serde::{Deserialize, Serialize};
 
+use crate::config_check::{bad, positive};
 use crate::error::Result;
 use crate::feedback::{Feedback, InvalidReason};
 pub use crate::feedback::{TrackEstimate, TrackState};
@@ -67,10 +69,11 @@ impl Default for TrackingParams {
     }
 }
 
-impl TrackingParams {
+impl Section for TrackingParams {
+    const NAME: &'static str = "tracking";
+
     /// Checks every value's range; errors name the key (`tracking.<field>`).
-    pub fn validate(&self) -> Result<()> {
-        use crate::config_check::{bad, positive};
+    fn validate(&self) -> Result<(), KeyError> {
         #[cfg(test)]
         VALIDATIONS.with(|n| n.set(n.get() + 1));
         if self.max_coast_ms == 0 {
@@ -89,7 +92,7 @@ impl TrackingParams {
 
 #[cfg(test)]
 thread_local! {
-    /// How often [`TrackingParams::validate`] ran on this thread (a test counts them).
+    /// How often `TrackingParams`' [`Section::validate`] ran on this thread (a test counts them).
     pub(crate) static VALIDATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
