@@ -3,7 +3,8 @@
 # daemon's own receive-to-publish time) at 30 Hz, and a soak with the daemon's resident memory
 # sampled every 5 s. Usage: bash scripts/bench-daemon.sh [SECONDS]   (default 60; the soak goal is 600);
 # POURIT_BENCH_RATE=0.5 publishes at 15 Hz (the daemon then keeps up: overhead without CPU saturation);
-# POURIT_MODEL, POURIT_THREADS (default 1) and POURIT_CONFIG (default data/sample/robot.toml) choose the set-up.
+# POURIT_BENCH_RATE=2 publishes at 60 Hz. POURIT_MODEL, POURIT_THREADS (default: the config's
+# model.intra_threads) and POURIT_CONFIG (default data/sample/robot.toml) choose the set-up.
 # Results: out/bench-daemon/{overhead.json,rss.tsv,status.json,summary.json}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,7 +23,7 @@ mkdir -p "$OUT"
 PORT="${POURIT_BENCH_PORT:-17481}"
 EP="tcp/127.0.0.1:$PORT"
 POURIT_LOG=warn "$BIN/pourit-daemon" --config "${POURIT_CONFIG:-data/sample/robot.toml}" --model "$MODEL" --listen "$EP" --no-multicast-scouting \
-  --threads "${POURIT_THREADS:-1}" 2> "$OUT/daemon.log" &
+  ${POURIT_THREADS:+--threads "$POURIT_THREADS"} 2> "$OUT/daemon.log" &
 DPID=$!
 trap 'kill -TERM $DPID 2>/dev/null || true' EXIT
 sleep 2

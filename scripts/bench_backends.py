@@ -17,7 +17,7 @@ and the IoU of the mask the daemon would cut (``pourit.cam_postprocess``: biline
 S x S, ReLU, min-max, x (logit > 0), then >= ``pourit.default_sigma``).
 
 Usage: .venv/bin/python scripts/bench_backends.py [--threads 1,2] [--rounds 10] [--block 10]
-       [--fp32 models/pourit-lite0.onnx] [--int8 models/pourit-lite0.int8.onnx]
+       [--fp32 models/pourit-lite0.onnx] [--int8 models/pourit-lite0.int8.onnx] [--model NAME=PATH ...]
        [--out out/bench-backends]
 """
 
@@ -149,6 +149,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fp32", default=str(REPO / "models/pourit-lite0.onnx"))
     ap.add_argument("--int8", default=str(REPO / "models/pourit-lite0.int8.onnx"))
+    ap.add_argument("--model", action="append", default=[], metavar="NAME=PATH",
+                    help="another model timed in the same rounds (same input size), e.g. a candidate "
+                         "default; its parity row is against --fp32 (agreement with the reference model)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--rounds", type=int, default=10)
     ap.add_argument("--block", type=int, default=10)
@@ -171,6 +174,12 @@ def main() -> int:
         return 2
     cpu = cpu_name()
     models = {"fp32": a.fp32, "int8": a.int8}
+    for spec in a.model:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or "/" in name or not os.path.isfile(path):
+            print(f"--model {spec!r}: expected NAME=PATH of an existing file (NAME without '/')", file=sys.stderr)
+            return 2
+        models[name] = path
     makers = backends()
     print(f"== {cpu}; {len(inputs)} network inputs ({len(frames)} real frames' ROI crops, the rest the sample's frames); "
           f"back ends {', '.join(makers)}; rounds {a.rounds} x {a.block} runs", flush=True)
@@ -219,7 +228,7 @@ def main() -> int:
     os.makedirs(a.out, exist_ok=True)
     Path(a.out, "backends.json").write_text(json.dumps(report, indent=2) + "\n")
     md = [f"CPU: {cpu}; {report['inputs']} inputs; {a.rounds} alternated rounds of {a.block} runs per row and thread count.", "",
-          "| back end | precision | " + " | ".join(f"{t} thread{'s' if t != '1' else ''}: median / p99 (ms)" for t in report["timing"]) +
+          "| back end | model | " + " | ".join(f"{t} thread{'s' if t != '1' else ''}: median / p99 (ms)" for t in report["timing"]) +
           " | mask IoU vs ORT fp32 mean / min | cam max rel diff |",
           "|---|---|" + "---|" * len(report["timing"]) + "---|---|"]
     for name in report["parity"]:

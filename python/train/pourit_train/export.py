@@ -70,7 +70,8 @@ def build_metadata(args_ckpt: dict, iter_done: int, eval_report: dict | None = N
         "pourit.architecture": json.dumps({"backbone": args_ckpt["backbone"],
                                            "output_stride": int(args_ckpt.get("output_stride", 16)),
                                            "fuse_dim": int(args_ckpt.get("fuse_dim", 0))}, sort_keys=True),
-        "pourit.cam_features": ("stride-8 fusion of the head (stride 16) and stage-3 features" if int(args_ckpt.get("fuse_dim", 0))
+        "pourit.cam_features": (f"stride-8 fusion of the head (stride {int(args_ckpt.get('output_stride', 16))}) and stage-3 features"
+                                if int(args_ckpt.get("fuse_dim", 0))
                                 else "last backbone features"),
     }
     if eval_report is not None:

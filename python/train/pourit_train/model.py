@@ -222,8 +222,8 @@ class PourItNet(nn.Module):
             # bilinear upsampling, which is the same and 4x cheaper.
             from .efficientnet import LOW_CHANNELS
 
-            if backbone != "efficientnet_lite0" or output_stride != 16:
-                raise ValueError("stride-8 fusion needs efficientnet_lite0 at output stride 16")
+            if backbone != "efficientnet_lite0" or output_stride not in (16, 32):
+                raise ValueError("stride-8 fusion needs efficientnet_lite0 at output stride 16 or 32")
             self.fuse_high = nn.Conv2d(feat, self.fuse_dim, 1, bias=False)
             self.fuse_low = nn.Conv2d(LOW_CHANNELS, self.fuse_dim, 1, bias=True)
             feat = self.fuse_dim

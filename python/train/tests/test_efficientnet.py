@@ -80,7 +80,8 @@ def test_output_strides_and_dilation_keep_the_features(imagenet_net):
 def test_cam_net_shapes():
     torch.manual_seed(0)
     x = torch.randn(2, 3, 128, 128)
-    for kw, stride in (({"output_stride": 16}, 16), ({"output_stride": 8}, 8), ({"output_stride": 16, "fuse_dim": 32}, 8)):
+    for kw, stride in (({"output_stride": 16}, 16), ({"output_stride": 8}, 8), ({"output_stride": 16, "fuse_dim": 32}, 8),
+                       ({"output_stride": 32, "fuse_dim": 32}, 8)):
         net = build_model("efficientnet_lite0", 0.0, **kw).eval()
         with torch.no_grad():
             logit, f = net(x)
