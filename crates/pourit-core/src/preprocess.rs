@@ -224,9 +224,6 @@ pub struct RgbView<'a> {
 }
 
 /// Crop, resize and normalise an RGB image into a `3 x out_h x out_w` (CHW) float32 tensor.
-///
-/// The normalisation is `v * (1 / std) - mean / std` (within a few ulp of `(v - mean) / std`):
-/// a multiply-add instead of a division per value.
 pub fn network_input(img: &RgbView<'_>, b: &CropBox, out_w: usize, out_h: usize, mean: &[f32; 3], std: &[f32; 3]) -> Result<Vec<f32>> {
     b.validate()?;
     let (w, h) = (img.width as usize, img.height as usize);
@@ -235,29 +232,19 @@ pub fn network_input(img: &RgbView<'_>, b: &CropBox, out_w: usize, out_h: usize,
     }
     let xs = ZeroPadTaps::new(b.x0, b.w, out_w, w);
     let ys = ZeroPadTaps::new(b.y0, b.h, out_h, h);
-    // Per output column: the byte offsets of its two source pixels and their weights.
-    let cols: Vec<(usize, usize, f32, f32)> = (0..out_w).map(|j| (xs.i0[j] * 3, xs.i1[j] * 3, xs.w0[j], xs.w1[j])).collect();
-    let scale = [1.0 / std[0], 1.0 / std[1], 1.0 / std[2]];
-    let offset = [-mean[0] * scale[0], -mean[1] * scale[1], -mean[2] * scale[2]];
     let plane = out_w * out_h;
     let mut out = vec![0f32; 3 * plane];
-    let (r_plane, rest) = out.split_at_mut(plane);
-    let (g_plane, b_plane) = rest.split_at_mut(plane);
-    let rows = r_plane.chunks_exact_mut(out_w).zip(g_plane.chunks_exact_mut(out_w)).zip(b_plane.chunks_exact_mut(out_w));
-    for (i, ((r_row, g_row), b_row)) in rows.enumerate() {
+    for i in 0..out_h {
         let (ra, rb) = (&img.data[ys.i0[i] * w * 3..][..w * 3], &img.data[ys.i1[i] * w * 3..][..w * 3]);
         let (wya, wyb) = (ys.w0[i], ys.w1[i]);
-        for (j, &(a, bb, wa, wb)) in cols.iter().enumerate() {
-            let (pa, pb, qa, qb) = (&ra[a..a + 3], &ra[bb..bb + 3], &rb[a..a + 3], &rb[bb..bb + 3]);
-            let mut px = [0f32; 3];
+        for j in 0..out_w {
+            let (a, bb, wa, wb) = (xs.i0[j] * 3, xs.i1[j] * 3, xs.w0[j], xs.w1[j]);
             for c in 0..3 {
-                let top = pa[c] as f32 * wa + pb[c] as f32 * wb;
-                let bot = qa[c] as f32 * wa + qb[c] as f32 * wb;
-                px[c] = (top * wya + bot * wyb) * scale[c] + offset[c];
+                let top = ra[a + c] as f32 * wa + ra[bb + c] as f32 * wb;
+                let bot = rb[a + c] as f32 * wa + rb[bb + c] as f32 * wb;
+                let v = top * wya + bot * wyb;
+                out[c * plane + i * out_w + j] = (v - mean[c]) / std[c];
             }
-            r_row[j] = px[0];
-            g_row[j] = px[1];
-            b_row[j] = px[2];
         }
     }
     Ok(out)
