@@ -550,7 +550,10 @@ def test_two_sites_over_mutual_tls(tls_sites):
         n = t["published"][r]
         got = processed(t["status"], r)
         assert got >= 0.25 * n, (r, got, n)  # speed is the benchmark's; enough to mean something
-        assert t["feedback"].count(r) >= got
+        # Feedback is `Traffic::Latest` (dropped rather than queued under congestion), so on a
+        # loaded machine behind two TLS routers a few processed frames' feedback may not reach the
+        # supervisor (a fresh-clone CI under two busy loops: 113 of 115): most must, from both sites.
+        assert t["feedback"].count(r) >= 0.5 * got, (r, t["feedback"].count(r), got)
     print(f"\nTLS, two routers: processed {[processed(t['status'], r) for r in ('robot1', 'robot2')]} of {t['published']}; "
           f"publish -> feedback p99 ms {p99s(t['measure'])} (robot2: camera and daemon at site B, supervisor at site A)")
     s1, s2 = t["denied"]
